@@ -1,0 +1,258 @@
+//! Gaussian-mixture map PHDs of the affine form `D(m) = G(m) + Δ` (26, 36-37, 46, 51), and the
+//! reducer of Vo & Ma 2006, Table II: pruning (T_P), merging (T_M, on the squared Mahalanobis
+//! distance) and a J_max cap. Landmark extraction takes the significant peaks.
+
+use crate::gaussian::{spd_inverse, symmetrize, Component};
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+/// A map PHD `D(m) = Σ_k α_k N(m; μ_k, P_k) + Δ`.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+pub struct GmMap {
+    pub components: Vec<Component>,
+    /// The uniform term Δ: the expected number of undiscovered landmarks per unit area.
+    pub delta: f64,
+}
+
+/// Parameters of the pruning and merging reducer (Vo & Ma 2006, Table II).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReducerConfig {
+    /// Pruning threshold T_P: components with weight below it are discarded.
+    pub prune_threshold: f64,
+    /// Merging threshold T_M on the squared Mahalanobis distance.
+    pub merge_threshold: f64,
+    /// Maximum number of components J_max kept (largest weights).
+    pub max_components: usize,
+}
+
+impl GmMap {
+    #[must_use]
+    pub fn new(delta: f64) -> Self {
+        Self { components: Vec::new(), delta }
+    }
+
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.components.len()
+    }
+
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.components.is_empty()
+    }
+
+    /// Expected number of landmarks held by the GM part, `Σ_k α_k`.
+    #[must_use]
+    pub fn total_weight(&self) -> f64 {
+        self.components.iter().map(|c| c.weight).sum()
+    }
+
+    /// The PHD value `G(m) + Δ` at `m`.
+    #[must_use]
+    pub fn eval(&self, m: &Vector2<f64>) -> f64 {
+        self.delta + self.components.iter().map(|c| c.eval(m)).sum::<f64>()
+    }
+
+    /// Landmark estimates: the mean of every component with weight above `threshold`, repeated
+    /// `round(weight)` times (at least once), in the order of the components.
+    #[must_use]
+    pub fn extract(&self, threshold: f64) -> Vec<Vector2<f64>> {
+        let mut out = Vec::new();
+        for c in self.components.iter().filter(|c| c.weight > threshold) {
+            let n = (c.weight.round() as usize).max(1);
+            out.extend(std::iter::repeat_n(c.mean, n));
+        }
+        out
+    }
+
+    /// Pruning and merging (Vo & Ma 2006, Table II), deterministic: the heaviest remaining
+    /// component (lowest index on ties) seeds each cluster of components within T_M of it
+    /// (`(μ_i − μ_j)ᵀ P_i⁻¹ (μ_i − μ_j) ≤ T_M`), merged by moment matching; at most J_max kept.
+    pub fn reduce(&mut self, cfg: &ReducerConfig) {
+        reduce_components(&mut self.components, cfg);
+    }
+}
+
+/// Moment-matched merge of a set of components: `w = Σ w_i`, `μ = Σ w_i μ_i / w`,
+/// `P = Σ w_i (P_i + (μ − μ_i)(μ − μ_i)ᵀ) / w`. `None` for an empty set or zero total weight.
+/// A single component is returned unchanged (no rounding churn).
+#[must_use]
+pub fn merge_moments<'a>(parts: impl IntoIterator<Item = &'a Component> + Clone) -> Option<Component> {
+    let mut it = parts.clone().into_iter();
+    if let (Some(only), None) = (it.next(), it.next()) {
+        return (only.weight > 0.0).then_some(*only);
+    }
+    let w: f64 = parts.clone().into_iter().map(|c| c.weight).sum();
+    if !(w > 0.0) {
+        return None;
+    }
+    let mean = parts.clone().into_iter().fold(Vector2::zeros(), |acc, c| acc + c.mean * c.weight) / w;
+    let cov = parts.into_iter().fold(Matrix2::zeros(), |acc, c| {
+        let d = mean - c.mean;
+        acc + (c.cov + d * d.transpose()) * c.weight
+    }) / w;
+    Some(Component { weight: w, mean, cov: symmetrize(&cov) })
+}
+
+/// The reducer on a bare component list; see [`GmMap::reduce`].
+///
+/// Candidates for a cluster are searched in a window of the x-sorted means: for positive-definite
+/// `P`, `dᵀ P⁻¹ d ≥ d_x² / P_xx`, so a component farther than `√(T_M · max P_xx)` in x cannot
+/// merge. The result is identical to the quadratic scan of Table II.
+pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
+    comps.retain(|c| c.weight >= cfg.prune_threshold);
+    if comps.len() <= 1 {
+        return;
+    }
+    // Sort by x (ties by index, stable) to window the candidate search.
+    let mut order: Vec<usize> = (0..comps.len()).collect();
+    order.sort_by(|&a, &b| comps[a].mean.x.total_cmp(&comps[b].mean.x));
+    let sorted: Vec<Component> = order.iter().map(|&i| comps[i]).collect();
+    let xs: Vec<f64> = sorted.iter().map(|c| c.mean.x).collect();
+    let max_pxx = sorted.iter().map(|c| c.cov[(0, 0)]).fold(0.0f64, f64::max);
+    let reach = (cfg.merge_threshold * max_pxx).sqrt();
+    let inverses: Vec<Option<Matrix2<f64>>> = sorted.iter().map(|c| spd_inverse(&c.cov)).collect();
+    // Seeds in order of decreasing weight; ties by original index (determinism).
+    let mut by_weight: Vec<usize> = (0..sorted.len()).collect();
+    by_weight.sort_by(|&a, &b| sorted[b].weight.total_cmp(&sorted[a].weight).then(order[a].cmp(&order[b])));
+    let mut taken = vec![false; sorted.len()];
+    let mut out = Vec::with_capacity(sorted.len());
+    let mut cluster: Vec<usize> = Vec::new();
+    for &j in &by_weight {
+        if taken[j] {
+            continue;
+        }
+        let seed = sorted[j].mean;
+        let lo = xs.partition_point(|&x| x < seed.x - reach);
+        let hi = xs.partition_point(|&x| x <= seed.x + reach);
+        cluster.clear();
+        for i in lo..hi {
+            if taken[i] {
+                continue;
+            }
+            let d = sorted[i].mean - seed;
+            let close = i == j
+                || inverses[i].is_some_and(|pi| (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold);
+            if close {
+                cluster.push(i);
+            }
+        }
+        // Merge in original-index order so the floating-point sums do not depend on the window.
+        cluster.sort_by_key(|&i| order[i]);
+        for &i in &cluster {
+            taken[i] = true;
+        }
+        if let Some(m) = merge_moments(cluster.iter().map(|&i| &sorted[i])) {
+            out.push(m);
+        }
+    }
+    if out.len() > cfg.max_components {
+        out.sort_by(|a, b| b.weight.total_cmp(&a.weight));
+        out.truncate(cfg.max_components);
+    }
+    *comps = out;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn comp(w: f64, x: f64, y: f64, s: f64) -> Component {
+        Component::new(w, Vector2::new(x, y), Matrix2::identity() * s)
+    }
+
+    const CFG: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 1000 };
+
+    #[test]
+    fn merge_moments_hand_value() {
+        // two unit-variance components at x = ±1, weights 1 and 3:
+        // μ = (−1 + 3)/4 = 0.5; P_xx = 1 + (1·1.5² + 3·0.5²)/4 = 1.75, P_yy = 1
+        let m = merge_moments(&[comp(1.0, -1.0, 0.0, 1.0), comp(3.0, 1.0, 0.0, 1.0)]).unwrap();
+        assert_eq!(m.weight, 4.0);
+        assert!((m.mean - Vector2::new(0.5, 0.0)).norm() < 1e-15);
+        assert!((m.cov - Matrix2::new(1.75, 0.0, 0.0, 1.0)).norm() < 1e-15);
+        assert!(merge_moments(&[]).is_none());
+    }
+
+    #[test]
+    fn pruning_drops_light_components() {
+        let mut v = vec![comp(1e-6, 0.0, 0.0, 1.0), comp(0.5, 100.0, 0.0, 1.0)];
+        reduce_components(&mut v, &CFG);
+        assert_eq!(v.len(), 1);
+        assert_eq!(v[0].mean.x, 100.0);
+    }
+
+    #[test]
+    fn merging_uses_the_threshold() {
+        // distance² from the heavy seed under the light one's P = I: 1.5² = 2.25 ≤ 2.5 → merged
+        let mut v = vec![comp(0.2, 1.5, 0.0, 1.0), comp(0.9, 0.0, 0.0, 1.0)];
+        reduce_components(&mut v, &CFG);
+        assert_eq!(v.len(), 1);
+        assert!((v[0].weight - 1.1).abs() < 1e-15);
+        // 1.6² = 2.56 > 2.5 → kept apart, heaviest first
+        let mut v = vec![comp(0.2, 1.6, 0.0, 1.0), comp(0.9, 0.0, 0.0, 1.0)];
+        reduce_components(&mut v, &CFG);
+        assert_eq!(v.len(), 2);
+        assert_eq!(v[0].weight, 0.9);
+    }
+
+    #[test]
+    fn cap_keeps_the_heaviest() {
+        let mut v: Vec<Component> = (0..10).map(|i| comp(0.1 * (i + 1) as f64, 10.0 * i as f64, 0.0, 1.0)).collect();
+        reduce_components(&mut v, &ReducerConfig { max_components: 3, ..CFG });
+        let w: Vec<f64> = v.iter().map(|c| c.weight).collect();
+        assert_eq!(w.len(), 3);
+        assert!((w[0] - 1.0).abs() < 1e-12 && (w[2] - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn extraction_repeats_heavy_peaks() {
+        let m = GmMap { components: vec![comp(0.4, 0.0, 0.0, 1.0), comp(0.7, 1.0, 0.0, 1.0), comp(2.2, 2.0, 0.0, 1.0)], delta: 1e-4 };
+        let e = m.extract(0.5);
+        assert_eq!(e.len(), 3);
+        assert_eq!(e[0].x, 1.0);
+        assert_eq!(e[1].x, 2.0);
+    }
+
+    /// The quadratic scan of Table II, as the reference for the windowed one.
+    fn reduce_naive(comps: &[Component], cfg: &ReducerConfig) -> Vec<Component> {
+        let mut rest: Vec<(usize, Component)> =
+            comps.iter().copied().enumerate().filter(|(_, c)| c.weight >= cfg.prune_threshold).collect();
+        let mut out = Vec::new();
+        while !rest.is_empty() {
+            let (jpos, _) = rest.iter().enumerate().fold((0, f64::NEG_INFINITY), |best, (p, (_, c))| {
+                if c.weight > best.1 { (p, c.weight) } else { best }
+            });
+            let seed = rest[jpos].1.mean;
+            let (close, far): (Vec<_>, Vec<_>) = rest.iter().enumerate().partition(|(p, (_, c))| {
+                *p == jpos || spd_inverse(&c.cov).is_some_and(|pi| {
+                    let d = c.mean - seed;
+                    (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold
+                })
+            });
+            let mut close: Vec<(usize, Component)> = close.into_iter().map(|(_, x)| *x).collect();
+            close.sort_by_key(|(i, _)| *i);
+            out.push(merge_moments(close.iter().map(|(_, c)| c)).unwrap());
+            rest = far.into_iter().map(|(_, x)| *x).collect();
+        }
+        out
+    }
+
+    proptest! {
+        /// The windowed reducer equals the quadratic scan bit for bit; total weight is preserved
+        /// by merging (1e-12 rel) and every output covariance is valid.
+        #[test]
+        fn windowed_equals_naive(raw in prop::collection::vec((0.0..1.0f64, -20.0..20.0f64, -5.0..5.0f64, 0.1..3.0f64), 0..40)) {
+            let comps: Vec<Component> = raw.iter().map(|&(w, x, y, s)| comp(w, x, y, s)).collect();
+            let mut fast = comps.clone();
+            reduce_components(&mut fast, &CFG);
+            let slow = reduce_naive(&comps, &CFG);
+            prop_assert_eq!(&fast, &slow);
+            let kept: f64 = comps.iter().filter(|c| c.weight >= CFG.prune_threshold).map(|c| c.weight).sum();
+            let after: f64 = fast.iter().map(|c| c.weight).sum();
+            prop_assert!((kept - after).abs() <= 1e-12 * kept.max(1.0));
+            for c in &fast { prop_assert!(crate::gaussian::is_valid_cov(&c.cov)); }
+        }
+    }
+}

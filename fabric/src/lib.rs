@@ -1,0 +1,1 @@
+//! Wire layout, iceoryx2 services, supervisor, agent process loop and launcher.

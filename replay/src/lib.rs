@@ -1,0 +1,1 @@
+//! The run-log format: record, read, replay, report and plots (issue 4).

@@ -1,0 +1,1 @@
+//! Scenario files, the world simulator, dataset loaders and topology scripts.
