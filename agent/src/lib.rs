@@ -2,10 +2,12 @@
 //! (the paper in `../shared/paper/dmv-phd-slam.md`). Pure math: no IPC, no wall clock in the
 //! estimates, seeded RNGs, fixed reduction orders.
 
+pub mod config;
 pub mod gaussian;
 pub mod gm;
 pub mod models;
 
+pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};
 pub use models::{Control, FieldOfView, Measurement, Pose, RangeBearingModel, UnicycleModel};

@@ -1,0 +1,182 @@
+//! Parameters of one vehicle's DMV-PHD-SLAM filter (Sections V-VII). Defaults are the paper's
+//! simulated experiment (Section VII-A).
+
+use crate::gm::ReducerConfig;
+use crate::models::{FieldOfView, RangeBearingModel, UnicycleModel};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Which multi-object likelihood ζ reweights the particles in (6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LikelihoodKind {
+    /// Poisson (single-cluster) form, `exp(−Σ_j P_D,j w_j) Π_z (κ + P_D Δ r_z + Σ_j P_D,j w_j q_j(z))`.
+    SingleCluster,
+    /// Mullane et al., empty-map strategy (their eq. 26).
+    EmptyMap,
+    /// Mullane et al., single-feature strategy (their eq. 27): the heaviest updated component.
+    SingleFeature,
+}
+
+/// How the unconditional map PHD `D̂` and the pose are estimated from the particles (7)-(12).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimateKind {
+    /// The highest-weight particle (10)-(12).
+    Map,
+    /// The weighted mean over particles (7), (9).
+    Eap,
+}
+
+/// Everything one vehicle's filter needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    /// Number of particles M_r.
+    pub particles: usize,
+    /// Motion model (54) with control noise.
+    pub motion: UnicycleModel,
+    /// Range-bearing sensor (59)-(60).
+    pub sensor: RangeBearingModel,
+    /// Field of view (15).
+    pub fov: FieldOfView,
+    /// Detection probability P_D inside the field of view.
+    pub detection_probability: f64,
+    /// Clutter intensity κ in measurement space (r, φ).
+    pub clutter_intensity: f64,
+    /// The uniform term Δ of (26): expected landmarks per m² of map space.
+    pub delta: f64,
+    /// Gate on the squared Mahalanobis distance in measurement space for the PHD update: pairs
+    /// beyond it contribute `q_j(z) = 0`.
+    pub measurement_gate: f64,
+    /// Pruning and merging after each correction and between pairwise fusions.
+    pub reducer: ReducerConfig,
+    /// Fusion gate T_ω of (45), on the powered components.
+    pub fusion_gate: f64,
+    /// Remark 4: matched pairs with a distance (45) at or below this are copied, not fused.
+    pub consensus_epsilon: f64,
+    /// Remark 3: every particle takes the fused estimate.
+    pub remark3: bool,
+    /// The multi-object likelihood of (6).
+    pub likelihood: LikelihoodKind,
+    /// MAP or EAP estimates (7)-(12).
+    pub estimate: EstimateKind,
+    /// Resample when the effective sample size falls below this fraction of M.
+    pub resample_fraction: f64,
+    /// Components with weight above this are extracted as landmarks.
+    pub extraction_threshold: f64,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            particles: 100,
+            motion: UnicycleModel { dt: 1.0, sigma_speed: 0.025, sigma_turn: 0.02 },
+            sensor: RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.5 * PI / 180.0, bearing_offset: 0.0 },
+            fov: FieldOfView { min_range: 0.0, max_range: 150.0, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
+            detection_probability: 0.98,
+            clutter_intensity: 0.0075,
+            delta: 85.0 / (900.0 * 900.0),
+            measurement_gate: 25.0,
+            reducer: ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 2000 },
+            fusion_gate: 5.0,
+            consensus_epsilon: 1e-9,
+            remark3: false,
+            likelihood: LikelihoodKind::SingleCluster,
+            estimate: EstimateKind::Map,
+            resample_fraction: 0.5,
+            extraction_threshold: 0.5,
+        }
+    }
+}
+
+/// A configuration field that is out of its valid range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("filter field `{field}` = {value}: {reason}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub value: String,
+    pub reason: &'static str,
+}
+
+impl FilterConfig {
+    /// Checks every field's range, naming the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field, value: f64, reason| Err(ConfigError { field, value: value.to_string(), reason });
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        if self.particles == 0 {
+            return bad("particles", 0.0, "must be at least 1");
+        }
+        if !pos(self.motion.dt) {
+            return bad("motion.dt", self.motion.dt, "must be positive");
+        }
+        if !(self.motion.sigma_speed >= 0.0 && self.motion.sigma_turn >= 0.0) {
+            return bad("motion.sigma_*", self.motion.sigma_speed.min(self.motion.sigma_turn), "must be non-negative");
+        }
+        if !pos(self.sensor.sigma_range) || !pos(self.sensor.sigma_bearing) {
+            return bad("sensor.sigma_*", self.sensor.sigma_range.min(self.sensor.sigma_bearing), "must be positive");
+        }
+        if !(self.fov.max_range > self.fov.min_range && self.fov.min_range >= 0.0) {
+            return bad("fov.max_range", self.fov.max_range, "must exceed fov.min_range >= 0");
+        }
+        if !(self.fov.max_bearing > self.fov.min_bearing) {
+            return bad("fov.max_bearing", self.fov.max_bearing, "must exceed fov.min_bearing");
+        }
+        if !(self.detection_probability > 0.0 && self.detection_probability <= 1.0) {
+            return bad("detection_probability", self.detection_probability, "must be in (0, 1]");
+        }
+        if !pos(self.clutter_intensity) {
+            return bad("clutter_intensity", self.clutter_intensity, "must be positive");
+        }
+        if !pos(self.delta) {
+            return bad("delta", self.delta, "must be positive");
+        }
+        if !pos(self.measurement_gate) {
+            return bad("measurement_gate", self.measurement_gate, "must be positive");
+        }
+        if !(self.reducer.prune_threshold >= 0.0) {
+            return bad("reducer.prune_threshold", self.reducer.prune_threshold, "must be non-negative");
+        }
+        if !(self.reducer.merge_threshold >= 0.0) {
+            return bad("reducer.merge_threshold", self.reducer.merge_threshold, "must be non-negative");
+        }
+        if self.reducer.max_components == 0 {
+            return bad("reducer.max_components", 0.0, "must be at least 1");
+        }
+        if !pos(self.fusion_gate) {
+            return bad("fusion_gate", self.fusion_gate, "must be positive");
+        }
+        if !(self.consensus_epsilon >= 0.0) {
+            return bad("consensus_epsilon", self.consensus_epsilon, "must be non-negative");
+        }
+        if !(self.resample_fraction >= 0.0 && self.resample_fraction <= 1.0) {
+            return bad("resample_fraction", self.resample_fraction, "must be in [0, 1]");
+        }
+        if !(self.extraction_threshold >= 0.0) {
+            return bad("extraction_threshold", self.extraction_threshold, "must be non-negative");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_paper_sim_and_valid() {
+        let c = FilterConfig::default();
+        assert!(c.validate().is_ok());
+        assert_eq!(c.particles, 100);
+        assert_eq!(c.fusion_gate, 5.0);
+        assert_eq!(c.reducer.merge_threshold, 2.5);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let c = FilterConfig { detection_probability: 1.5, ..Default::default() };
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "detection_probability");
+        assert!(e.to_string().contains("1.5"));
+    }
+}
