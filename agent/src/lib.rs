@@ -6,6 +6,9 @@ pub mod config;
 pub mod gaussian;
 pub mod gm;
 pub mod models;
+pub mod slam;
+pub mod team;
+pub mod update;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
 pub use gaussian::Component;

@@ -1,0 +1,258 @@
+//! One vehicle's DMV-PHD-SLAM filter (Algorithms 1 and 2): a Rao-Blackwellized particle filter
+//! over the pose, one GM map PHD `G + Δ` per particle, consensus fusion with the neighbours'
+//! estimates (30), and MAP / EAP estimates (7)-(12).
+//!
+//! The per-step call order, shared by the in-process team and the multi-process agents so that
+//! both are bit-identical:
+//! 1. for ℓ = 1..L: publish [`Vehicle::map_estimate`], then [`Vehicle::fuse`] with exactly the
+//!    neighbours' estimates of iteration ℓ − 1 (Algorithm 2, lines 3-10);
+//! 2. [`Vehicle::step`] with the odometry and the scan (Algorithm 2, line 12: Algorithm 1,
+//!    steps 2-8).
+
+use crate::config::{EstimateKind, FilterConfig};
+use crate::fusion::{FusionConfig, Neighbourhood};
+use crate::gaussian::Component;
+use crate::gm::{reduce_components, GmMap};
+use crate::models::{wrap_angle, Control, Measurement, Pose};
+use crate::resample::{effective_sample_size, low_variance_resample, normalize_log_weights};
+use crate::update::correct;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// One extended particle (24): a pose hypothesis and its conditional map PHD's GM part.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Particle {
+    pub pose: Pose,
+    pub map: Vec<Component>,
+}
+
+/// What one local step reports.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepReport {
+    /// The pose estimate after the step (MAP (11) or EAP (7)).
+    pub pose: Pose,
+    /// Effective sample size before resampling.
+    pub ess: f64,
+    /// Whether the particles were resampled.
+    pub resampled: bool,
+    /// The largest normalised particle weight before resampling.
+    pub max_weight: f64,
+    /// Number of components of the estimated map.
+    pub components: usize,
+}
+
+/// Derives the per-vehicle RNG seed from (scenario seed, trial, vehicle id) with SplitMix64
+/// steps, so vehicles and trials get independent, reproducible streams.
+#[must_use]
+pub fn vehicle_seed(scenario_seed: u64, trial: u64, vehicle: u64) -> u64 {
+    let mut x = scenario_seed;
+    for v in [trial, vehicle] {
+        x = splitmix64(x ^ splitmix64(v.wrapping_add(0x9E37_79B9_7F4A_7C15)));
+    }
+    x
+}
+
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The estimator of one vehicle.
+#[derive(Clone, Debug)]
+pub struct Vehicle {
+    id: usize,
+    cfg: FilterConfig,
+    particles: Vec<Particle>,
+    log_weights: Vec<f64>,
+    /// Index of the MAP particle (10); after resampling, of a copy of it.
+    best: usize,
+    rng: ChaCha8Rng,
+    steps: usize,
+}
+
+impl Vehicle {
+    /// A vehicle whose particles all start at the known `initial_pose` with the empty map (the
+    /// initial PHD is the uniform Δ, (27) at t = 0).
+    #[must_use]
+    pub fn new(id: usize, cfg: FilterConfig, initial_pose: Pose, seed: u64) -> Self {
+        let m = cfg.particles.max(1);
+        Self {
+            id,
+            particles: vec![Particle { pose: initial_pose, map: Vec::new() }; m],
+            log_weights: vec![-(m as f64).ln(); m],
+            best: 0,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            steps: 0,
+            cfg,
+        }
+    }
+
+    #[must_use]
+    pub fn id(&self) -> usize {
+        self.id
+    }
+
+    #[must_use]
+    pub fn config(&self) -> &FilterConfig {
+        &self.cfg
+    }
+
+    #[must_use]
+    pub fn particles(&self) -> &[Particle] {
+        &self.particles
+    }
+
+    /// Normalised particle weights.
+    #[must_use]
+    pub fn weights(&self) -> Vec<f64> {
+        self.log_weights.iter().map(|l| l.exp()).collect()
+    }
+
+    /// Number of local steps taken.
+    #[must_use]
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The MAP particle index (10).
+    #[must_use]
+    pub fn best_particle(&self) -> usize {
+        self.best
+    }
+
+    /// The pose estimate: MAP (11) or EAP (7), per the configuration.
+    #[must_use]
+    pub fn pose_estimate(&self) -> Pose {
+        match self.cfg.estimate {
+            EstimateKind::Map => self.particles[self.best].pose,
+            EstimateKind::Eap => {
+                let (mut x, mut y, mut s, mut c) = (0.0, 0.0, 0.0, 0.0);
+                for (p, lw) in self.particles.iter().zip(&self.log_weights) {
+                    let w = lw.exp();
+                    x += w * p.pose.x;
+                    y += w * p.pose.y;
+                    s += w * p.pose.theta.sin();
+                    c += w * p.pose.theta.cos();
+                }
+                Pose::new(x, y, s.atan2(c))
+            }
+        }
+    }
+
+    /// The unconditional map PHD `D̂` (9) or (12): what the vehicle publishes to neighbours.
+    #[must_use]
+    pub fn map_estimate(&self) -> GmMap {
+        let components = match self.cfg.estimate {
+            EstimateKind::Map => self.particles[self.best].map.clone(),
+            EstimateKind::Eap => {
+                let mut all: Vec<Component> = Vec::new();
+                for (p, lw) in self.particles.iter().zip(&self.log_weights) {
+                    let w = lw.exp();
+                    all.extend(p.map.iter().map(|c| Component { weight: c.weight * w, ..*c }));
+                }
+                reduce_components(&mut all, &self.cfg.reducer);
+                all
+            }
+        };
+        GmMap { components, delta: self.cfg.delta }
+    }
+
+    /// Landmark estimates extracted from `D̂` (Algorithm 1, step 7).
+    #[must_use]
+    pub fn landmarks(&self) -> Vec<nalgebra::Vector2<f64>> {
+        self.map_estimate().extract(self.cfg.extraction_threshold)
+    }
+
+    /// One consensus iteration (30): every particle's conditional map raised to `own_weight`
+    /// times the neighbours' estimates raised to their weights, fused pairwise (Algorithm 3).
+    /// With Remark 3 the estimate is fused once and every particle takes the result (34).
+    /// `neighbours` must be sorted by vehicle id; an empty list leaves the maps unchanged.
+    pub fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {
+        if neighbours.is_empty() {
+            return;
+        }
+        let nb = Neighbourhood::new(own_weight, neighbours, FusionConfig::from(&self.cfg));
+        if self.cfg.remark3 {
+            let fused = nb.fuse(&self.map_estimate()).components;
+            for p in &mut self.particles {
+                p.map.clone_from(&fused);
+            }
+        } else {
+            let delta = self.cfg.delta;
+            self.particles.par_iter_mut().for_each(|p| {
+                let own = GmMap { components: std::mem::take(&mut p.map), delta };
+                p.map = nb.fuse(&own).components;
+            });
+        }
+    }
+
+    /// Algorithm 1, steps 2-8: sample each particle's pose from the motion model (54) driven by
+    /// the odometry, correct its map with the scan (48)-(50), reweight (6) in log space,
+    /// estimate, and resample (low variance) when the ESS falls below the set fraction.
+    pub fn step(&mut self, control: &Control, zs: &[Measurement]) -> StepReport {
+        let motion = self.cfg.motion;
+        for p in &mut self.particles {
+            let w0: f64 = self.rng.sample(StandardNormal);
+            let w1: f64 = self.rng.sample(StandardNormal);
+            p.pose = motion.propagate(&p.pose, control, [w0 * motion.sigma_speed, w1 * motion.sigma_turn]);
+        }
+        let cfg = &self.cfg;
+        let log_l: Vec<f64> = self
+            .particles
+            .par_iter_mut()
+            .map(|p| {
+                let c = correct(cfg, &p.map, &p.pose, zs);
+                let mut map = c.map;
+                let mut touched = map.split_off(c.untouched);
+                reduce_components(&mut touched, &cfg.reducer);
+                map.append(&mut touched);
+                p.map = map;
+                c.log_likelihood
+            })
+            .collect();
+        for (lw, l) in self.log_weights.iter_mut().zip(&log_l) {
+            *lw += l;
+        }
+        normalize_log_weights(&mut self.log_weights);
+        let weights = self.weights();
+        self.best = argmax(&weights);
+        let ess = effective_sample_size(&weights);
+        let max_weight = weights[self.best];
+        let pose = self.pose_estimate();
+        let components = self.particles[self.best].map.len();
+        let m = self.particles.len();
+        let resampled = ess < self.cfg.resample_fraction * m as f64;
+        if resampled {
+            let u0: f64 = self.rng.random::<f64>();
+            let ancestors = low_variance_resample(&weights, u0);
+            let new_best = ancestors.iter().position(|&a| a == self.best).unwrap_or(0);
+            self.particles = ancestors.iter().map(|&a| self.particles[a].clone()).collect();
+            self.log_weights = vec![-(m as f64).ln(); m];
+            self.best = new_best;
+        }
+        self.steps += 1;
+        StepReport { pose, ess, resampled, max_weight, components }
+    }
+}
+
+/// Index of the largest value, the lowest index on ties.
+fn argmax(v: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, x) in v.iter().enumerate() {
+        if *x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// The heading difference `a − b` wrapped, for pose errors.
+#[must_use]
+pub fn heading_error(a: f64, b: f64) -> f64 {
+    wrap_angle(a - b)
+}

@@ -1,0 +1,238 @@
+//! `dmvslam run`: the in-process team on a simulated scenario, over one or more trials (rayon
+//! across trials; within a trial the team uses rayon across vehicles and particles), scored
+//! per vehicle and step, summarised in a [`Report`].
+
+use crate::report::{OspaParams, Report, Series, Summary, TrialSummary, Truth, VehicleReport, SCHEMA};
+use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
+use dmv_agent::slam::{vehicle_seed, Vehicle};
+use dmv_agent::team::{Team, TeamInputs};
+use dmv_agent::Pose;
+use dmv_scenarios::{simulate, Scenario, SimRun};
+use nalgebra::Vector2;
+use rayon::prelude::*;
+
+/// OSPA cutoff c [m] and order p used for map scores (Section VII-A).
+pub const OSPA: OspaParams = OspaParams { cutoff_m: 20.0, order: 2 };
+
+/// Bytes of one component in our wire layout (six f64).
+pub const WIRE_BYTES_PER_COMPONENT: usize = 48;
+/// Bytes of the map-buffer header in our wire layout.
+pub const WIRE_HEADER_BYTES: usize = 64;
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub scenario: Scenario,
+    pub consensus_steps: usize,
+    pub trials: usize,
+    /// Called once per completed step of any trial (progress reporting).
+    pub progress: Option<fn()>,
+}
+
+/// One vehicle's per-step record.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VehicleStepRecord {
+    pub estimate: Pose,
+    pub truth: Pose,
+    pub position_error: f64,
+    pub ospa: f64,
+    pub local_seconds: f64,
+    pub fusion_seconds: f64,
+    pub components_sent: usize,
+    /// Map messages broadcast during the step (L when the vehicle had a neighbour, else 0).
+    pub messages_sent: usize,
+    pub map_components: usize,
+    pub resampled: bool,
+    pub in_view: usize,
+}
+
+/// Everything one trial produced.
+#[derive(Clone, Debug)]
+pub struct TrialResult {
+    pub trial: u64,
+    /// `[step][vehicle]`.
+    pub steps: Vec<Vec<VehicleStepRecord>>,
+    pub links: Vec<usize>,
+    pub final_maps: Vec<Vec<Vector2<f64>>>,
+    pub final_poses: Vec<Pose>,
+    pub truth_final_poses: Vec<Pose>,
+    pub truth_final_map: Vec<Vector2<f64>>,
+    pub team: Team,
+}
+
+/// Builds the team of a scenario for one trial: each vehicle's RNG seeded from
+/// (scenario seed, trial, vehicle id).
+#[must_use]
+pub fn build_team(s: &Scenario, trial: u64, consensus_steps: usize) -> Team {
+    let vehicles = s
+        .vehicles
+        .iter()
+        .enumerate()
+        .map(|(i, v)| Vehicle::new(i, s.filter.clone(), v.initial_pose, vehicle_seed(s.seed, trial, i as u64)))
+        .collect();
+    Team::new(vehicles, consensus_steps)
+}
+
+/// The ground-truth map RFS at each step: every landmark that has been in the FoV of some
+/// vehicle up to then (Section VII), as sorted landmark indices.
+#[must_use]
+pub fn truth_sets(run: &SimRun) -> Vec<Vec<usize>> {
+    let mut seen = vec![false; run.landmarks.len()];
+    run.steps
+        .iter()
+        .map(|st| {
+            for v in &st.vehicles {
+                for &i in &v.in_view {
+                    seen[i] = true;
+                }
+            }
+            (0..seen.len()).filter(|&i| seen[i]).collect()
+        })
+        .collect()
+}
+
+/// Runs one trial of a scenario with the in-process team.
+#[must_use]
+pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Option<fn()>) -> TrialResult {
+    let sim = simulate(s, trial);
+    let truths = truth_sets(&sim);
+    let mut team = build_team(s, trial, consensus_steps);
+    let mut steps = Vec::with_capacity(sim.steps.len());
+    let mut links = Vec::with_capacity(sim.steps.len());
+    for (st, truth_idx) in sim.steps.iter().zip(&truths) {
+        let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
+        let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();
+        let out = team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &st.edges });
+        let truth: Vec<Vector2<f64>> = truth_idx.iter().map(|&i| sim.landmarks[i]).collect();
+        let rec = out
+            .iter()
+            .zip(team.vehicles())
+            .zip(&st.vehicles)
+            .map(|((o, veh), vs)| {
+                let est_map = veh.landmarks();
+                VehicleStepRecord {
+                    estimate: o.report.pose,
+                    truth: vs.true_pose,
+                    position_error: position_error(&o.report.pose, &vs.true_pose),
+                    ospa: ospa(&est_map, &truth, OSPA.cutoff_m, f64::from(OSPA.order)),
+                    local_seconds: o.local_seconds,
+                    fusion_seconds: o.fusion_seconds,
+                    components_sent: o.components_sent,
+                    messages_sent: if o.neighbours > 0 { consensus_steps } else { 0 },
+                    map_components: o.report.components,
+                    resampled: o.report.resampled,
+                    in_view: vs.in_view.len(),
+                }
+            })
+            .collect();
+        steps.push(rec);
+        links.push(st.edges.len());
+        if let Some(p) = progress {
+            p();
+        }
+    }
+    let last = sim.steps.last();
+    TrialResult {
+        trial,
+        final_maps: team.vehicles().iter().map(Vehicle::landmarks).collect(),
+        final_poses: team.vehicles().iter().map(Vehicle::pose_estimate).collect(),
+        truth_final_poses: last.map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).unwrap_or_default(),
+        truth_final_map: truths.last().map(|t| t.iter().map(|&i| sim.landmarks[i]).collect()).unwrap_or_default(),
+        steps,
+        links,
+        team,
+    }
+}
+
+/// Runs all trials (in parallel) and summarises them.
+#[must_use]
+pub fn run(opts: &RunOptions) -> (Report, Vec<TrialResult>) {
+    let trials: Vec<TrialResult> = (0..opts.trials as u64)
+        .into_par_iter()
+        .map(|t| run_trial(&opts.scenario, t, opts.consensus_steps, opts.progress))
+        .collect();
+    (summarise(&opts.scenario, opts.consensus_steps, "in-process", &trials), trials)
+}
+
+fn mean(it: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = it.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        0.0
+    } else {
+        s / n as f64
+    }
+}
+
+fn xy(v: &Vector2<f64>) -> [f64; 2] {
+    [v.x, v.y]
+}
+
+fn pose3(p: &Pose) -> [f64; 3] {
+    [p.x, p.y, p.theta]
+}
+
+/// Builds the report of a set of trials.
+#[must_use]
+pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialResult]) -> Report {
+    let all = || trials.iter().flat_map(|t| t.steps.iter().flatten());
+    let wire = |r: &VehicleStepRecord| (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64;
+    let summary = Summary {
+        localization_error_m: mean(all().map(|r| r.position_error)),
+        localization_rmse_m: mean(all().map(|r| r.position_error.powi(2))).sqrt(),
+        ospa_m: mean(all().map(|r| r.ospa)),
+        local_slam_ms_per_step: 1e3 * mean(all().map(|r| r.local_seconds)),
+        fusion_ms_per_step: 1e3 * mean(all().map(|r| r.fusion_seconds)),
+        comm_bytes_per_step: mean(all().map(wire)),
+        comm_bytes_per_step_paper: mean(all().map(|r| paper_comm_bytes(r.components_sent) as f64)),
+        landmarks_in_view_per_step: mean(all().map(|r| r.in_view as f64)),
+        links_per_step: mean(trials.iter().flat_map(|t| t.links.iter().map(|&l| l as f64))),
+        map_components: mean(all().map(|r| r.map_components as f64)),
+        resample_rate: mean(all().map(|r| f64::from(u8::from(r.resampled)))),
+    };
+    let first = trials.first();
+    let n_vehicles = s.vehicles.len();
+    let vehicles = (0..n_vehicles)
+        .map(|i| {
+            let of = || trials.iter().flat_map(|t| t.steps.iter().map(move |st| &st[i]));
+            VehicleReport {
+                id: i,
+                localization_error_m: mean(of().map(|r| r.position_error)),
+                ospa_m: mean(of().map(|r| r.ospa)),
+                final_ospa_m: first.and_then(|t| t.steps.last()).map_or(0.0, |st| st[i].ospa),
+                final_map: first.map(|t| t.final_maps[i].iter().map(xy).collect()).unwrap_or_default(),
+                final_pose: first.map_or([0.0; 3], |t| pose3(&t.final_poses[i])),
+                true_final_pose: first.and_then(|t| t.truth_final_poses.get(i)).map_or([0.0; 3], pose3),
+                died_at_step: None,
+            }
+        })
+        .collect();
+    let series = first.map_or_else(Series::default, |t| Series {
+        links: t.links.clone(),
+        landmarks_in_view: t.steps.iter().map(|st| st.iter().map(|r| r.in_view).collect()).collect(),
+        localization_error_m: t.steps.iter().map(|st| st.iter().map(|r| r.position_error).collect()).collect(),
+        ospa_m: t.steps.iter().map(|st| st.iter().map(|r| r.ospa).collect()).collect(),
+    });
+    Report {
+        schema: SCHEMA.to_string(),
+        scenario: s.name.clone(),
+        mode: mode.to_string(),
+        seed: s.seed,
+        consensus_steps,
+        trials: trials.len(),
+        steps: s.steps,
+        summary,
+        ospa: OSPA,
+        vehicles,
+        truth: Truth { final_map: first.map(|t| t.truth_final_map.iter().map(xy).collect()).unwrap_or_default() },
+        per_trial: trials
+            .iter()
+            .map(|t| TrialSummary {
+                trial: t.trial,
+                localization_error_m: mean(t.steps.iter().flatten().map(|r| r.position_error)),
+                ospa_m: mean(t.steps.iter().flatten().map(|r| r.ospa)),
+            })
+            .collect(),
+        series,
+        notes: Vec::new(),
+    }
+}

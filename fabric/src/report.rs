@@ -1,0 +1,150 @@
+//! The run report (`--report FILE`, schema `dmvslam.report.v1`), shared by `run` and `launch`,
+//! and the summary table printed in the shape of the paper's Table I.
+
+use serde::{Deserialize, Serialize};
+
+/// The report schema tag.
+pub const SCHEMA: &str = "dmvslam.report.v1";
+
+/// OSPA parameters used for every map score.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OspaParams {
+    pub cutoff_m: f64,
+    pub order: u32,
+}
+
+/// Means over vehicles, steps and trials.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct Summary {
+    /// Mean position error of the MAP pose [m].
+    pub localization_error_m: f64,
+    /// Root mean square of the position error [m].
+    pub localization_rmse_m: f64,
+    /// Mean OSPA between the extracted and the true map [m].
+    pub ospa_m: f64,
+    /// Mean wall time of one local step per vehicle [ms].
+    pub local_slam_ms_per_step: f64,
+    /// Mean wall time of the fusion (all L iterations) per vehicle per step [ms].
+    pub fusion_ms_per_step: f64,
+    /// Mean bytes broadcast per vehicle per step in our wire layout.
+    pub comm_bytes_per_step: f64,
+    /// The same in the paper's convention (4-byte reals, 6 per component).
+    pub comm_bytes_per_step_paper: f64,
+    /// Mean number of landmarks inside a vehicle's FoV per step (truth).
+    pub landmarks_in_view_per_step: f64,
+    /// Mean number of links per step.
+    pub links_per_step: f64,
+    /// Mean number of components in a vehicle's estimated map.
+    pub map_components: f64,
+    /// Fraction of steps on which a vehicle resampled.
+    pub resample_rate: f64,
+}
+
+/// Per-vehicle results (first trial for the final values).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VehicleReport {
+    pub id: usize,
+    /// Mean over steps and trials [m].
+    pub localization_error_m: f64,
+    /// Mean over steps and trials [m].
+    pub ospa_m: f64,
+    /// OSPA at the final step of the first trial [m].
+    pub final_ospa_m: f64,
+    pub final_map: Vec<[f64; 2]>,
+    pub final_pose: [f64; 3],
+    pub true_final_pose: [f64; 3],
+    /// Step at which the agent died (multi-process runs only).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub died_at_step: Option<usize>,
+}
+
+/// Per-step series of the first trial, for plots and scripted checks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct Series {
+    /// Links up at each step.
+    pub links: Vec<usize>,
+    /// Landmarks inside the FoV of each vehicle at each step: `[step][vehicle]`.
+    pub landmarks_in_view: Vec<Vec<usize>>,
+    /// Position error `[step][vehicle]` [m].
+    pub localization_error_m: Vec<Vec<f64>>,
+    /// OSPA `[step][vehicle]` [m].
+    pub ospa_m: Vec<Vec<f64>>,
+}
+
+/// Per-trial summaries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialSummary {
+    pub trial: u64,
+    pub localization_error_m: f64,
+    pub ospa_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    pub final_map: Vec<[f64; 2]>,
+}
+
+/// The whole report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub schema: String,
+    pub scenario: String,
+    pub mode: String,
+    pub seed: u64,
+    pub consensus_steps: usize,
+    pub trials: usize,
+    pub steps: usize,
+    pub summary: Summary,
+    pub ospa: OspaParams,
+    pub vehicles: Vec<VehicleReport>,
+    pub truth: Truth,
+    pub per_trial: Vec<TrialSummary>,
+    pub series: Series,
+    /// Free-form notes (e.g. agents that died in a multi-process run).
+    #[serde(default)]
+    pub notes: Vec<String>,
+}
+
+/// The paper's Table I figures for DMV-PHD-SLAM, indexed by L = 0, 1, 2:
+/// (local s, fusion s, localization m, OSPA m, comm bytes).
+pub const PAPER_TABLE_I: [(f64, Option<f64>, f64, f64, Option<f64>); 3] = [
+    (0.59, None, 3.97, 17.39, None),
+    (0.71, Some(0.35), 2.61, 12.31, Some(1587.9)),
+    (0.78, Some(0.68), 2.56, 12.19, Some(3121.5)),
+];
+
+impl Report {
+    /// The summary as a text table shaped like the paper's Table I, with the paper's
+    /// DMV-PHD-SLAM column for the same L beside ours when the scenario is `paper-sim`.
+    #[must_use]
+    pub fn table(&self) -> String {
+        let s = &self.summary;
+        let paper = (self.scenario == "paper-sim").then(|| PAPER_TABLE_I.get(self.consensus_steps)).flatten();
+        let fmt_opt = |v: Option<f64>, scale: f64| v.map_or("—".to_string(), |x| format!("{:.2}", x * scale));
+        let mut out = String::new();
+        out.push_str(&format!(
+            "DMV-PHD-SLAM, scenario {}, {} mode, L = {}, {} trial(s) from seed {}, {} steps\n",
+            self.scenario, self.mode, self.consensus_steps, self.trials, self.seed, self.steps
+        ));
+        out.push_str(&format!("{:<38} {:>12} {:>12}\n", "(per recursion, per vehicle)", "ours", "paper"));
+        let rows: [(&str, String, String); 6] = [
+            ("Local SLAM computing time [ms]", format!("{:.3}", s.local_slam_ms_per_step), fmt_opt(paper.map(|p| p.0), 1e3)),
+            ("Map fusion computing time [ms]", format!("{:.3}", s.fusion_ms_per_step), fmt_opt(paper.and_then(|p| p.1), 1e3)),
+            ("Vehicle localization error [m]", format!("{:.2}", s.localization_error_m), fmt_opt(paper.map(|p| p.2), 1.0)),
+            ("OSPA [m]", format!("{:.2}", s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
+            ("Communication burden [Byte] (paper)", format!("{:.1}", s.comm_bytes_per_step_paper), fmt_opt(paper.and_then(|p| p.4), 1.0)),
+            ("Communication burden [Byte] (wire)", format!("{:.1}", s.comm_bytes_per_step), "—".to_string()),
+        ];
+        for (name, ours, theirs) in rows {
+            out.push_str(&format!("{name:<38} {ours:>12} {theirs:>12}\n"));
+        }
+        out.push_str(&format!(
+            "landmarks in view per vehicle-step {:.2}, links per step {:.2}, map components {:.1}\n",
+            s.landmarks_in_view_per_step, s.links_per_step, s.map_components
+        ));
+        for n in &self.notes {
+            out.push_str(&format!("note: {n}\n"));
+        }
+        out
+    }
+}
