@@ -131,8 +131,7 @@ pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
                 continue;
             }
             let d = sorted[i].mean - seed;
-            let close = i == j
-                || inverses[i].is_some_and(|pi| (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold);
+            let close = i == j || inverses[i].is_some_and(|pi| (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold);
             if close {
                 cluster.push(i);
             }
@@ -208,7 +207,10 @@ mod tests {
 
     #[test]
     fn extraction_repeats_heavy_peaks() {
-        let m = GmMap { components: vec![comp(0.4, 0.0, 0.0, 1.0), comp(0.7, 1.0, 0.0, 1.0), comp(2.2, 2.0, 0.0, 1.0)], delta: 1e-4 };
+        let m = GmMap {
+            components: vec![comp(0.4, 0.0, 0.0, 1.0), comp(0.7, 1.0, 0.0, 1.0), comp(2.2, 2.0, 0.0, 1.0)],
+            delta: 1e-4,
+        };
         let e = m.extract(0.5);
         assert_eq!(e.len(), 3);
         assert_eq!(e[0].x, 1.0);
@@ -222,14 +224,19 @@ mod tests {
         let mut out = Vec::new();
         while !rest.is_empty() {
             let (jpos, _) = rest.iter().enumerate().fold((0, f64::NEG_INFINITY), |best, (p, (_, c))| {
-                if c.weight > best.1 { (p, c.weight) } else { best }
+                if c.weight > best.1 {
+                    (p, c.weight)
+                } else {
+                    best
+                }
             });
             let seed = rest[jpos].1.mean;
             let (close, far): (Vec<_>, Vec<_>) = rest.iter().enumerate().partition(|(p, (_, c))| {
-                *p == jpos || spd_inverse(&c.cov).is_some_and(|pi| {
-                    let d = c.mean - seed;
-                    (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold
-                })
+                *p == jpos
+                    || spd_inverse(&c.cov).is_some_and(|pi| {
+                        let d = c.mean - seed;
+                        (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold
+                    })
             });
             let mut close: Vec<(usize, Component)> = close.into_iter().map(|(_, x)| *x).collect();
             close.sort_by_key(|(i, _)| *i);

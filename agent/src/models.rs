@@ -118,10 +118,7 @@ impl RangeBearingModel {
     pub fn predict(&self, landmark: &Vector2<f64>, pose: &Pose) -> Measurement {
         let dx = landmark.x - pose.x;
         let dy = landmark.y - pose.y;
-        Measurement {
-            range: dx.hypot(dy),
-            bearing: wrap_angle(dy.atan2(dx) - pose.theta + self.bearing_offset),
-        }
+        Measurement { range: dx.hypot(dy), bearing: wrap_angle(dy.atan2(dx) - pose.theta + self.bearing_offset) }
     }
 
     /// The Jacobian `H = ∂h/∂m` at `landmark`; `None` when the landmark sits on the vehicle.
@@ -141,14 +138,7 @@ impl RangeBearingModel {
     #[must_use]
     pub fn pose_jacobian(&self, landmark: &Vector2<f64>, pose: &Pose) -> Option<Matrix2x3<f64>> {
         let h = self.jacobian(landmark, pose)?;
-        Some(Matrix2x3::new(
-            -h[(0, 0)],
-            -h[(0, 1)],
-            0.0,
-            -h[(1, 0)],
-            -h[(1, 1)],
-            -1.0,
-        ))
+        Some(Matrix2x3::new(-h[(0, 0)], -h[(0, 1)], 0.0, -h[(1, 0)], -h[(1, 1)], -1.0))
     }
 
     /// The inverse measurement `m = g(z, x)`: the landmark position that produces `z`.
@@ -195,8 +185,7 @@ impl FieldOfView {
     /// Area of the FoV in map space (m²).
     #[must_use]
     pub fn map_area(&self) -> f64 {
-        0.5 * (self.max_range.powi(2) - self.min_range.powi(2))
-            * (self.max_bearing - self.min_bearing)
+        0.5 * (self.max_range.powi(2) - self.min_range.powi(2)) * (self.max_bearing - self.min_bearing)
     }
 
     /// A conservative bounding radius of the FoV around the sensor position.

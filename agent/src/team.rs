@@ -84,7 +84,8 @@ impl Team {
                 .par_iter_mut()
                 .enumerate()
                 .map(|(r, v)| {
-                    let nbs: Vec<(f64, &GmMap)> = weights.neighbours[r].iter().map(|&(s, w)| (w, &published[s])).collect();
+                    let nbs: Vec<(f64, &GmMap)> =
+                        weights.neighbours[r].iter().map(|&(s, w)| (w, &published[s])).collect();
                     let start = Instant::now();
                     v.fuse(weights.own[r], &nbs);
                     start.elapsed().as_secs_f64()

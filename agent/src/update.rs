@@ -48,11 +48,7 @@ pub struct Correction {
 pub fn birth_component(cfg: &FilterConfig, z: &Measurement, pose: &Pose) -> Component {
     let g = cfg.sensor.inverse_jacobian(z, pose);
     let cov = symmetrize(&(g * cfg.sensor.noise_cov() * g.transpose()));
-    Component {
-        weight: cfg.detection_probability * cfg.delta * z.range,
-        mean: cfg.sensor.inverse(z, pose),
-        cov,
-    }
+    Component { weight: cfg.detection_probability * cfg.delta * z.range, mean: cfg.sensor.inverse(z, pose), cov }
 }
 
 /// Linearises every component whose predicted measurement falls in the field of view.

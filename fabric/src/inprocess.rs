@@ -175,7 +175,9 @@ fn pose3(p: &Pose) -> [f64; 3] {
 #[must_use]
 pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialResult]) -> Report {
     let all = || trials.iter().flat_map(|t| t.steps.iter().flatten());
-    let wire = |r: &VehicleStepRecord| (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64;
+    let wire = |r: &VehicleStepRecord| {
+        (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64
+    };
     let summary = Summary {
         localization_error_m: mean(all().map(|r| r.position_error)),
         localization_rmse_m: mean(all().map(|r| r.position_error.powi(2))).sqrt(),

@@ -56,7 +56,8 @@ fn tick() {
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
-    let mut scenario = dmv_scenarios::load(&a.scenario).with_context(|| format!("loading scenario `{}`", a.scenario))?;
+    let mut scenario =
+        dmv_scenarios::load(&a.scenario).with_context(|| format!("loading scenario `{}`", a.scenario))?;
     if let Some(seed) = a.seed {
         scenario.seed = seed;
     }
@@ -68,7 +69,9 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     let total = (scenario.steps * a.trials) as u64;
     if !a.quiet {
         let bar = ProgressBar::new(total);
-        bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta})")?);
+        bar.set_style(ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta})",
+        )?);
         let _ = PROGRESS.set(bar);
     }
     let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials: a.trials, progress: Some(tick) };

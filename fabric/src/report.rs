@@ -128,11 +128,27 @@ impl Report {
         ));
         out.push_str(&format!("{:<38} {:>12} {:>12}\n", "(per recursion, per vehicle)", "ours", "paper"));
         let rows: [(&str, String, String); 6] = [
-            ("Local SLAM computing time [ms]", format!("{:.3}", s.local_slam_ms_per_step), fmt_opt(paper.map(|p| p.0), 1e3)),
-            ("Map fusion computing time [ms]", format!("{:.3}", s.fusion_ms_per_step), fmt_opt(paper.and_then(|p| p.1), 1e3)),
-            ("Vehicle localization error [m]", format!("{:.2}", s.localization_error_m), fmt_opt(paper.map(|p| p.2), 1.0)),
+            (
+                "Local SLAM computing time [ms]",
+                format!("{:.3}", s.local_slam_ms_per_step),
+                fmt_opt(paper.map(|p| p.0), 1e3),
+            ),
+            (
+                "Map fusion computing time [ms]",
+                format!("{:.3}", s.fusion_ms_per_step),
+                fmt_opt(paper.and_then(|p| p.1), 1e3),
+            ),
+            (
+                "Vehicle localization error [m]",
+                format!("{:.2}", s.localization_error_m),
+                fmt_opt(paper.map(|p| p.2), 1.0),
+            ),
             ("OSPA [m]", format!("{:.2}", s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
-            ("Communication burden [Byte] (paper)", format!("{:.1}", s.comm_bytes_per_step_paper), fmt_opt(paper.and_then(|p| p.4), 1.0)),
+            (
+                "Communication burden [Byte] (paper)",
+                format!("{:.1}", s.comm_bytes_per_step_paper),
+                fmt_opt(paper.and_then(|p| p.4), 1.0),
+            ),
             ("Communication burden [Byte] (wire)", format!("{:.1}", s.comm_bytes_per_step), "—".to_string()),
         ];
         for (name, ours, theirs) in rows {
