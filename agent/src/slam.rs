@@ -256,3 +256,105 @@ fn argmax(v: &[f64]) -> usize {
 pub fn heading_error(a: f64, b: f64) -> f64 {
     wrap_angle(a - b)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::Measurement;
+    use nalgebra::Vector2;
+    use rand_distr::{Distribution, Normal};
+
+    /// A straight drive past a row of landmarks, simulated inline (no clutter).
+    fn drive(cfg: &FilterConfig, seed: u64, steps: usize) -> (Vehicle, Vec<Pose>, Vec<Vector2<f64>>) {
+        let landmarks: Vec<Vector2<f64>> = (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
+        let mut truth = Pose::new(0.0, 0.0, 0.0);
+        let u = Control::new(2.0, 0.0);
+        let mut v = Vehicle::new(0, cfg.clone(), truth, seed);
+        let mut path = Vec::new();
+        let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
+        let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
+        let ns = Normal::new(0.0, cfg.motion.sigma_speed).unwrap();
+        let nt = Normal::new(0.0, cfg.motion.sigma_turn).unwrap();
+        for _ in 0..steps {
+            truth = cfg.motion.propagate(&truth, &u, [0.0, 0.0]);
+            let odo = Control::new(u.speed + ns.sample(&mut rng), u.turn_rate + nt.sample(&mut rng));
+            let zs: Vec<Measurement> = landmarks
+                .iter()
+                .map(|m| cfg.sensor.predict(m, &truth))
+                .filter(|z| cfg.fov.contains(z))
+                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
+                .collect();
+            v.step(&odo, &zs);
+            path.push(truth);
+        }
+        (v, path, landmarks)
+    }
+
+    fn small_cfg() -> FilterConfig {
+        let mut c = FilterConfig::default();
+        c.particles = 30;
+        c.fov.max_range = 60.0;
+        c
+    }
+
+    #[test]
+    fn tracks_landmarks_on_a_straight_drive() {
+        let cfg = small_cfg();
+        let (v, path, landmarks) = drive(&cfg, 7, 80);
+        let est = v.pose_estimate();
+        let err = est.distance(path.last().unwrap());
+        assert!(err < 2.0, "position error {err}");
+        // the landmarks the vehicle has passed are mapped within 2 m
+        let found = v.landmarks();
+        let passed: Vec<_> = landmarks.iter().filter(|m| m.x < 150.0).collect();
+        for m in passed {
+            let d = found.iter().map(|f| (f - m).norm()).fold(f64::INFINITY, f64::min);
+            assert!(d < 2.0, "landmark {m:?} not mapped (nearest {d})");
+        }
+    }
+
+    #[test]
+    fn runs_are_deterministic() {
+        let cfg = small_cfg();
+        let (a, _, _) = drive(&cfg, 3, 40);
+        let (b, _, _) = drive(&cfg, 3, 40);
+        assert_eq!(a.particles(), b.particles());
+        assert_eq!(a.weights(), b.weights());
+        let (c, _, _) = drive(&cfg, 4, 40);
+        assert_ne!(a.particles(), c.particles());
+    }
+
+    #[test]
+    fn weights_stay_normalised_and_map_particle_survives_resampling() {
+        let cfg = FilterConfig { resample_fraction: 1.0, ..small_cfg() };
+        let (v, _, _) = drive(&cfg, 11, 20);
+        let s: f64 = v.weights().iter().sum();
+        assert!((s - 1.0).abs() < 1e-12);
+        assert!(v.best_particle() < v.particles().len());
+    }
+
+    #[test]
+    fn fusing_with_itself_changes_nothing_much() {
+        let cfg = small_cfg();
+        let (mut v, _, _) = drive(&cfg, 5, 30);
+        let before = v.map_estimate();
+        let copy = before.clone();
+        v.fuse(0.5, &[(0.5, &copy)]);
+        let after = v.map_estimate();
+        assert_eq!(before.len(), after.len());
+        for (a, b) in before.components.iter().zip(&after.components) {
+            assert!((a.weight - b.weight).abs() < 1e-6 * a.weight.max(1e-3));
+            assert!((a.mean - b.mean).norm() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn seeds_differ_per_vehicle_and_trial() {
+        let a = vehicle_seed(1, 0, 0);
+        assert_ne!(a, vehicle_seed(1, 0, 1));
+        assert_ne!(a, vehicle_seed(1, 1, 0));
+        assert_ne!(a, vehicle_seed(2, 0, 0));
+        assert_eq!(a, vehicle_seed(1, 0, 0));
+    }
+}
