@@ -1,0 +1,43 @@
+//! Criterion benches of the estimator on a realistic state: the paper-sim team after 300 steps
+//! with L = 1, then one vehicle's local step (all M particles) and one fusion iteration.
+//! Run with `cargo bench -p dmv-fabric --bench estimator`.
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use dmv_agent::consensus::metropolis_weights;
+use dmv_agent::team::TeamInputs;
+use dmv_agent::GmMap;
+use dmv_fabric::inprocess::build_team;
+
+fn bench(c: &mut Criterion) {
+    let mut s = dmv_scenarios::load("paper-sim").expect("embedded scenario");
+    let warm = 300.min(s.steps - 1);
+    s.steps = warm + 1;
+    let sim = dmv_scenarios::simulate(&s, 0);
+    let mut team = build_team(&s, 0, 1);
+    for st in &sim.steps[..warm] {
+        let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
+        let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();
+        team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &st.edges });
+    }
+    let next = &sim.steps[warm];
+    let v0 = team.vehicles()[0].clone();
+    let control = next.vehicles[0].odometry;
+    let scan = next.vehicles[0].measurements.clone();
+    let mut g = c.benchmark_group("paper-sim");
+    g.bench_function("local_step_vehicle0", |b| {
+        b.iter_batched(|| v0.clone(), |mut v| v.step(&control, &scan), BatchSize::LargeInput)
+    });
+    // Fusion with every other vehicle as a neighbour (full connection: the worst case).
+    let n = team.vehicles().len();
+    let edges: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
+    let w = metropolis_weights(n, &edges).expect("valid graph");
+    let maps: Vec<GmMap> = team.vehicles().iter().map(|v| v.map_estimate()).collect();
+    let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
+    g.bench_function("fusion_vehicle0_all_neighbours", |b| {
+        b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
