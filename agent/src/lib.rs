@@ -5,9 +5,12 @@
 pub mod config;
 pub mod gaussian;
 pub mod gm;
+pub mod metrics;
 pub mod models;
+pub mod resample;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};
+pub use metrics::{ospa, ospa_breakdown, OspaBreakdown, OspaError};
 pub use models::{Control, FieldOfView, Measurement, Pose, RangeBearingModel, UnicycleModel};
