@@ -119,7 +119,7 @@ impl FilterConfig {
         if !(self.fov.max_range > self.fov.min_range && self.fov.min_range >= 0.0) {
             return bad("fov.max_range", self.fov.max_range, "must exceed fov.min_range >= 0");
         }
-        if !(self.fov.max_bearing > self.fov.min_bearing) {
+        if self.fov.max_bearing.is_nan() || self.fov.min_bearing.is_nan() || self.fov.max_bearing <= self.fov.min_bearing {
             return bad("fov.max_bearing", self.fov.max_bearing, "must exceed fov.min_bearing");
         }
         if !(self.detection_probability > 0.0 && self.detection_probability <= 1.0) {
@@ -134,10 +134,10 @@ impl FilterConfig {
         if !pos(self.measurement_gate) {
             return bad("measurement_gate", self.measurement_gate, "must be positive");
         }
-        if !(self.reducer.prune_threshold >= 0.0) {
+        if self.reducer.prune_threshold.is_nan() || self.reducer.prune_threshold < 0.0 {
             return bad("reducer.prune_threshold", self.reducer.prune_threshold, "must be non-negative");
         }
-        if !(self.reducer.merge_threshold >= 0.0) {
+        if self.reducer.merge_threshold.is_nan() || self.reducer.merge_threshold < 0.0 {
             return bad("reducer.merge_threshold", self.reducer.merge_threshold, "must be non-negative");
         }
         if self.reducer.max_components == 0 {
@@ -146,13 +146,13 @@ impl FilterConfig {
         if !pos(self.fusion_gate) {
             return bad("fusion_gate", self.fusion_gate, "must be positive");
         }
-        if !(self.consensus_epsilon >= 0.0) {
+        if self.consensus_epsilon.is_nan() || self.consensus_epsilon < 0.0 {
             return bad("consensus_epsilon", self.consensus_epsilon, "must be non-negative");
         }
         if !(self.resample_fraction >= 0.0 && self.resample_fraction <= 1.0) {
             return bad("resample_fraction", self.resample_fraction, "must be in [0, 1]");
         }
-        if !(self.extraction_threshold >= 0.0) {
+        if self.extraction_threshold.is_nan() || self.extraction_threshold < 0.0 {
             return bad("extraction_threshold", self.extraction_threshold, "must be non-negative");
         }
         Ok(())

@@ -25,7 +25,7 @@ pub fn symmetrize(p: &Matrix2<f64>) -> Matrix2<f64> {
 #[must_use]
 pub fn spd_inverse(p: &Matrix2<f64>) -> Option<Matrix2<f64>> {
     let det = p[(0, 0)] * p[(1, 1)] - p[(0, 1)] * p[(1, 0)];
-    if !(det > 0.0 && p[(0, 0)] > 0.0) || !det.is_finite() {
+    if !(det > 0.0 && p[(0, 0)] > 0.0 && det.is_finite()) {
         return None;
     }
     Some(Matrix2::new(p[(1, 1)], -p[(0, 1)], -p[(1, 0)], p[(0, 0)]) / det)

@@ -83,7 +83,7 @@ pub fn merge_moments<'a>(parts: impl IntoIterator<Item = &'a Component> + Clone)
         return (only.weight > 0.0).then_some(*only);
     }
     let w: f64 = parts.clone().into_iter().map(|c| c.weight).sum();
-    if !(w > 0.0) {
+    if w.is_nan() || w <= 0.0 {
         return None;
     }
     let mean = parts.clone().into_iter().fold(Vector2::zeros(), |acc, c| acc + c.mean * c.weight) / w;
