@@ -1,5 +1,5 @@
 //! Performance metrics of Section VII: the OSPA distance between the estimated and the
-//! ground-truth map RFS [77], [78], the vehicle position error (the ingredient of the AMSE), and
+//! ground-truth map RFS \[77\], \[78\], the vehicle position error (the ingredient of the AMSE), and
 //! the communication burden in the paper's byte convention.
 //!
 //! # Why `lsap` for the assignment
@@ -77,7 +77,7 @@ pub enum OspaError {
 }
 
 /// The OSPA distance of order `p = order` and cutoff `c = cutoff` (Schuhmacher, Vo & Vo 2008,
-/// [77], [78]) between two finite sets of 2-D points: for `|X| = m ≤ n = |Y|`,
+/// \[77\], \[78\]) between two finite sets of 2-D points: for `|X| = m ≤ n = |Y|`,
 /// `d = ((1/n) (min_π Σ_i min(d(x_i, y_π(i)), c)^p + c^p (n − m)))^(1/p)`; 0 when both sets are
 /// empty and `c` when exactly one is. Symmetric in its arguments.
 ///
@@ -170,7 +170,7 @@ fn check_finite(set: &'static str, points: &[Vector2<f64>]) -> Result<(), OspaEr
     }
 }
 
-/// The vehicle position error `‖(ξ̂, η̂) − (ξ, η)‖` [m]; the heading is not part of it. Its
+/// The vehicle position error `‖(ξ̂, η̂) − (ξ, η)‖` \[m\]; the heading is not part of it. Its
 /// square, averaged over vehicles and Monte Carlo trials, is the AMSE of Section VII.
 #[must_use]
 pub fn position_error(estimate: &Pose, truth: &Pose) -> f64 {
@@ -185,7 +185,7 @@ pub const PAPER_BYTES_PER_REAL: usize = 4;
 /// 3 distinct entries of the symmetric 2x2 covariance.
 pub const PAPER_REALS_PER_COMPONENT: usize = 6;
 
-/// The communication burden [byte] of sending `components` 2-D Gaussian components in the
+/// The communication burden \[byte\] of sending `components` 2-D Gaussian components in the
 /// paper's convention: `components · 6 reals · 4 bytes`. Saturates at `usize::MAX`.
 #[must_use]
 pub const fn paper_comm_bytes(components: usize) -> usize {
@@ -394,6 +394,29 @@ mod tests {
             let fast = ospa(&x, &y, c, p);
             let slow = ospa_brute_force(&x, &y, c, p);
             prop_assert!((fast - slow).abs() < 1e-9, "solver {fast} vs brute force {slow}");
+        }
+
+        /// The family where the two assignments disagree, at random position, orientation, c
+        /// and p in [1.2, 3]: x1 = y1 = a, x2 = a + r u, y2 = a − r u with
+        /// c/2 < r < c 2^(−1/p). Assigning on min(d, c) pairs x2 with y2 (c < 2r) and gives
+        /// c 2^(−1/p); the OSPA pairs across (2 r^p < c^p) and is exactly r. Both checked to
+        /// 1e-9, and against brute force.
+        #[test]
+        fn differs_from_assignment_on_cut_distances(ax in -50.0..50.0f64, ay in -50.0..50.0f64,
+                                                    angle in 0.0..std::f64::consts::TAU, c in 1.0..30.0f64,
+                                                    p in 1.2..3.0f64, t in 0.05..0.95f64) {
+            let r_max = c * 2f64.powf(-1.0 / p);
+            let r = 0.5 * c + t * (r_max - 0.5 * c);
+            let a = Vector2::new(ax, ay);
+            let u = Vector2::new(angle.cos(), angle.sin());
+            let x = vec![a, a + u * r];
+            let y = vec![a, a - u * r];
+            let correct = ospa(&x, &y, c, p);
+            prop_assert!((correct - r).abs() < 1e-9 * c, "{correct} vs r = {r}");
+            prop_assert!((correct - ospa_brute_force(&x, &y, c, p)).abs() < 1e-9);
+            let flawed = ospa_assigned_on_cut_distance(&x, &y, c, p);
+            prop_assert!((flawed - r_max).abs() < 1e-9 * c);
+            prop_assert!(flawed > correct);
         }
 
         /// Symmetric (1e-12 relative to c), within [0, c], and total^p = loc^p + card^p (1e-9).
