@@ -1,4 +1,4 @@
-//! The resampler of the PHD-SLAM particle filter (Algorithm 1, step 8, [59]) and the weight
+//! The resampler of the PHD-SLAM particle filter (Algorithm 1, step 8, \[59\]) and the weight
 //! utilities around it: normalisation of log weights (6), the effective sample size, and
 //! systematic (low-variance) resampling.
 //!
