@@ -5,12 +5,15 @@
 pub mod config;
 pub mod gaussian;
 pub mod gm;
+pub mod metrics;
 pub mod models;
-pub mod slam;
-pub mod team;
+pub mod resample;
+// pub mod slam; (needs fusion)
+// pub mod team;
 pub mod update;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};
+pub use metrics::{ospa, ospa_breakdown, OspaBreakdown, OspaError};
 pub use models::{Control, FieldOfView, Measurement, Pose, RangeBearingModel, UnicycleModel};
