@@ -3,11 +3,15 @@
 //! estimates, seeded RNGs, fixed reduction orders.
 
 pub mod config;
+pub mod consensus;
+pub mod fusion;
 pub mod gaussian;
 pub mod gm;
 pub mod models;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
+pub use consensus::{metropolis_weights, ConsensusWeights, TopologyError};
+pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};
 pub use models::{Control, FieldOfView, Measurement, Pose, RangeBearingModel, UnicycleModel};
