@@ -161,6 +161,7 @@ mod tests {
         /// Π is symmetric, non-negative with a positive diagonal, and doubly stochastic (rows
         /// and columns sum to 1 within 1e-12) for random graphs with duplicate edges.
         #[test]
+        #[allow(clippy::needless_range_loop)] // Π is indexed as a matrix on purpose
         fn metropolis_is_doubly_stochastic(n in 1usize..12, raw in prop::collection::vec((0usize..12, 0usize..12), 0..40)) {
             let edges: Vec<(usize, usize)> = raw.into_iter().map(|(a, b)| (a % n, b % n)).filter(|(a, b)| a != b).collect();
             let w = metropolis_weights(n, &edges).unwrap();

@@ -97,10 +97,10 @@ struct GatedPair {
 /// Both maps must share the same Δ (the preset constant of (26)); `own.delta` is used.
 #[must_use]
 pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
-    if !(pi_own < 1.0) {
+    if pi_own.is_nan() || pi_own >= 1.0 {
         return own.clone();
     }
-    if !(pi_own > 0.0) {
+    if pi_own <= 0.0 {
         return GmMap {
             components: other.components.clone(),
             delta: own.delta,
@@ -132,19 +132,24 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
 /// unmatched own in k order, then unmatched other in n order. Output Δ = `own.delta` (46).
 fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f64) -> GmMap {
     let delta = own.delta;
-    if !(pi_own > 0.0) {
+    if pi_own.is_nan() || pi_own <= 0.0 {
         // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
         return GmMap {
             components: other.powered.clone(),
             delta,
         };
     }
-    let own_pow: Vec<Component> = own.components.iter().map(|c| c.power(pi_own)).collect();
-
-    // Step 2: gated pairs, in (k, n) order.
+    // Step 2: gated pairs, in (k, n) order. The gate (45) needs only the powered covariance
+    // `P/π` (the same value `Component::power` gives); the weight's power (two `powf` and a
+    // determinant) is deferred until we know the component is not a Remark 4 copy, which is
+    // the whole point of Remark 4.
     let mut pairs: Vec<GatedPair> = Vec::new();
     let mut cand: Vec<(usize, f64)> = Vec::new();
-    for (k, a) in own_pow.iter().enumerate() {
+    for (k, c) in own.components.iter().enumerate() {
+        let a = Component {
+            cov: c.cov / pi_own,
+            ..*c
+        };
         let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
         let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
         let hi = other.xs.partition_point(|&x| x <= a.mean.x + reach);
@@ -165,7 +170,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
     }
 
     // Step 3: Remark 4 consensus pairs, greedily in (k, n) order.
-    let mut own_copied = vec![false; own_pow.len()];
+    let mut own_copied = vec![false; own.components.len()];
     let mut other_copied = vec![false; other.powered.len()];
     for p in &mut pairs {
         if p.t <= eps && !own_copied[p.k] && !other_copied[p.n] {
@@ -174,6 +179,14 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
             p.consensus = true;
         }
     }
+
+    // Step 1 (43), for the components that are not copies.
+    let own_pow: Vec<Component> = own
+        .components
+        .iter()
+        .zip(&own_copied)
+        .map(|(c, &copied)| if copied { *c } else { c.power(pi_own) })
+        .collect();
 
     // Step 4: copies and products, in (k, n) order.
     let mut own_fused = vec![false; own_pow.len()];
@@ -656,7 +669,7 @@ mod tests {
             .map(|(p, c)| c.cov.try_inverse().unwrap() * *p)
             .sum();
         let q = info.try_inverse().unwrap();
-        let det2pi = |m: &Matrix2<f64>| (4.0 * PI * PI * m.determinant());
+        let det2pi = |m: &Matrix2<f64>| 4.0 * PI * PI * m.determinant();
         let log_w: f64 = comps
             .iter()
             .map(|(p, c)| p * (c.weight.ln() - 0.5 * det2pi(&c.cov).ln()))
