@@ -307,468 +307,68 @@ impl Neighbourhood {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::gaussian::is_valid_cov;
-    use nalgebra::{Matrix2, Vector2};
-    use proptest::prelude::*;
-    use std::f64::consts::PI;
-
-    const REDUCER: ReducerConfig = ReducerConfig {
-        prune_threshold: 1e-5,
-        merge_threshold: 2.5,
-        max_components: 10_000,
-    };
-    const CFG: FusionConfig = FusionConfig {
-        gate: 5.0,
-        consensus_epsilon: 1e-9,
-        reducer: REDUCER,
-    };
-    /// Remark 4 off, to exercise the products themselves.
-    const NO_R4: FusionConfig = FusionConfig {
-        consensus_epsilon: -1.0,
-        ..CFG
-    };
-
-    fn comp(w: f64, x: f64, y: f64, cov: Matrix2<f64>) -> Component {
-        Component::new(w, Vector2::new(x, y), cov)
-    }
-
-    fn map(delta: f64, comps: Vec<Component>) -> GmMap {
-        GmMap {
-            components: comps,
-            delta,
-        }
-    }
-
-    fn close(a: f64, b: f64, rel: f64) -> bool {
-        (a - b).abs() <= rel * a.abs().max(b.abs())
-    }
-
-    /// Component-wise comparison: weights and covariances to `rel` relative, means to `rel`
-    /// relative to `1 + |μ|`.
-    fn assert_maps_close(a: &GmMap, b: &GmMap, rel: f64) {
-        assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
-        assert_eq!(a.delta, b.delta);
-        for (x, y) in a.components.iter().zip(&b.components) {
-            assert!(
-                close(x.weight, y.weight, rel),
-                "weight {} vs {}",
-                x.weight,
-                y.weight
-            );
-            assert!(
-                (x.mean - y.mean).norm() <= rel * (1.0 + y.mean.norm()),
-                "{x:?} vs {y:?}"
-            );
-            assert!(
-                (x.cov - y.cov).norm() <= rel * y.cov.norm(),
-                "{x:?} vs {y:?}"
-            );
-        }
-    }
-
-    #[test]
-    fn one_matched_pair_hand_value() {
-        // own 2 N(0, I), other 3 N(e1, I), π = ½. Powered: each N(·, 2I), and the product of
-        // the square roots is √6 × the Bhattacharyya coefficient of N(0, I), N(e1, I):
-        // √6 exp(−|d|²/8) = √6 e^{−1/8}, at the midpoint, with cov (½I⁻¹ + ½I⁻¹)⁻¹ = I.
-        // Gate: T = |d|²/(2 + 2) = ¼ ≤ 5.
-        let own = map(1e-4, vec![comp(2.0, 0.0, 0.0, Matrix2::identity())]);
-        let other = map(1e-4, vec![comp(3.0, 1.0, 0.0, Matrix2::identity())]);
-        let f = fuse_pair(&own, 0.5, &other, &CFG);
-        assert_eq!(f.len(), 1);
-        assert_eq!(f.delta, 1e-4);
-        let c = f.components[0];
-        assert!(
-            close(c.weight, 6f64.sqrt() * (-0.125f64).exp(), 1e-13),
-            "{}",
-            c.weight
-        );
-        assert!((c.mean - Vector2::new(0.5, 0.0)).norm() < 1e-14);
-        assert!((c.cov - Matrix2::identity()).norm() < 1e-14);
-    }
-
-    #[test]
-    fn unmatched_components_take_the_delta_factors() {
-        // Far apart (T = 100²/(4 + 4/3) ≫ 5): (40) and (41) with π = ¼, Δ = 10⁻³.
-        // [α N(μ, P)]^π = α^π κ(π, P) N(μ, P/π), κ(π, I) = (2π)^(1−π) / π in 2-D.
-        let (pi, delta) = (0.25, 1e-3);
-        let own = map(delta, vec![comp(2.0, 0.0, 0.0, Matrix2::identity())]);
-        let other = map(delta, vec![comp(3.0, 100.0, 0.0, Matrix2::identity())]);
-        let f = fuse_pair(&own, pi, &other, &CFG);
-        assert_eq!(f.len(), 2);
-        let (a, b) = (f.components[0], f.components[1]);
-        let wa = 2f64.powf(0.25) * (2.0 * PI).powf(0.75) / 0.25 * delta.powf(0.75);
-        let wb = 3f64.powf(0.75) * (2.0 * PI).powf(0.25) / 0.75 * delta.powf(0.25);
-        assert!(close(a.weight, wa, 1e-13), "{} vs {wa}", a.weight);
-        assert!(close(b.weight, wb, 1e-13), "{} vs {wb}", b.weight);
-        assert_eq!(a.mean, Vector2::new(0.0, 0.0));
-        assert_eq!(b.mean, Vector2::new(100.0, 0.0));
-        assert!((a.cov - Matrix2::identity() * 4.0).norm() < 1e-14);
-        assert!((b.cov - Matrix2::identity() / 0.75).norm() < 1e-14);
-    }
-
-    #[test]
-    fn gate_edge_is_inclusive() {
-        // π = ½, P = I on both sides: powered covs 2I, S = 4I; d = (4, 0) → T = 16/4 = 4 exactly.
-        let cfg = FusionConfig { gate: 4.0, ..CFG };
-        let own = map(1e-4, vec![comp(1.0, 0.0, 0.0, Matrix2::identity())]);
-        let at = map(1e-4, vec![comp(1.0, 4.0, 0.0, Matrix2::identity())]);
-        assert_eq!(
-            fuse_pair(&own, 0.5, &at, &cfg).len(),
-            1,
-            "T = T_ω is matched"
-        );
-        let beyond = map(1e-4, vec![comp(1.0, 4.0 + 1e-9, 0.0, Matrix2::identity())]);
-        assert_eq!(
-            fuse_pair(&own, 0.5, &beyond, &cfg).len(),
-            2,
-            "T > T_ω is unmatched"
-        );
-        // The gate is on the *powered* covariances: with π = 0.1 the powered covs are 10I and
-        // I/0.9, S = (10 + 10/9) I, so d = 4 gives T = 16/11.1 < 4 and matches.
-        assert_eq!(fuse_pair(&own, 0.1, &beyond, &cfg).len(), 1);
-    }
-
-    #[test]
-    fn remark4_copies_and_consumes() {
-        let i = Matrix2::identity();
-        let a = comp(2.0, 0.0, 0.0, i);
-        let b = comp(3.0, 1e-6, 0.0, i); // T = 10⁻¹²/4 ≤ ε = 10⁻⁹: consensus with a
-        let c = comp(0.5, 1.0, 0.0, i * 2.0); // gated with a only (T = 1/6), but a is consumed
-        let d = comp(0.7, 0.0, 50.0, i); // own, matched with e (T = 1/4)
-        let e = comp(0.9, 1.0, 50.0, i);
-        let delta = 1e-4;
-        let own = map(delta, vec![a, d]);
-        let other = map(delta, vec![b, c, e]);
-        let f = fuse_pair(&own, 0.5, &other, &CFG);
-        // pairs in (k, n) order: (0, 0) copy of a, (1, 2) fused d·e; then unmatched other c.
-        assert_eq!(f.len(), 3, "{f:?}");
-        assert_eq!(f.components[0], a, "copied unchanged, not powered");
-        let de = d.power(0.5).product(&e.power(0.5)).unwrap();
-        assert_eq!(f.components[1], de);
-        let cp = c.power(0.5);
-        assert_eq!(
-            f.components[2],
-            Component {
-                weight: cp.weight * delta.powf(0.5),
-                ..cp
-            }
-        );
-
-        // Two own components in consensus with the same single other component: the first (by
-        // index) takes it; the second's only gated partner is consumed, so it is unmatched.
-        let a2 = comp(1.0, 2e-6, 0.0, i);
-        let f = fuse_pair(&map(delta, vec![a, a2]), 0.5, &map(delta, vec![b]), &CFG);
-        assert_eq!(f.len(), 2);
-        assert_eq!(f.components[0], a);
-        let p = a2.power(0.5);
-        assert_eq!(
-            f.components[1],
-            Component {
-                weight: p.weight * delta.powf(0.5),
-                ..p
-            }
-        );
-
-        // With Remark 4 disabled, a and b are fused instead.
-        let f = fuse_pair(&map(delta, vec![a]), 0.5, &map(delta, vec![b]), &NO_R4);
-        assert_eq!(
-            f.components,
-            vec![a.power(0.5).product(&b.power(0.5)).unwrap()]
-        );
-    }
-
-    #[test]
-    fn exponent_edge_cases_are_exact() {
-        let own = map(1e-4, vec![comp(2.0, 0.0, 0.0, Matrix2::identity())]);
-        let other = map(1e-4, vec![comp(3.0, 1.0, 0.0, Matrix2::identity())]);
-        assert_eq!(fuse_pair(&own, 1.0, &other, &CFG), own);
-        assert_eq!(fuse_pair(&own, 0.0, &other, &CFG), other);
-        assert_eq!(
-            fuse_pair(&map(1e-4, vec![]), 0.5, &map(1e-4, vec![]), &CFG),
-            map(1e-4, vec![])
-        );
-    }
-
-    /// Algorithm 3 with its full J×J double loop, as the reference for the windowed scan.
-    fn fuse_pair_quadratic(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
-        let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
-        let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
-        let t: Vec<Vec<f64>> = a
-            .iter()
-            .map(|x| b.iter().map(|y| x.gate_distance(y)).collect())
-            .collect();
-        let mut consumed_a = vec![false; a.len()];
-        let mut consumed_b = vec![false; b.len()];
-        let mut copy_of = vec![None; a.len()];
-        for k in 0..a.len() {
-            for n in 0..b.len() {
-                if t[k][n] <= cfg.gate && t[k][n] <= cfg.consensus_epsilon && !consumed_b[n] {
-                    consumed_a[k] = true;
-                    consumed_b[n] = true;
-                    copy_of[k] = Some(n);
-                    break;
-                }
+/// [`fuse_pair`] computed as Algorithm 3 writes it, with the full J×J double loop over the
+/// powered components: the reference the windowed gate is tested against (they agree bit for
+/// bit) and the baseline for the fusion benchmark. Same rules, edge cases excluded: `π` must be
+/// in (0, 1).
+#[must_use]
+pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
+    let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
+    let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
+    let t: Vec<Vec<f64>> = a
+        .iter()
+        .map(|x| b.iter().map(|y| x.gate_distance(y)).collect())
+        .collect();
+    let mut consumed_a = vec![false; a.len()];
+    let mut consumed_b = vec![false; b.len()];
+    let mut copy_of = vec![None; a.len()];
+    for k in 0..a.len() {
+        for n in 0..b.len() {
+            if t[k][n] <= cfg.gate && t[k][n] <= cfg.consensus_epsilon && !consumed_b[n] {
+                consumed_a[k] = true;
+                consumed_b[n] = true;
+                copy_of[k] = Some(n);
+                break;
             }
         }
-        let mut out = Vec::new();
-        let mut used_a = vec![false; a.len()];
-        let mut used_b = vec![false; b.len()];
-        for k in 0..a.len() {
-            for n in 0..b.len() {
-                if t[k][n] > cfg.gate {
-                    continue;
-                }
-                if copy_of[k] == Some(n) {
-                    out.push(own.components[k]);
-                } else if !consumed_a[k] && !consumed_b[n] {
-                    out.push(a[k].product(&b[n]).unwrap());
+    }
+    let mut out = Vec::new();
+    let mut used_a = vec![false; a.len()];
+    let mut used_b = vec![false; b.len()];
+    for k in 0..a.len() {
+        for n in 0..b.len() {
+            if t[k][n] > cfg.gate {
+                continue;
+            }
+            if copy_of[k] == Some(n) {
+                out.push(own.components[k]);
+            } else if !consumed_a[k] && !consumed_b[n] {
+                if let Some(f) = a[k].product(&b[n]) {
+                    out.push(f);
                     used_a[k] = true;
                     used_b[n] = true;
                 }
             }
         }
-        let d = own.delta;
-        for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
-            out.push(Component {
-                weight: a[k].weight * d.powf(1.0 - pi),
-                ..a[k]
-            });
-        }
-        for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
-            out.push(Component {
-                weight: b[n].weight * d.powf(pi),
-                ..b[n]
-            });
-        }
-        GmMap {
-            components: out,
-            delta: d,
-        }
     }
-
-    /// The map with its components sorted by mean (x, then y), for order-free comparisons.
-    fn by_mean(m: &GmMap) -> GmMap {
-        let mut c = m.components.clone();
-        c.sort_by(|a, b| {
-            a.mean
-                .x
-                .total_cmp(&b.mean.x)
-                .then(a.mean.y.total_cmp(&b.mean.y))
+    let d = own.delta;
+    for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
+        out.push(Component {
+            weight: a[k].weight * d.powf(1.0 - pi),
+            ..a[k]
         });
-        GmMap {
-            components: c,
-            delta: m.delta,
-        }
     }
-
-    fn arb_cov() -> impl Strategy<Value = Matrix2<f64>> {
-        (0.1..3.0f64, 0.1..3.0f64, -0.9..0.9f64)
-            .prop_map(|(a, c, rho)| Matrix2::new(a, rho * (a * c).sqrt(), rho * (a * c).sqrt(), c))
+    for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
+        out.push(Component {
+            weight: b[n].weight * d.powf(pi),
+            ..b[n]
+        });
     }
-
-    /// Components on a coarse grid (some coincident) so that gates, Remark 4 and misses all occur.
-    fn arb_map(max: usize) -> impl Strategy<Value = GmMap> {
-        prop::collection::vec(
-            (0.01..3.0f64, -6i32..6, -3i32..3, 0.0..1.0f64, arb_cov()),
-            0..max,
-        )
-        .prop_map(|v| {
-            let comps = v
-                .into_iter()
-                .map(|(w, gx, gy, jitter, cov)| {
-                    // half the time exactly on the grid point (Remark 4 pairs), else jittered
-                    let j = if jitter < 0.5 { 0.0 } else { jitter };
-                    comp(w, 1.5 * gx as f64 + j, 1.5 * gy as f64, cov)
-                })
-                .collect();
-            map(1e-4, comps)
-        })
-    }
-
-    /// Well-separated components (50 apart, powered covariances ≤ 60 each): no cross gating.
-    fn arb_separated_map() -> impl Strategy<Value = GmMap> {
-        prop::collection::vec((0.01..5.0f64, -5.0..5.0f64, arb_cov()), 1..20).prop_map(|v| {
-            let comps = v
-                .into_iter()
-                .enumerate()
-                .map(|(i, (w, y, cov))| {
-                    comp(w, 50.0 * (i % 5) as f64, 50.0 * (i / 5) as f64 + y, cov)
-                })
-                .collect();
-            map(1e-4, comps)
-        })
-    }
-
-    proptest! {
-        /// The x-windowed gate gives exactly (bit for bit) the result of the full double loop.
-        #[test]
-        fn windowed_equals_quadratic(own in arb_map(30), other in arb_map(30), pi in 0.05..0.95f64,
-                                     gate in 0.5..12.0f64, eps in prop::sample::select(vec![-1.0, 1e-9, 0.3])) {
-            let cfg = FusionConfig { gate, consensus_epsilon: eps, ..CFG };
-            prop_assert_eq!(fuse_pair(&own, pi, &other, &cfg), fuse_pair_quadratic(&own, pi, &other, &cfg));
-        }
-
-        /// fuse(a, a) = a: with Remark 4 on, exactly (every component is its own consensus
-        /// partner); with it off, for well-separated components the product of the π and 1 − π
-        /// powers, within 1e-9 relative (weights, covariances; means relative to 1 + |μ|).
-        #[test]
-        fn fusing_a_map_with_itself_is_the_identity(a in arb_map(30), s in arb_separated_map(),
-                                                    pi in 0.05..0.95f64) {
-            prop_assert_eq!(fuse_pair(&a, pi, &a, &CFG), a.clone());
-            let f = fuse_pair(&s, pi, &s, &NO_R4);
-            assert_maps_close(&f, &s, 1e-9);
-            for c in &f.components { prop_assert!(is_valid_cov(&c.cov)); }
-        }
-
-        /// A neighbourhood whose maps all equal `own` returns `own`, for any weights: exactly
-        /// with Remark 4, within 1e-9 relative without.
-        #[test]
-        fn neighbourhood_of_equal_maps_is_the_identity(s in arb_separated_map(),
-                                                       w in prop::collection::vec(0.05..1.0f64, 2..5)) {
-            let total: f64 = w.iter().sum();
-            let own_w = w[0] / total;
-            let nb: Vec<(f64, &GmMap)> = w[1..].iter().map(|&x| (x / total, &s)).collect();
-            // The reducer reorders by weight; reducing a separated map again changes nothing.
-            let mut expect = s.clone();
-            expect.reduce(&CFG.reducer);
-            let f = Neighbourhood::new(own_w, &nb, CFG).fuse(&s);
-            prop_assert_eq!(&f, &expect);
-            let f = Neighbourhood::new(own_w, &nb, NO_R4).fuse(&s);
-            assert_maps_close(&by_mean(&f), &by_mean(&s), 1e-9);
-        }
-    }
-
-    #[test]
-    fn no_neighbours_returns_own() {
-        let own = map(1e-4, vec![comp(2.0, 0.0, 0.0, Matrix2::identity())]);
-        let n = Neighbourhood::new(1.0, &[], CFG);
-        assert!(n.is_empty());
-        assert_eq!(n.fuse(&own), own);
-        // zero-weight neighbours are skipped
-        let other = map(1e-4, vec![comp(3.0, 1.0, 0.0, Matrix2::identity())]);
-        let n = Neighbourhood::new(1.0, &[(0.0, &other)], CFG);
-        assert_eq!(n.len(), 0);
-        assert_eq!(n.fuse(&own), own);
-    }
-
-    /// Single components at one location μ: the chain is exact (powers and products of single
-    /// Gaussians are closed form, and every pair is gated with T = 0). Writing
-    /// `α_s N(m; μ, P_s) = exp(c_s − ½ (m−μ)ᵀ P_s⁻¹ (m−μ))` with `c_s = ln α_s − ½ ln det(2πP_s)`,
-    /// the product `Π_s [α_s N(m; μ, P_s)]^{π_s}` is `exp(Σ π_s c_s − ½ (m−μ)ᵀ Q⁻¹ (m−μ))`
-    /// with `Q⁻¹ = Σ π_s P_s⁻¹`, i.e. the component
-    /// `w N(m; μ, Q)` with `w = Π_s α_s^{π_s} · det(2πQ)^½ / Π_s det(2πP_s)^{π_s/2}`.
-    /// The κ factors of the powers and the normalisers of the products collapse to that ratio;
-    /// for equal covariances it is 1 and `w = Π α_s^{π_s}`.
-    fn single_location_kla(comps: &[(f64, Component)]) -> (f64, Matrix2<f64>) {
-        let info: Matrix2<f64> = comps
-            .iter()
-            .map(|(p, c)| c.cov.try_inverse().unwrap() * *p)
-            .sum();
-        let q = info.try_inverse().unwrap();
-        let det2pi = |m: &Matrix2<f64>| 4.0 * PI * PI * m.determinant();
-        let log_w: f64 = comps
-            .iter()
-            .map(|(p, c)| p * (c.weight.ln() - 0.5 * det2pi(&c.cov).ln()))
-            .sum::<f64>()
-            + 0.5 * det2pi(&q).ln();
-        (log_w.exp(), q)
-    }
-
-    #[test]
-    fn chain_exponents_single_location() {
-        let mu = (3.0, -2.0);
-        let weights = [0.4, 0.25, 0.2, 0.15];
-        let alphas = [0.9, 2.5, 0.3, 1.7];
-        for covs in [
-            [Matrix2::identity(); 4],
-            [
-                Matrix2::new(1.0, 0.2, 0.2, 0.5),
-                Matrix2::new(2.0, -0.3, -0.3, 1.0),
-                Matrix2::new(0.7, 0.0, 0.0, 1.4),
-                Matrix2::new(3.0, 1.0, 1.0, 2.0),
-            ],
-        ] {
-            let maps: Vec<GmMap> = (0..4)
-                .map(|s| map(1e-4, vec![comp(alphas[s], mu.0, mu.1, covs[s])]))
-                .collect();
-            let nb: Vec<(f64, &GmMap)> = (1..4).map(|s| (weights[s], &maps[s])).collect();
-            // Remark 4 off: T = 0 here, which would otherwise copy the own component.
-            let f = Neighbourhood::new(weights[0], &nb, NO_R4).fuse(&maps[0]);
-            assert_eq!(f.len(), 1);
-            let c = f.components[0];
-            let all: Vec<(f64, Component)> = (0..4)
-                .map(|s| (weights[s], maps[s].components[0]))
-                .collect();
-            let (w, q) = single_location_kla(&all);
-            assert!(close(c.weight, w, 1e-12), "{} vs {w}", c.weight);
-            assert!((c.mean - Vector2::new(mu.0, mu.1)).norm() < 1e-12);
-            assert!((c.cov - q).norm() < 1e-12 * q.norm());
-            if covs[0] == covs[1] {
-                let prod: f64 = (0..4).map(|s| alphas[s].powf(weights[s])).product();
-                assert!(
-                    close(c.weight, prod, 1e-12),
-                    "{} vs Π α^π = {prod}",
-                    c.weight
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn chain_unmatched_components_get_total_exponents() {
-        // Components seen by one vehicle only end as [β N]^{π_s} Δ^{1−π_s} ((40)-(41) for the
-        // whole neighbourhood): the chain's exponents multiply to π_s for the power and add up
-        // to 1 − π_s for Δ (e.g. own: Δ^{(π1/c1)(c1/c2) + π2/c2} = Δ^{1−π_rr}).
-        let delta = 1e-3;
-        let (p0, p1, p2) = (0.5, 0.3, 0.2);
-        let c0 = comp(2.0, 0.0, 0.0, Matrix2::new(1.0, 0.1, 0.1, 2.0));
-        let c1 = comp(0.7, 100.0, 0.0, Matrix2::new(0.5, 0.0, 0.0, 0.5));
-        let c2 = comp(1.3, 0.0, 100.0, Matrix2::new(1.5, -0.2, -0.2, 1.0));
-        let (m0, m1, m2) = (
-            map(delta, vec![c0]),
-            map(delta, vec![c1]),
-            map(delta, vec![c2]),
-        );
-        let f = Neighbourhood::new(p0, &[(p1, &m1), (p2, &m2)], CFG).fuse(&m0);
-        assert_eq!(f.len(), 3);
-        for (c, p) in [(c0, p0), (c1, p1), (c2, p2)] {
-            let e = c.power(p);
-            let got = f
-                .components
-                .iter()
-                .find(|x| (x.mean - c.mean).norm() < 1e-9)
-                .unwrap();
-            assert!(
-                close(got.weight, e.weight * delta.powf(1.0 - p), 1e-12),
-                "{got:?} vs {e:?}"
-            );
-            assert!((got.cov - e.cov).norm() < 1e-12 * e.cov.norm());
-        }
-    }
-
-    #[test]
-    fn chain_output_is_reduced() {
-        // A neighbour with two nearby components and a negligible one: the products are merged
-        // into one component and the negligible one is pruned (below T_P after powering).
-        let i = Matrix2::identity();
-        let own = map(1e-4, vec![comp(1.0, 0.0, 0.0, i)]);
-        let n1 = map(
-            1e-4,
-            vec![
-                comp(1.0, 0.2, 0.0, i),
-                comp(1.0, 0.0, 0.2, i),
-                comp(1e-30, 40.0, 0.0, i),
-            ],
-        );
-        let f = Neighbourhood::new(0.5, &[(0.25, &n1), (0.25, &n1)], CFG).fuse(&own);
-        assert_eq!(f.len(), 1, "{f:?}");
-        assert!(f
-            .components
-            .iter()
-            .all(|c| c.weight >= REDUCER.prune_threshold));
+    GmMap {
+        components: out,
+        delta: d,
     }
 }
+
+#[cfg(test)]
+mod tests;
