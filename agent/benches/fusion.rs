@@ -1,0 +1,116 @@
+//! Map fusion cost (Section VI-A): the x-windowed gate of `fuse_pair` against the full J×J
+//! double loop of Algorithm 3 (`fuse_pair_reference`), measured in the same run, and one
+//! vehicle's consensus iteration over M = 100 particle maps (`Neighbourhood`).
+//!
+//! Maps mimic the paper's simulation: landmarks in a 900 m × 900 m square, covariances of a few
+//! m². The neighbour shares 2/3 of the landmarks (perturbed, so they are fused, not copied by
+//! Remark 4) and has 1/3 of its own; the particle maps are perturbations of the same map.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use dmv_agent::fusion::{fuse_pair, fuse_pair_reference, FusionConfig, Neighbourhood};
+use dmv_agent::{Component, FilterConfig, GmMap};
+use nalgebra::{Matrix2, Vector2};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::hint::black_box;
+
+const DELTA: f64 = 85.0 / (900.0 * 900.0);
+
+fn landmark(rng: &mut ChaCha8Rng) -> Component {
+    let (a, c) = (rng.random_range(0.5..4.0), rng.random_range(0.5..4.0));
+    let b = rng.random_range(-0.5..0.5) * f64::sqrt(a * c);
+    Component::new(
+        rng.random_range(0.5..1.0),
+        Vector2::new(rng.random_range(0.0..900.0), rng.random_range(0.0..900.0)),
+        Matrix2::new(a, b, b, c),
+    )
+}
+
+fn perturbed(c: &Component, rng: &mut ChaCha8Rng) -> Component {
+    let mut p = *c;
+    p.mean += Vector2::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+    p.weight *= rng.random_range(0.8..1.2);
+    p
+}
+
+/// (own, neighbour) with `j` components each.
+fn pair_of_maps(j: usize, rng: &mut ChaCha8Rng) -> (GmMap, GmMap) {
+    let shared: Vec<Component> = (0..2 * j / 3).map(|_| landmark(rng)).collect();
+    let mut own: Vec<Component> = shared.clone();
+    let mut other: Vec<Component> = shared.iter().map(|c| perturbed(c, rng)).collect();
+    own.extend((own.len()..j).map(|_| landmark(rng)));
+    other.extend((other.len()..j).map(|_| landmark(rng)));
+    (
+        GmMap {
+            components: own,
+            delta: DELTA,
+        },
+        GmMap {
+            components: other,
+            delta: DELTA,
+        },
+    )
+}
+
+fn bench_pair(c: &mut Criterion) {
+    let cfg = FusionConfig::from(&FilterConfig::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut group = c.benchmark_group("fuse_pair");
+    for j in [50usize, 300] {
+        let (own, other) = pair_of_maps(j, &mut rng);
+        assert_eq!(
+            fuse_pair(&own, 0.5, &other, &cfg),
+            fuse_pair_reference(&own, 0.5, &other, &cfg)
+        );
+        group.bench_with_input(BenchmarkId::new("windowed", j), &j, |b, _| {
+            b.iter(|| fuse_pair(black_box(&own), 0.5, black_box(&other), &cfg))
+        });
+        group.bench_with_input(BenchmarkId::new("quadratic", j), &j, |b, _| {
+            b.iter(|| fuse_pair_reference(black_box(&own), 0.5, black_box(&other), &cfg))
+        });
+    }
+    group.finish();
+}
+
+fn bench_neighbourhood(c: &mut Criterion) {
+    let cfg = FusionConfig::from(&FilterConfig::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut group = c.benchmark_group("neighbourhood_100_particles");
+    group.sample_size(20);
+    for j in [50usize, 300] {
+        let (own, other) = pair_of_maps(j, &mut rng);
+        let particles: Vec<GmMap> = (0..100)
+            .map(|_| GmMap {
+                components: own
+                    .components
+                    .iter()
+                    .map(|c| perturbed(c, &mut rng))
+                    .collect(),
+                delta: DELTA,
+            })
+            .collect();
+        // One neighbour (π^rr = π^rs = ½) and, in steady state, the same map again (Remark 4).
+        group.bench_with_input(BenchmarkId::new("one_neighbour", j), &j, |b, _| {
+            b.iter(|| {
+                let n = Neighbourhood::new(0.5, &[(0.5, black_box(&other))], cfg);
+                particles.iter().map(|p| n.fuse(p).len()).sum::<usize>()
+            })
+        });
+        group.bench_with_input(
+            BenchmarkId::new("one_neighbour_in_consensus", j),
+            &j,
+            |b, _| {
+                b.iter(|| {
+                    let n = Neighbourhood::new(0.5, &[(0.5, black_box(&own))], cfg);
+                    (0..100)
+                        .map(|_| n.fuse(black_box(&own)).len())
+                        .sum::<usize>()
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_pair, bench_neighbourhood);
+criterion_main!(benches);
