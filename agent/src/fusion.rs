@@ -13,9 +13,10 @@ use crate::config::FilterConfig;
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap, ReducerConfig};
 
-/// Relative slack on the x-window half-width. The window is a superset of the gate (see
-/// [`PoweredMap`]); the slack only guards against the last-ulp rounding of the bound itself, so
-/// the windowed scan gates exactly the pairs the quadratic scan gates.
+/// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
+/// of the gate (see [`PoweredMap`]); the slack only guards against the rounding of the bounds
+/// versus that of (45) (relative error ≲ cond(S)·ε_mach, so covered up to cond(S) ~ 10⁶), so the
+/// windowed scan gates exactly the pairs the quadratic scan gates.
 const WINDOW_SLACK: f64 = 1.0 + 1e-9;
 
 /// Parameters of the fusion step.
@@ -155,7 +156,17 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
         let hi = other.xs.partition_point(|&x| x <= a.mean.x + reach);
         cand.clear();
         for &n in &other.order[lo..hi.max(lo)] {
-            let t = a.gate_distance(&other.powered[n]);
+            let b = &other.powered[n];
+            // Cheap exact pre-test: T ≥ d_y² / S_yy (and d_x² / S_xx), so a pair failing it
+            // cannot be gated; the slack keeps borderline pairs for the full test (45).
+            let (dx, dy) = (a.mean.x - b.mean.x, a.mean.y - b.mean.y);
+            let bound = gate * WINDOW_SLACK;
+            if dy * dy > bound * (a.cov[(1, 1)] + b.cov[(1, 1)])
+                || dx * dx > bound * (a.cov[(0, 0)] + b.cov[(0, 0)])
+            {
+                continue;
+            }
+            let t = a.gate_distance(b);
             if t <= gate {
                 cand.push((n, t));
             }

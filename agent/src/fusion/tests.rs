@@ -200,7 +200,7 @@ fn by_mean(m: &GmMap) -> GmMap {
 }
 
 fn arb_cov() -> impl Strategy<Value = Matrix2<f64>> {
-    (0.1..3.0f64, 0.1..3.0f64, -0.9..0.9f64)
+    (0.1..3.0f64, 0.1..3.0f64, -0.99..0.99f64)
         .prop_map(|(a, c, rho)| Matrix2::new(a, rho * (a * c).sqrt(), rho * (a * c).sqrt(), c))
 }
 
@@ -236,6 +236,7 @@ fn arb_separated_map() -> impl Strategy<Value = GmMap> {
 }
 
 proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1024))]
     /// The x-windowed gate gives exactly (bit for bit) the result of the full double loop.
     #[test]
     fn windowed_equals_quadratic(own in arb_map(30), other in arb_map(30), pi in 0.05..0.95f64,
