@@ -152,10 +152,14 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
             ..*c
         };
         let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
+        // One binary search for the window start; the end is found by the scan itself.
         let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
-        let hi = other.xs.partition_point(|&x| x <= a.mean.x + reach);
+        let end = a.mean.x + reach;
         cand.clear();
-        for &n in &other.order[lo..hi.max(lo)] {
+        for (&x, &n) in other.xs[lo..].iter().zip(&other.order[lo..]) {
+            if x > end {
+                break;
+            }
             let b = &other.powered[n];
             // Cheap exact pre-test: T ≥ d_y² / S_yy (and d_x² / S_xx), so a pair failing it
             // cannot be gated; the slack keeps borderline pairs for the full test (45).
