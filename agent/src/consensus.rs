@@ -1,4 +1,4 @@
-//! Consensus weights π^rs for the consensus steps (19) and (30): Metropolis weights [64] on an
+//! Consensus weights π^rs for the consensus steps (19) and (30): Metropolis weights \[64\] on an
 //! undirected communication graph. They make the weight matrix Π symmetric and doubly
 //! stochastic, so that on a connected graph Π is primitive and repeated consensus converges to
 //! the unweighted KLA (20), (32)-(33) (Remark 1).
@@ -64,7 +64,7 @@ impl ConsensusWeights {
     }
 }
 
-/// Metropolis weights [64] for the undirected graph on vehicles `0..n` with the given edges:
+/// Metropolis weights \[64\] for the undirected graph on vehicles `0..n` with the given edges:
 /// `π^rs = 1 / (1 + max(d_r, d_s))` for each edge (r, s), where d is the degree, and
 /// `π^rr = 1 − Σ_s π^rs` (≥ 1/(1 + d_r) > 0). Duplicate edges and both orientations (a, b),
 /// (b, a) count as one edge. An isolated vehicle gets π^rr = 1.

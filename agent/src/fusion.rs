@@ -3,7 +3,7 @@
 //! of (39)-(47), with the Remark 4 shortcut for pairs already in consensus.
 //!
 //! Powers of GMs are taken component by component (Remark 2, the "well separated" strategy of
-//! [46]): `[Σ α N]^π ≈ Σ [α N]^π`, each term exact via [`Component::power`].
+//! \[46\]): `[Σ α N]^π ≈ Σ [α N]^π`, each term exact via [`Component::power`].
 //!
 //! Several neighbours are fused as a chain of pairwise fusions with renormalised exponents
 //! ([`Neighbourhood`]), reducing (pruning and merging) between steps, as the paper recommends
@@ -92,7 +92,27 @@ struct GatedPair {
 }
 
 /// `[G_own + Δ]^π · [G_other + Δ]^(1−π)` for the two-map consensus step (35)/(38), in the GM
-/// form (46)-(47). See [`fuse_powered`] for the rules; `π ∈ (0, 1)` is the own weight π^rr.
+/// form (46)-(47); `π ∈ (0, 1)` is the own weight π^rr. Algorithm 3 with Remark 4:
+///
+/// 1. power every component (43)-(44): own with `π`, other with `1 − π` (Remark 2);
+/// 2. gate every pair (k, n) with (45) on the powered components, covariance
+///    `P_k/π + P_n/(1−π)`; matched if `T ≤ T_ω` (Algorithm 3, lines 2-9). The pairs are found
+///    in an x-sorted window of the other map, which gives exactly the pairs of the full scan
+///    ([`fuse_pair_reference`]);
+/// 3. Remark 4: for k in order, the first unconsumed n (by index) with `T ≤ ε` forms a consensus
+///    pair: own component k is copied unchanged (neither powered nor fused) and both k and n
+///    are consumed, i.e. take part in no other fusion;
+/// 4. every other gated pair with both ends unconsumed is fused by the product of the two
+///    powered Gaussians (first sum of (47)). Only gated pairs are summed: two matched
+///    components that are not gated *with each other* are omitted from the double sum of (47)
+///    (their product carries the factor `exp(−T/2) < exp(−T_ω/2)`, and keeping every cross
+///    term would make the component count quadratic);
+/// 5. own components with no gated, unconsumed partner are unmatched (40): powered × Δ^(1−π);
+///    other components likewise (41): powered × Δ^π. A component whose gated partners were all
+///    consumed by Remark 4 is therefore unmatched.
+///
+/// Output order: the gated pairs in (k, n) order (a Remark 4 copy at its pair's place), then
+/// unmatched own in k order, then unmatched other in n order. Output Δ = `own.delta` (46).
 ///
 /// Edge cases are exact: `π ≥ 1` (or NaN) returns `own`, `π ≤ 0` returns `other` (with own's Δ).
 /// Both maps must share the same Δ (the preset constant of (26)); `own.delta` is used.
@@ -111,26 +131,8 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
     fuse_powered(own, pi_own, &prepared, cfg.gate, cfg.consensus_epsilon)
 }
 
-/// The pairwise fusion of Algorithm 3 against a prepared (powered, x-sorted) other map whose
-/// exponent is `1 − π` (up to rounding in a chain):
-///
-/// 1. power every own component with `π` (43); the other map is already powered (44);
-/// 2. gate every pair (k, n) with (45) on the powered components, `P_k/π + P_n/(1−π)`; matched
-///    if `T ≤ T_ω` (Algorithm 3, lines 2-9), found by the x-window of [`PoweredMap`];
-/// 3. Remark 4: for k in order, the first unconsumed n (by index) with `T ≤ ε` forms a consensus
-///    pair: own component k is copied unchanged (neither powered nor fused) and both k and n
-///    are consumed, i.e. take part in no other fusion;
-/// 4. every other gated pair with both ends unconsumed is fused by the product of the powered
-///    Gaussians (first sum of (47)). Only gated pairs are summed: a pair of matched components
-///    that are not gated *with each other* is omitted from the double sum of (47), since their
-///    product is negligible by construction of the gate (and keeping it would make the
-///    component count quadratic);
-/// 5. own components with no gated, unconsumed partner are unmatched (40): powered × Δ^(1−π);
-///    other components likewise (41): powered × Δ^π. A component whose gated partners were all
-///    consumed by Remark 4 is therefore unmatched.
-///
-/// Output order: the gated pairs in (k, n) order (a Remark 4 copy at its pair's place), then
-/// unmatched own in k order, then unmatched other in n order. Output Δ = `own.delta` (46).
+/// [`fuse_pair`] against a prepared (powered, x-sorted) other map whose exponent is `1 − π`
+/// (up to rounding in a chain). `π ≤ 0` leaves the other map alone (`A^0 = 1`).
 fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f64) -> GmMap {
     let delta = own.delta;
     if pi_own.is_nan() || pi_own <= 0.0 {
