@@ -2,6 +2,10 @@
 //! (the paper in `../shared/paper/dmv-phd-slam.md`). Pure math: no IPC, no wall clock in the
 //! estimates, seeded RNGs, fixed reduction orders.
 
+// `!(x > 0.0)`-style tests are deliberate throughout the crate: unlike `x <= 0.0` they also
+// reject NaN, which is what input validation and the factorisation guards need.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 pub mod config;
 pub mod consensus;
 pub mod fusion;
