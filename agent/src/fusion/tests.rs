@@ -164,6 +164,13 @@ fn remark4_copies_and_consumes() {
         }
     );
 
+    // b, consumed by its consensus with a, does not fuse with g either, although they are
+    // gated (T = ½²/4): g has no other partner, so it is unmatched.
+    let g = comp(1.0, 0.5, 0.0, i);
+    let f = fuse_pair(&map(delta, vec![a, g]), 0.5, &map(delta, vec![b]), &CFG);
+    let p = g.power(0.5);
+    assert_eq!(f.components, vec![a, Component { weight: p.weight * delta.powf(0.5), ..p }]);
+
     // With Remark 4 disabled, a and b are fused instead.
     let f = fuse_pair(&map(delta, vec![a]), 0.5, &map(delta, vec![b]), &NO_R4);
     assert_eq!(
@@ -255,6 +262,18 @@ proptest! {
         let f = fuse_pair(&s, pi, &s, &NO_R4);
         assert_maps_close(&f, &s, 1e-9);
         for c in &f.components { prop_assert!(is_valid_cov(&c.cov)); }
+    }
+
+    /// A one-neighbour chain is `fuse_pair` followed by the reducer, bit for bit (dyadic
+    /// weights, so that `π + (1 − π) = 1` exactly and the chain's exponents are π and 1 − π).
+    #[test]
+    fn one_neighbour_chain_is_fuse_pair_then_reduce(own in arb_map(30), other in arb_map(30),
+                                                    pi in prop::sample::select(vec![0.125, 0.25, 0.5, 0.75, 0.875]),
+                                                    eps in prop::sample::select(vec![-1.0, 1e-9, 0.3])) {
+        let cfg = FusionConfig { consensus_epsilon: eps, ..CFG };
+        let mut expect = fuse_pair(&own, pi, &other, &cfg);
+        expect.reduce(&cfg.reducer);
+        prop_assert_eq!(Neighbourhood::new(pi, &[(1.0 - pi, &other)], cfg).fuse(&own), expect);
     }
 
     /// A neighbourhood whose maps all equal `own` returns `own`, for any weights: exactly
