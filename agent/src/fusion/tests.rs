@@ -169,7 +169,16 @@ fn remark4_copies_and_consumes() {
     let g = comp(1.0, 0.5, 0.0, i);
     let f = fuse_pair(&map(delta, vec![a, g]), 0.5, &map(delta, vec![b]), &CFG);
     let p = g.power(0.5);
-    assert_eq!(f.components, vec![a, Component { weight: p.weight * delta.powf(0.5), ..p }]);
+    assert_eq!(
+        f.components,
+        vec![
+            a,
+            Component {
+                weight: p.weight * delta.powf(0.5),
+                ..p
+            }
+        ]
+    );
 
     // With Remark 4 disabled, a and b are fused instead.
     let f = fuse_pair(&map(delta, vec![a]), 0.5, &map(delta, vec![b]), &NO_R4);
