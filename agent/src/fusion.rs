@@ -264,7 +264,8 @@ struct ChainStep {
 /// and merges. By induction `A_k = D_own^{c_0/c_k} Π_{j≤k} D_{s_j}^{π^{s_j}/c_k}`, so the last
 /// step leaves every map raised to its own weight when the weights sum to one (otherwise they
 /// are renormalised by their sum `c_K`). The neighbour powers do not depend on the particle and
-/// are computed in [`Neighbourhood::new`].
+/// are computed in [`Neighbourhood::new`]. It is `Send + Sync` and each particle's fusion is
+/// independent, so particles may be fused in parallel with identical results.
 #[derive(Clone, Debug)]
 pub struct Neighbourhood {
     cfg: FusionConfig,

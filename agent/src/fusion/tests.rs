@@ -304,6 +304,12 @@ proptest! {
 }
 
 #[test]
+fn neighbourhood_is_shareable_across_threads() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<Neighbourhood>();
+}
+
+#[test]
 fn no_neighbours_returns_own() {
     let own = map(1e-4, vec![comp(2.0, 0.0, 0.0, Matrix2::identity())]);
     let n = Neighbourhood::new(1.0, &[], CFG);
