@@ -2,7 +2,13 @@
 //! (the paper in `../shared/paper/dmv-phd-slam.md`). Pure math: no IPC, no wall clock in the
 //! estimates, seeded RNGs, fixed reduction orders.
 
+// `!(x > 0.0)`-style tests are deliberate throughout the crate: unlike `x <= 0.0` they also
+// reject NaN, which is what input validation and the factorisation guards need.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 pub mod config;
+pub mod consensus;
+pub mod fusion;
 pub mod gaussian;
 pub mod gm;
 pub mod metrics;
@@ -13,6 +19,8 @@ pub mod resample;
 pub mod update;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
+pub use consensus::{metropolis_weights, ConsensusWeights, TopologyError};
+pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};
 pub use metrics::{ospa, ospa_breakdown, OspaBreakdown, OspaError};

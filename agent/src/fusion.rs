@@ -1,0 +1,392 @@
+//! Map fusion between vehicles (Section VI-A, Algorithm 3): the consensus step (30)/(35) on map
+//! PHDs of the affine form `G + Δ` (36)-(37), computed pairwise by the matched / unmatched split
+//! of (39)-(47), with the Remark 4 shortcut for pairs already in consensus.
+//!
+//! Powers of GMs are taken component by component (Remark 2, the "well separated" strategy of
+//! \[46\]): `[Σ α N]^π ≈ Σ [α N]^π`, each term exact via [`Component::power`].
+//!
+//! Several neighbours are fused as a chain of pairwise fusions with renormalised exponents
+//! ([`Neighbourhood`]), reducing (pruning and merging) between steps, as the paper recommends
+//! after (35) and in Section VI-C.
+
+use crate::config::FilterConfig;
+use crate::gaussian::Component;
+use crate::gm::{reduce_components, GmMap, ReducerConfig};
+
+/// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
+/// of the gate (see [`PoweredMap`]); the slack only guards against the rounding of the bounds
+/// versus that of (45) (relative error ≲ cond(S)·ε_mach, so covered up to cond(S) ~ 10⁶), so the
+/// windowed scan gates exactly the pairs the quadratic scan gates.
+const WINDOW_SLACK: f64 = 1.0 + 1e-9;
+
+/// Parameters of the fusion step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FusionConfig {
+    /// Gate T_ω on the squared Mahalanobis distance (45) between powered components: a pair is
+    /// matched if `T ≤ T_ω`.
+    pub gate: f64,
+    /// Remark 4: a matched pair with `T ≤ consensus_epsilon` is already in consensus and the own
+    /// component is copied unchanged. Since `T ≥ 0`, a negative value disables the shortcut.
+    pub consensus_epsilon: f64,
+    /// Pruning and merging applied after each pairwise fusion of a [`Neighbourhood`] chain.
+    pub reducer: ReducerConfig,
+}
+
+impl From<&FilterConfig> for FusionConfig {
+    fn from(c: &FilterConfig) -> Self {
+        Self {
+            gate: c.fusion_gate,
+            consensus_epsilon: c.consensus_epsilon,
+            reducer: c.reducer,
+        }
+    }
+}
+
+/// A map whose components have been raised to `exponent` (43)-(44), with an index sorted by
+/// mean x for the gating window.
+///
+/// Why the window is exact: for `S = P_a + P_b` positive definite, `dᵀ S⁻¹ d ≥ d_x² / S_xx`
+/// (the x-marginal of a Gaussian is no wider than the Gaussian), and `S_xx ≤ P_a,xx + max P_b,xx`.
+/// So `T ≤ T_ω` implies `|d_x| ≤ √(T_ω (P_a,xx + max P_b,xx))`; components outside that x-range
+/// cannot be gated and are skipped, and those inside get the very same test (45) as in the full
+/// scan.
+#[derive(Clone, Debug)]
+struct PoweredMap {
+    /// The exponent the components were raised to.
+    exponent: f64,
+    /// Powered components, in the original order.
+    powered: Vec<Component>,
+    /// Indices into `powered`, sorted by mean x (stable: ties keep the original order).
+    order: Vec<usize>,
+    /// `powered[order[p]].mean.x`, increasing.
+    xs: Vec<f64>,
+    /// Largest powered `P_xx`.
+    max_pxx: f64,
+}
+
+impl PoweredMap {
+    fn new(map: &GmMap, exponent: f64) -> Self {
+        let powered: Vec<Component> = map.components.iter().map(|c| c.power(exponent)).collect();
+        let mut order: Vec<usize> = (0..powered.len()).collect();
+        order.sort_by(|&a, &b| powered[a].mean.x.total_cmp(&powered[b].mean.x));
+        let xs = order.iter().map(|&n| powered[n].mean.x).collect();
+        let max_pxx = powered.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
+        Self {
+            exponent,
+            powered,
+            order,
+            xs,
+            max_pxx,
+        }
+    }
+}
+
+/// One gated pair (k, n) with its distance (45).
+#[derive(Clone, Copy, Debug)]
+struct GatedPair {
+    k: usize,
+    n: usize,
+    t: f64,
+    /// Chosen by Remark 4: the own component is copied and both are consumed.
+    consensus: bool,
+}
+
+/// `[G_own + Δ]^π · [G_other + Δ]^(1−π)` for the two-map consensus step (35)/(38), in the GM
+/// form (46)-(47); `π ∈ (0, 1)` is the own weight π^rr. Algorithm 3 with Remark 4:
+///
+/// 1. power every component (43)-(44): own with `π`, other with `1 − π` (Remark 2);
+/// 2. gate every pair (k, n) with (45) on the powered components, covariance
+///    `P_k/π + P_n/(1−π)`; matched if `T ≤ T_ω` (Algorithm 3, lines 2-9). The pairs are found
+///    in an x-sorted window of the other map, which gives exactly the pairs of the full scan
+///    ([`fuse_pair_reference`]);
+/// 3. Remark 4: for k in order, the first unconsumed n (by index) with `T ≤ ε` forms a consensus
+///    pair: own component k is copied unchanged (neither powered nor fused) and both k and n
+///    are consumed, i.e. take part in no other fusion;
+/// 4. every other gated pair with both ends unconsumed is fused by the product of the two
+///    powered Gaussians (first sum of (47)). Only gated pairs are summed: two matched
+///    components that are not gated *with each other* are omitted from the double sum of (47)
+///    (their product carries the factor `exp(−T/2) < exp(−T_ω/2)`, and keeping every cross
+///    term would make the component count quadratic);
+/// 5. own components with no gated, unconsumed partner are unmatched (40): powered × Δ^(1−π);
+///    other components likewise (41): powered × Δ^π. A component whose gated partners were all
+///    consumed by Remark 4 is therefore unmatched.
+///
+/// Output order: the gated pairs in (k, n) order (a Remark 4 copy at its pair's place), then
+/// unmatched own in k order, then unmatched other in n order. Output Δ = `own.delta` (46).
+///
+/// Edge cases are exact: `π ≥ 1` (or NaN) returns `own`, `π ≤ 0` returns `other` (with own's Δ).
+/// Both maps must share the same Δ (the preset constant of (26)); `own.delta` is used.
+#[must_use]
+pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
+    if pi_own.is_nan() || pi_own >= 1.0 {
+        return own.clone();
+    }
+    if pi_own <= 0.0 {
+        return GmMap {
+            components: other.components.clone(),
+            delta: own.delta,
+        };
+    }
+    let prepared = PoweredMap::new(other, 1.0 - pi_own);
+    fuse_powered(own, pi_own, &prepared, cfg.gate, cfg.consensus_epsilon)
+}
+
+/// [`fuse_pair`] against a prepared (powered, x-sorted) other map whose exponent is `1 − π`
+/// (up to rounding in a chain). `π ≤ 0` leaves the other map alone (`A^0 = 1`).
+fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f64) -> GmMap {
+    let delta = own.delta;
+    if pi_own.is_nan() || pi_own <= 0.0 {
+        // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
+        return GmMap {
+            components: other.powered.clone(),
+            delta,
+        };
+    }
+    // Step 2: gated pairs, in (k, n) order. The gate (45) needs only the powered covariance
+    // `P/π` (the same value `Component::power` gives); the weight's power (two `powf` and a
+    // determinant) is deferred until we know the component is not a Remark 4 copy, which is
+    // the whole point of Remark 4.
+    let mut pairs: Vec<GatedPair> = Vec::new();
+    let mut cand: Vec<(usize, f64)> = Vec::new();
+    for (k, c) in own.components.iter().enumerate() {
+        let a = Component {
+            cov: c.cov / pi_own,
+            ..*c
+        };
+        let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
+        // One binary search for the window start; the end is found by the scan itself.
+        let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
+        let end = a.mean.x + reach;
+        cand.clear();
+        for (&x, &n) in other.xs[lo..].iter().zip(&other.order[lo..]) {
+            if x > end {
+                break;
+            }
+            let b = &other.powered[n];
+            // Cheap exact pre-test: T ≥ d_y² / S_yy (and d_x² / S_xx), so a pair failing it
+            // cannot be gated; the slack keeps borderline pairs for the full test (45).
+            let (dx, dy) = (a.mean.x - b.mean.x, a.mean.y - b.mean.y);
+            let bound = gate * WINDOW_SLACK;
+            if dy * dy > bound * (a.cov[(1, 1)] + b.cov[(1, 1)])
+                || dx * dx > bound * (a.cov[(0, 0)] + b.cov[(0, 0)])
+            {
+                continue;
+            }
+            let t = a.gate_distance(b);
+            if t <= gate {
+                cand.push((n, t));
+            }
+        }
+        cand.sort_unstable_by_key(|&(n, _)| n);
+        pairs.extend(cand.iter().map(|&(n, t)| GatedPair {
+            k,
+            n,
+            t,
+            consensus: false,
+        }));
+    }
+
+    // Step 3: Remark 4 consensus pairs, greedily in (k, n) order.
+    let mut own_copied = vec![false; own.components.len()];
+    let mut other_copied = vec![false; other.powered.len()];
+    for p in &mut pairs {
+        if p.t <= eps && !own_copied[p.k] && !other_copied[p.n] {
+            own_copied[p.k] = true;
+            other_copied[p.n] = true;
+            p.consensus = true;
+        }
+    }
+
+    // Step 1 (43), for the components that are not copies.
+    let own_pow: Vec<Component> = own
+        .components
+        .iter()
+        .zip(&own_copied)
+        .map(|(c, &copied)| if copied { *c } else { c.power(pi_own) })
+        .collect();
+
+    // Step 4: copies and products, in (k, n) order.
+    let mut own_fused = vec![false; own_pow.len()];
+    let mut other_fused = vec![false; other.powered.len()];
+    let mut out = Vec::with_capacity(pairs.len() + own_pow.len() + other.powered.len());
+    for p in &pairs {
+        if p.consensus {
+            out.push(own.components[p.k]);
+        } else if !own_copied[p.k] && !other_copied[p.n] {
+            // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
+            if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
+                out.push(f);
+                own_fused[p.k] = true;
+                other_fused[p.n] = true;
+            }
+        }
+    }
+
+    // Step 5: unmatched components, (40) and (41).
+    let own_scale = delta.powf(other.exponent);
+    let other_scale = delta.powf(pi_own);
+    for (k, a) in own_pow.iter().enumerate() {
+        if !own_copied[k] && !own_fused[k] {
+            out.push(Component {
+                weight: a.weight * own_scale,
+                ..*a
+            });
+        }
+    }
+    for (n, b) in other.powered.iter().enumerate() {
+        if !other_copied[n] && !other_fused[n] {
+            out.push(Component {
+                weight: b.weight * other_scale,
+                ..*b
+            });
+        }
+    }
+    GmMap {
+        components: out,
+        delta,
+    }
+}
+
+/// One link of the chain: fuse the running product, raised to `own_exponent`, with a neighbour
+/// map already raised to its exponent.
+#[derive(Clone, Debug)]
+struct ChainStep {
+    own_exponent: f64,
+    other: PoweredMap,
+}
+
+/// The neighbours of one vehicle for one consensus iteration ℓ, prepared once and applied to
+/// every particle map (30): `D^{r,i}_ℓ = [D^{r,i}_{ℓ−1}]^{π^rr} Π_s [D̂^s_{ℓ−1}]^{π^rs}`.
+///
+/// The product is computed as a chain of pairwise fusions (Section VI-A, after (35)): with
+/// `c_0 = π^rr` and `c_k = c_{k−1} + π^{s_k}`, step k computes
+/// `A_k = A_{k−1}^{c_{k−1}/c_k} · D_{s_k}^{π^{s_k}/c_k}` by [`fuse_pair`]'s rules, then prunes
+/// and merges. By induction `A_k = D_own^{c_0/c_k} Π_{j≤k} D_{s_j}^{π^{s_j}/c_k}`, so the last
+/// step leaves every map raised to its own weight when the weights sum to one (otherwise they
+/// are renormalised by their sum `c_K`). The neighbour powers do not depend on the particle and
+/// are computed in [`Neighbourhood::new`]. It is `Send + Sync` and each particle's fusion is
+/// independent, so particles may be fused in parallel with identical results.
+#[derive(Clone, Debug)]
+pub struct Neighbourhood {
+    cfg: FusionConfig,
+    steps: Vec<ChainStep>,
+}
+
+impl Neighbourhood {
+    /// `own_weight` is π^rr; `neighbours` are `(π^rs, D̂^s_{ℓ−1})` in a fixed order (by vehicle
+    /// id, chosen by the caller: the chain order changes the rounding and the reductions).
+    /// Weights that are not finite and positive count as zero: a zero-weight neighbour is
+    /// skipped (exact, `D^0 = 1`), and a zero own weight drops the particle's own map.
+    #[must_use]
+    pub fn new(own_weight: f64, neighbours: &[(f64, &GmMap)], cfg: FusionConfig) -> Self {
+        let valid = |w: f64| w.is_finite() && w > 0.0;
+        let mut c = if valid(own_weight) { own_weight } else { 0.0 };
+        let mut steps = Vec::with_capacity(neighbours.len());
+        for &(w, map) in neighbours {
+            if !valid(w) {
+                continue;
+            }
+            let next = c + w;
+            steps.push(ChainStep {
+                own_exponent: c / next,
+                other: PoweredMap::new(map, w / next),
+            });
+            c = next;
+        }
+        Self { cfg, steps }
+    }
+
+    /// Number of neighbours that take part (non-zero weight).
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// No neighbour takes part: [`Neighbourhood::fuse`] returns its input.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+
+    /// The consensus step (30) for one particle map `own` = `D^{r,i}_{ℓ−1}`.
+    #[must_use]
+    pub fn fuse(&self, own: &GmMap) -> GmMap {
+        let Some((first, rest)) = self.steps.split_first() else {
+            return own.clone();
+        };
+        let (gate, eps) = (self.cfg.gate, self.cfg.consensus_epsilon);
+        let mut acc = fuse_powered(own, first.own_exponent, &first.other, gate, eps);
+        reduce_components(&mut acc.components, &self.cfg.reducer);
+        for step in rest {
+            acc = fuse_powered(&acc, step.own_exponent, &step.other, gate, eps);
+            reduce_components(&mut acc.components, &self.cfg.reducer);
+        }
+        acc
+    }
+}
+
+/// [`fuse_pair`] computed as Algorithm 3 writes it, with the full J×J double loop over the
+/// powered components: the reference the windowed gate is tested against (they agree bit for
+/// bit) and the baseline for the fusion benchmark. Same rules, edge cases excluded: `π` must be
+/// in (0, 1).
+#[must_use]
+pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
+    let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
+    let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
+    let t: Vec<Vec<f64>> = a
+        .iter()
+        .map(|x| b.iter().map(|y| x.gate_distance(y)).collect())
+        .collect();
+    let mut consumed_a = vec![false; a.len()];
+    let mut consumed_b = vec![false; b.len()];
+    let mut copy_of = vec![None; a.len()];
+    for k in 0..a.len() {
+        for n in 0..b.len() {
+            if t[k][n] <= cfg.gate && t[k][n] <= cfg.consensus_epsilon && !consumed_b[n] {
+                consumed_a[k] = true;
+                consumed_b[n] = true;
+                copy_of[k] = Some(n);
+                break;
+            }
+        }
+    }
+    let mut out = Vec::new();
+    let mut used_a = vec![false; a.len()];
+    let mut used_b = vec![false; b.len()];
+    for k in 0..a.len() {
+        for n in 0..b.len() {
+            if t[k][n] > cfg.gate {
+                continue;
+            }
+            if copy_of[k] == Some(n) {
+                out.push(own.components[k]);
+            } else if !consumed_a[k] && !consumed_b[n] {
+                if let Some(f) = a[k].product(&b[n]) {
+                    out.push(f);
+                    used_a[k] = true;
+                    used_b[n] = true;
+                }
+            }
+        }
+    }
+    let d = own.delta;
+    for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
+        out.push(Component {
+            weight: a[k].weight * d.powf(1.0 - pi),
+            ..a[k]
+        });
+    }
+    for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
+        out.push(Component {
+            weight: b[n].weight * d.powf(pi),
+            ..b[n]
+        });
+    }
+    GmMap {
+        components: out,
+        delta: d,
+    }
+}
+
+#[cfg(test)]
+mod tests;
