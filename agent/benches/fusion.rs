@@ -40,16 +40,7 @@ fn pair_of_maps(j: usize, rng: &mut ChaCha8Rng) -> (GmMap, GmMap) {
     let mut other: Vec<Component> = shared.iter().map(|c| perturbed(c, rng)).collect();
     own.extend((own.len()..j).map(|_| landmark(rng)));
     other.extend((other.len()..j).map(|_| landmark(rng)));
-    (
-        GmMap {
-            components: own,
-            delta: DELTA,
-        },
-        GmMap {
-            components: other,
-            delta: DELTA,
-        },
-    )
+    (GmMap { components: own, delta: DELTA }, GmMap { components: other, delta: DELTA })
 }
 
 fn bench_pair(c: &mut Criterion) {
@@ -58,10 +49,7 @@ fn bench_pair(c: &mut Criterion) {
     let mut group = c.benchmark_group("fuse_pair");
     for j in [50usize, 300] {
         let (own, other) = pair_of_maps(j, &mut rng);
-        assert_eq!(
-            fuse_pair(&own, 0.5, &other, &cfg),
-            fuse_pair_reference(&own, 0.5, &other, &cfg)
-        );
+        assert_eq!(fuse_pair(&own, 0.5, &other, &cfg), fuse_pair_reference(&own, 0.5, &other, &cfg));
         group.bench_with_input(BenchmarkId::new("windowed", j), &j, |b, _| {
             b.iter(|| fuse_pair(black_box(&own), 0.5, black_box(&other), &cfg))
         });
@@ -81,11 +69,7 @@ fn bench_neighbourhood(c: &mut Criterion) {
         let (own, other) = pair_of_maps(j, &mut rng);
         let particles: Vec<GmMap> = (0..100)
             .map(|_| GmMap {
-                components: own
-                    .components
-                    .iter()
-                    .map(|c| perturbed(c, &mut rng))
-                    .collect(),
+                components: own.components.iter().map(|c| perturbed(c, &mut rng)).collect(),
                 delta: DELTA,
             })
             .collect();
@@ -96,18 +80,12 @@ fn bench_neighbourhood(c: &mut Criterion) {
                 particles.iter().map(|p| n.fuse(p).len()).sum::<usize>()
             })
         });
-        group.bench_with_input(
-            BenchmarkId::new("one_neighbour_in_consensus", j),
-            &j,
-            |b, _| {
-                b.iter(|| {
-                    let n = Neighbourhood::new(0.5, &[(0.5, black_box(&own))], cfg);
-                    (0..100)
-                        .map(|_| n.fuse(black_box(&own)).len())
-                        .sum::<usize>()
-                })
-            },
-        );
+        group.bench_with_input(BenchmarkId::new("one_neighbour_in_consensus", j), &j, |b, _| {
+            b.iter(|| {
+                let n = Neighbourhood::new(0.5, &[(0.5, black_box(&own))], cfg);
+                (0..100).map(|_| n.fuse(black_box(&own)).len()).sum::<usize>()
+            })
+        });
     }
     group.finish();
 }

@@ -11,11 +11,7 @@ pub enum TopologyError {
     SelfLoop { index: usize, vertex: usize },
     /// An edge names a vehicle id outside `0..n`.
     #[error("edge #{index} names vehicle {vertex}, but there are only {n} vehicles (ids 0..{n})")]
-    OutOfRange {
-        index: usize,
-        vertex: usize,
-        n: usize,
-    },
+    OutOfRange { index: usize, vertex: usize, n: usize },
 }
 
 /// The consensus weights of every vehicle, as used by (19)/(30): vehicle r fuses its own map
@@ -51,16 +47,13 @@ impl ConsensusWeights {
             return self.own[r];
         }
         let row = &self.neighbours[r];
-        row.binary_search_by_key(&s, |&(j, _)| j)
-            .map_or(0.0, |p| row[p].1)
+        row.binary_search_by_key(&s, |&(j, _)| j).map_or(0.0, |p| row[p].1)
     }
 
     /// The dense weight matrix Π, row r = vehicle r.
     #[must_use]
     pub fn to_dense(&self) -> Vec<Vec<f64>> {
-        (0..self.len())
-            .map(|r| (0..self.len()).map(|s| self.weight(r, s)).collect())
-            .collect()
+        (0..self.len()).map(|r| (0..self.len()).map(|s| self.weight(r, s)).collect()).collect()
     }
 }
 
@@ -68,10 +61,7 @@ impl ConsensusWeights {
 /// `π^rs = 1 / (1 + max(d_r, d_s))` for each edge (r, s), where d is the degree, and
 /// `π^rr = 1 − Σ_s π^rs` (≥ 1/(1 + d_r) > 0). Duplicate edges and both orientations (a, b),
 /// (b, a) count as one edge. An isolated vehicle gets π^rr = 1.
-pub fn metropolis_weights(
-    n: usize,
-    edges: &[(usize, usize)],
-) -> Result<ConsensusWeights, TopologyError> {
+pub fn metropolis_weights(n: usize, edges: &[(usize, usize)]) -> Result<ConsensusWeights, TopologyError> {
     let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (index, &(a, b)) in edges.iter().enumerate() {
         for vertex in [a, b] {
@@ -93,16 +83,9 @@ pub fn metropolis_weights(
     let neighbours: Vec<Vec<(usize, f64)>> = adjacency
         .iter()
         .enumerate()
-        .map(|(r, row)| {
-            row.iter()
-                .map(|&s| (s, 1.0 / (1.0 + degree[r].max(degree[s]) as f64)))
-                .collect()
-        })
+        .map(|(r, row)| row.iter().map(|&s| (s, 1.0 / (1.0 + degree[r].max(degree[s]) as f64))).collect())
         .collect();
-    let own = neighbours
-        .iter()
-        .map(|row| 1.0 - row.iter().map(|&(_, w)| w).sum::<f64>())
-        .collect();
+    let own = neighbours.iter().map(|row| 1.0 - row.iter().map(|&(_, w)| w).sum::<f64>()).collect();
     Ok(ConsensusWeights { own, neighbours })
 }
 
@@ -138,22 +121,9 @@ mod tests {
 
     #[test]
     fn bad_edges_are_errors() {
-        assert_eq!(
-            metropolis_weights(3, &[(0, 1), (2, 2)]),
-            Err(TopologyError::SelfLoop {
-                index: 1,
-                vertex: 2
-            })
-        );
+        assert_eq!(metropolis_weights(3, &[(0, 1), (2, 2)]), Err(TopologyError::SelfLoop { index: 1, vertex: 2 }));
         let e = metropolis_weights(3, &[(0, 3)]).unwrap_err();
-        assert_eq!(
-            e,
-            TopologyError::OutOfRange {
-                index: 0,
-                vertex: 3,
-                n: 3
-            }
-        );
+        assert_eq!(e, TopologyError::OutOfRange { index: 0, vertex: 3, n: 3 });
         assert!(e.to_string().contains("vehicle 3"));
     }
 
@@ -193,57 +163,24 @@ mod tests {
     /// tolerance 1e-9 relative covers the rounding of 200 chained steps.
     #[test]
     fn repeated_consensus_converges_to_the_kla() {
-        let reducer = ReducerConfig {
-            prune_threshold: 1e-5,
-            merge_threshold: 2.5,
-            max_components: 100,
-        };
+        let reducer = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 100 };
         // Remark 4 off: means converge, and a zero-distance pair would be copied (frozen) rather
         // than fused although weights and covariances still differ.
-        let cfg = FusionConfig {
-            gate: 5.0,
-            consensus_epsilon: -1.0,
-            reducer,
-        };
+        let cfg = FusionConfig { gate: 5.0, consensus_epsilon: -1.0, reducer };
         let delta = 1e-4;
         let start = [
-            Component::new(
-                0.8,
-                Vector2::new(10.0, 5.0),
-                Matrix2::new(1.0, 0.2, 0.2, 0.6),
-            ),
-            Component::new(
-                1.6,
-                Vector2::new(10.3, 5.1),
-                Matrix2::new(2.0, -0.4, -0.4, 1.5),
-            ),
-            Component::new(
-                0.4,
-                Vector2::new(9.8, 4.8),
-                Matrix2::new(0.5, 0.0, 0.0, 0.5),
-            ),
-            Component::new(
-                1.1,
-                Vector2::new(10.1, 5.2),
-                Matrix2::new(3.0, 1.0, 1.0, 1.2),
-            ),
+            Component::new(0.8, Vector2::new(10.0, 5.0), Matrix2::new(1.0, 0.2, 0.2, 0.6)),
+            Component::new(1.6, Vector2::new(10.3, 5.1), Matrix2::new(2.0, -0.4, -0.4, 1.5)),
+            Component::new(0.4, Vector2::new(9.8, 4.8), Matrix2::new(0.5, 0.0, 0.0, 0.5)),
+            Component::new(1.1, Vector2::new(10.1, 5.2), Matrix2::new(3.0, 1.0, 1.0, 1.2)),
         ];
         let weights = metropolis_weights(4, &[(0, 1), (1, 2), (2, 3)]).unwrap();
-        let mut maps: Vec<GmMap> = start
-            .iter()
-            .map(|c| GmMap {
-                components: vec![*c],
-                delta,
-            })
-            .collect();
+        let mut maps: Vec<GmMap> = start.iter().map(|c| GmMap { components: vec![*c], delta }).collect();
         for _ in 0..200 {
             let prev = maps.clone();
             maps = (0..4)
                 .map(|r| {
-                    let nb: Vec<(f64, &GmMap)> = weights.neighbours[r]
-                        .iter()
-                        .map(|&(s, w)| (w, &prev[s]))
-                        .collect();
+                    let nb: Vec<(f64, &GmMap)> = weights.neighbours[r].iter().map(|&(s, w)| (w, &prev[s])).collect();
                     Neighbourhood::new(weights.own[r], &nb, cfg).fuse(&prev[r])
                 })
                 .collect();
@@ -251,44 +188,24 @@ mod tests {
         // The KLA in natural parameters.
         let info: Vec<Matrix2<f64>> = start.iter().map(|c| c.cov.try_inverse().unwrap()).collect();
         let omega = info.iter().sum::<Matrix2<f64>>() / 4.0;
-        let eta = start
-            .iter()
-            .zip(&info)
-            .map(|(c, o)| o * c.mean)
-            .sum::<Vector2<f64>>()
-            / 4.0;
+        let eta = start.iter().zip(&info).map(|(c, o)| o * c.mean).sum::<Vector2<f64>>() / 4.0;
         let cbar = start
             .iter()
             .zip(&info)
             .map(|(c, o)| {
-                c.weight.ln()
-                    - 0.5 * (4.0 * PI * PI * c.cov.determinant()).ln()
-                    - 0.5 * c.mean.dot(&(o * c.mean))
+                c.weight.ln() - 0.5 * (4.0 * PI * PI * c.cov.determinant()).ln() - 0.5 * c.mean.dot(&(o * c.mean))
             })
             .sum::<f64>()
             / 4.0;
         let q = omega.try_inverse().unwrap();
         let mean = q * eta;
-        let weight =
-            (cbar + 0.5 * eta.dot(&(q * eta))).exp() * (4.0 * PI * PI * q.determinant()).sqrt();
+        let weight = (cbar + 0.5 * eta.dot(&(q * eta))).exp() * (4.0 * PI * PI * q.determinant()).sqrt();
         for (r, m) in maps.iter().enumerate() {
             assert_eq!(m.len(), 1, "vehicle {r}: {m:?}");
             let c = m.components[0];
-            assert!(
-                (c.weight - weight).abs() < 1e-9 * weight,
-                "vehicle {r}: weight {} vs {weight}",
-                c.weight
-            );
-            assert!(
-                (c.mean - mean).norm() < 1e-9 * mean.norm(),
-                "vehicle {r}: mean {} vs {mean}",
-                c.mean
-            );
-            assert!(
-                (c.cov - q).norm() < 1e-9 * q.norm(),
-                "vehicle {r}: cov {} vs {q}",
-                c.cov
-            );
+            assert!((c.weight - weight).abs() < 1e-9 * weight, "vehicle {r}: weight {} vs {weight}", c.weight);
+            assert!((c.mean - mean).norm() < 1e-9 * mean.norm(), "vehicle {r}: mean {} vs {mean}", c.mean);
+            assert!((c.cov - q).norm() < 1e-9 * q.norm(), "vehicle {r}: cov {} vs {q}", c.cov);
         }
         // Sanity on the limit: the weight lies between the smallest and largest initial weight.
         assert!(weight > 0.4 && weight < 1.6, "{weight}");

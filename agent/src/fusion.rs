@@ -34,11 +34,7 @@ pub struct FusionConfig {
 
 impl From<&FilterConfig> for FusionConfig {
     fn from(c: &FilterConfig) -> Self {
-        Self {
-            gate: c.fusion_gate,
-            consensus_epsilon: c.consensus_epsilon,
-            reducer: c.reducer,
-        }
+        Self { gate: c.fusion_gate, consensus_epsilon: c.consensus_epsilon, reducer: c.reducer }
     }
 }
 
@@ -71,13 +67,7 @@ impl PoweredMap {
         order.sort_by(|&a, &b| powered[a].mean.x.total_cmp(&powered[b].mean.x));
         let xs = order.iter().map(|&n| powered[n].mean.x).collect();
         let max_pxx = powered.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
-        Self {
-            exponent,
-            powered,
-            order,
-            xs,
-            max_pxx,
-        }
+        Self { exponent, powered, order, xs, max_pxx }
     }
 }
 
@@ -122,10 +112,7 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
         return own.clone();
     }
     if pi_own <= 0.0 {
-        return GmMap {
-            components: other.components.clone(),
-            delta: own.delta,
-        };
+        return GmMap { components: other.components.clone(), delta: own.delta };
     }
     let prepared = PoweredMap::new(other, 1.0 - pi_own);
     fuse_powered(own, pi_own, &prepared, cfg.gate, cfg.consensus_epsilon)
@@ -137,10 +124,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
     let delta = own.delta;
     if pi_own.is_nan() || pi_own <= 0.0 {
         // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
-        return GmMap {
-            components: other.powered.clone(),
-            delta,
-        };
+        return GmMap { components: other.powered.clone(), delta };
     }
     // Step 2: gated pairs, in (k, n) order. The gate (45) needs only the powered covariance
     // `P/π` (the same value `Component::power` gives); the weight's power (two `powf` and a
@@ -149,10 +133,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
     let mut pairs: Vec<GatedPair> = Vec::new();
     let mut cand: Vec<(usize, f64)> = Vec::new();
     for (k, c) in own.components.iter().enumerate() {
-        let a = Component {
-            cov: c.cov / pi_own,
-            ..*c
-        };
+        let a = Component { cov: c.cov / pi_own, ..*c };
         let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
         // One binary search for the window start; the end is found by the scan itself.
         let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
@@ -167,9 +148,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
             // cannot be gated; the slack keeps borderline pairs for the full test (45).
             let (dx, dy) = (a.mean.x - b.mean.x, a.mean.y - b.mean.y);
             let bound = gate * WINDOW_SLACK;
-            if dy * dy > bound * (a.cov[(1, 1)] + b.cov[(1, 1)])
-                || dx * dx > bound * (a.cov[(0, 0)] + b.cov[(0, 0)])
-            {
+            if dy * dy > bound * (a.cov[(1, 1)] + b.cov[(1, 1)]) || dx * dx > bound * (a.cov[(0, 0)] + b.cov[(0, 0)]) {
                 continue;
             }
             let t = a.gate_distance(b);
@@ -178,12 +157,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
             }
         }
         cand.sort_unstable_by_key(|&(n, _)| n);
-        pairs.extend(cand.iter().map(|&(n, t)| GatedPair {
-            k,
-            n,
-            t,
-            consensus: false,
-        }));
+        pairs.extend(cand.iter().map(|&(n, t)| GatedPair { k, n, t, consensus: false }));
     }
 
     // Step 3: Remark 4 consensus pairs, greedily in (k, n) order.
@@ -198,12 +172,8 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
     }
 
     // Step 1 (43), for the components that are not copies.
-    let own_pow: Vec<Component> = own
-        .components
-        .iter()
-        .zip(&own_copied)
-        .map(|(c, &copied)| if copied { *c } else { c.power(pi_own) })
-        .collect();
+    let own_pow: Vec<Component> =
+        own.components.iter().zip(&own_copied).map(|(c, &copied)| if copied { *c } else { c.power(pi_own) }).collect();
 
     // Step 4: copies and products, in (k, n) order.
     let mut own_fused = vec![false; own_pow.len()];
@@ -227,24 +197,15 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
     let other_scale = delta.powf(pi_own);
     for (k, a) in own_pow.iter().enumerate() {
         if !own_copied[k] && !own_fused[k] {
-            out.push(Component {
-                weight: a.weight * own_scale,
-                ..*a
-            });
+            out.push(Component { weight: a.weight * own_scale, ..*a });
         }
     }
     for (n, b) in other.powered.iter().enumerate() {
         if !other_copied[n] && !other_fused[n] {
-            out.push(Component {
-                weight: b.weight * other_scale,
-                ..*b
-            });
+            out.push(Component { weight: b.weight * other_scale, ..*b });
         }
     }
-    GmMap {
-        components: out,
-        delta,
-    }
+    GmMap { components: out, delta }
 }
 
 /// One link of the chain: fuse the running product, raised to `own_exponent`, with a neighbour
@@ -287,10 +248,7 @@ impl Neighbourhood {
                 continue;
             }
             let next = c + w;
-            steps.push(ChainStep {
-                own_exponent: c / next,
-                other: PoweredMap::new(map, w / next),
-            });
+            steps.push(ChainStep { own_exponent: c / next, other: PoweredMap::new(map, w / next) });
             c = next;
         }
         Self { cfg, steps }
@@ -333,10 +291,7 @@ impl Neighbourhood {
 pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
     let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
     let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
-    let t: Vec<Vec<f64>> = a
-        .iter()
-        .map(|x| b.iter().map(|y| x.gate_distance(y)).collect())
-        .collect();
+    let t: Vec<Vec<f64>> = a.iter().map(|x| b.iter().map(|y| x.gate_distance(y)).collect()).collect();
     let mut consumed_a = vec![false; a.len()];
     let mut consumed_b = vec![false; b.len()];
     let mut copy_of = vec![None; a.len()];
@@ -371,21 +326,12 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
     }
     let d = own.delta;
     for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
-        out.push(Component {
-            weight: a[k].weight * d.powf(1.0 - pi),
-            ..a[k]
-        });
+        out.push(Component { weight: a[k].weight * d.powf(1.0 - pi), ..a[k] });
     }
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
-        out.push(Component {
-            weight: b[n].weight * d.powf(pi),
-            ..b[n]
-        });
+        out.push(Component { weight: b[n].weight * d.powf(pi), ..b[n] });
     }
-    GmMap {
-        components: out,
-        delta: d,
-    }
+    GmMap { components: out, delta: d }
 }
 
 #[cfg(test)]

@@ -14,8 +14,8 @@ pub mod gm;
 pub mod metrics;
 pub mod models;
 pub mod resample;
-// pub mod slam; (needs fusion)
-// pub mod team;
+pub mod slam;
+pub mod team;
 pub mod update;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};

@@ -266,7 +266,8 @@ mod tests {
 
     /// A straight drive past a row of landmarks, simulated inline (no clutter).
     fn drive(cfg: &FilterConfig, seed: u64, steps: usize) -> (Vehicle, Vec<Pose>, Vec<Vector2<f64>>) {
-        let landmarks: Vec<Vector2<f64>> = (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
+        let landmarks: Vec<Vector2<f64>> =
+            (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
         let mut truth = Pose::new(0.0, 0.0, 0.0);
         let u = Control::new(2.0, 0.0);

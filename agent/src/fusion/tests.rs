@@ -6,31 +6,17 @@ use nalgebra::{Matrix2, Vector2};
 use proptest::prelude::*;
 use std::f64::consts::PI;
 
-const REDUCER: ReducerConfig = ReducerConfig {
-    prune_threshold: 1e-5,
-    merge_threshold: 2.5,
-    max_components: 10_000,
-};
-const CFG: FusionConfig = FusionConfig {
-    gate: 5.0,
-    consensus_epsilon: 1e-9,
-    reducer: REDUCER,
-};
+const REDUCER: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 10_000 };
+const CFG: FusionConfig = FusionConfig { gate: 5.0, consensus_epsilon: 1e-9, reducer: REDUCER };
 /// Remark 4 off, to exercise the products themselves.
-const NO_R4: FusionConfig = FusionConfig {
-    consensus_epsilon: -1.0,
-    ..CFG
-};
+const NO_R4: FusionConfig = FusionConfig { consensus_epsilon: -1.0, ..CFG };
 
 fn comp(w: f64, x: f64, y: f64, cov: Matrix2<f64>) -> Component {
     Component::new(w, Vector2::new(x, y), cov)
 }
 
 fn map(delta: f64, comps: Vec<Component>) -> GmMap {
-    GmMap {
-        components: comps,
-        delta,
-    }
+    GmMap { components: comps, delta }
 }
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
@@ -43,20 +29,9 @@ fn assert_maps_close(a: &GmMap, b: &GmMap, rel: f64) {
     assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
     assert_eq!(a.delta, b.delta);
     for (x, y) in a.components.iter().zip(&b.components) {
-        assert!(
-            close(x.weight, y.weight, rel),
-            "weight {} vs {}",
-            x.weight,
-            y.weight
-        );
-        assert!(
-            (x.mean - y.mean).norm() <= rel * (1.0 + y.mean.norm()),
-            "{x:?} vs {y:?}"
-        );
-        assert!(
-            (x.cov - y.cov).norm() <= rel * y.cov.norm(),
-            "{x:?} vs {y:?}"
-        );
+        assert!(close(x.weight, y.weight, rel), "weight {} vs {}", x.weight, y.weight);
+        assert!((x.mean - y.mean).norm() <= rel * (1.0 + y.mean.norm()), "{x:?} vs {y:?}");
+        assert!((x.cov - y.cov).norm() <= rel * y.cov.norm(), "{x:?} vs {y:?}");
     }
 }
 
@@ -72,11 +47,7 @@ fn one_matched_pair_hand_value() {
     assert_eq!(f.len(), 1);
     assert_eq!(f.delta, 1e-4);
     let c = f.components[0];
-    assert!(
-        close(c.weight, 6f64.sqrt() * (-0.125f64).exp(), 1e-13),
-        "{}",
-        c.weight
-    );
+    assert!(close(c.weight, 6f64.sqrt() * (-0.125f64).exp(), 1e-13), "{}", c.weight);
     assert!((c.mean - Vector2::new(0.5, 0.0)).norm() < 1e-14);
     assert!((c.cov - Matrix2::identity()).norm() < 1e-14);
 }
@@ -107,17 +78,9 @@ fn gate_edge_is_inclusive() {
     let cfg = FusionConfig { gate: 4.0, ..CFG };
     let own = map(1e-4, vec![comp(1.0, 0.0, 0.0, Matrix2::identity())]);
     let at = map(1e-4, vec![comp(1.0, 4.0, 0.0, Matrix2::identity())]);
-    assert_eq!(
-        fuse_pair(&own, 0.5, &at, &cfg).len(),
-        1,
-        "T = T_ω is matched"
-    );
+    assert_eq!(fuse_pair(&own, 0.5, &at, &cfg).len(), 1, "T = T_ω is matched");
     let beyond = map(1e-4, vec![comp(1.0, 4.0 + 1e-9, 0.0, Matrix2::identity())]);
-    assert_eq!(
-        fuse_pair(&own, 0.5, &beyond, &cfg).len(),
-        2,
-        "T > T_ω is unmatched"
-    );
+    assert_eq!(fuse_pair(&own, 0.5, &beyond, &cfg).len(), 2, "T > T_ω is unmatched");
     // The gate is on the *powered* covariances: with π = 0.1 the powered covs are 10I and
     // I/0.9, S = (10 + 10/9) I, so d = 4 gives T = 16/11.1 < 4 and matches.
     assert_eq!(fuse_pair(&own, 0.1, &beyond, &cfg).len(), 1);
@@ -141,13 +104,7 @@ fn remark4_copies_and_consumes() {
     let de = d.power(0.5).product(&e.power(0.5)).unwrap();
     assert_eq!(f.components[1], de);
     let cp = c.power(0.5);
-    assert_eq!(
-        f.components[2],
-        Component {
-            weight: cp.weight * delta.powf(0.5),
-            ..cp
-        }
-    );
+    assert_eq!(f.components[2], Component { weight: cp.weight * delta.powf(0.5), ..cp });
 
     // Two own components in consensus with the same single other component: the first (by
     // index) takes it; the second's only gated partner is consumed, so it is unmatched.
@@ -156,36 +113,18 @@ fn remark4_copies_and_consumes() {
     assert_eq!(f.len(), 2);
     assert_eq!(f.components[0], a);
     let p = a2.power(0.5);
-    assert_eq!(
-        f.components[1],
-        Component {
-            weight: p.weight * delta.powf(0.5),
-            ..p
-        }
-    );
+    assert_eq!(f.components[1], Component { weight: p.weight * delta.powf(0.5), ..p });
 
     // b, consumed by its consensus with a, does not fuse with g either, although they are
     // gated (T = ½²/4): g has no other partner, so it is unmatched.
     let g = comp(1.0, 0.5, 0.0, i);
     let f = fuse_pair(&map(delta, vec![a, g]), 0.5, &map(delta, vec![b]), &CFG);
     let p = g.power(0.5);
-    assert_eq!(
-        f.components,
-        vec![
-            a,
-            Component {
-                weight: p.weight * delta.powf(0.5),
-                ..p
-            }
-        ]
-    );
+    assert_eq!(f.components, vec![a, Component { weight: p.weight * delta.powf(0.5), ..p }]);
 
     // With Remark 4 disabled, a and b are fused instead.
     let f = fuse_pair(&map(delta, vec![a]), 0.5, &map(delta, vec![b]), &NO_R4);
-    assert_eq!(
-        f.components,
-        vec![a.power(0.5).product(&b.power(0.5)).unwrap()]
-    );
+    assert_eq!(f.components, vec![a.power(0.5).product(&b.power(0.5)).unwrap()]);
 }
 
 #[test]
@@ -194,25 +133,14 @@ fn exponent_edge_cases_are_exact() {
     let other = map(1e-4, vec![comp(3.0, 1.0, 0.0, Matrix2::identity())]);
     assert_eq!(fuse_pair(&own, 1.0, &other, &CFG), own);
     assert_eq!(fuse_pair(&own, 0.0, &other, &CFG), other);
-    assert_eq!(
-        fuse_pair(&map(1e-4, vec![]), 0.5, &map(1e-4, vec![]), &CFG),
-        map(1e-4, vec![])
-    );
+    assert_eq!(fuse_pair(&map(1e-4, vec![]), 0.5, &map(1e-4, vec![]), &CFG), map(1e-4, vec![]));
 }
 
 /// The map with its components sorted by mean (x, then y), for order-free comparisons.
 fn by_mean(m: &GmMap) -> GmMap {
     let mut c = m.components.clone();
-    c.sort_by(|a, b| {
-        a.mean
-            .x
-            .total_cmp(&b.mean.x)
-            .then(a.mean.y.total_cmp(&b.mean.y))
-    });
-    GmMap {
-        components: c,
-        delta: m.delta,
-    }
+    c.sort_by(|a, b| a.mean.x.total_cmp(&b.mean.x).then(a.mean.y.total_cmp(&b.mean.y)));
+    GmMap { components: c, delta: m.delta }
 }
 
 fn arb_cov() -> impl Strategy<Value = Matrix2<f64>> {
@@ -222,11 +150,7 @@ fn arb_cov() -> impl Strategy<Value = Matrix2<f64>> {
 
 /// Components on a coarse grid (some coincident) so that gates, Remark 4 and misses all occur.
 fn arb_map(max: usize) -> impl Strategy<Value = GmMap> {
-    prop::collection::vec(
-        (0.01..3.0f64, -6i32..6, -3i32..3, 0.0..1.0f64, arb_cov()),
-        0..max,
-    )
-    .prop_map(|v| {
+    prop::collection::vec((0.01..3.0f64, -6i32..6, -3i32..3, 0.0..1.0f64, arb_cov()), 0..max).prop_map(|v| {
         let comps = v
             .into_iter()
             .map(|(w, gx, gy, jitter, cov)| {
@@ -331,17 +255,11 @@ fn no_neighbours_returns_own() {
 /// The κ factors of the powers and the normalisers of the products collapse to that ratio;
 /// for equal covariances it is 1 and `w = Π α_s^{π_s}`.
 fn single_location_kla(comps: &[(f64, Component)]) -> (f64, Matrix2<f64>) {
-    let info: Matrix2<f64> = comps
-        .iter()
-        .map(|(p, c)| c.cov.try_inverse().unwrap() * *p)
-        .sum();
+    let info: Matrix2<f64> = comps.iter().map(|(p, c)| c.cov.try_inverse().unwrap() * *p).sum();
     let q = info.try_inverse().unwrap();
     let det2pi = |m: &Matrix2<f64>| 4.0 * PI * PI * m.determinant();
-    let log_w: f64 = comps
-        .iter()
-        .map(|(p, c)| p * (c.weight.ln() - 0.5 * det2pi(&c.cov).ln()))
-        .sum::<f64>()
-        + 0.5 * det2pi(&q).ln();
+    let log_w: f64 =
+        comps.iter().map(|(p, c)| p * (c.weight.ln() - 0.5 * det2pi(&c.cov).ln())).sum::<f64>() + 0.5 * det2pi(&q).ln();
     (log_w.exp(), q)
 }
 
@@ -359,28 +277,20 @@ fn chain_exponents_single_location() {
             Matrix2::new(3.0, 1.0, 1.0, 2.0),
         ],
     ] {
-        let maps: Vec<GmMap> = (0..4)
-            .map(|s| map(1e-4, vec![comp(alphas[s], mu.0, mu.1, covs[s])]))
-            .collect();
+        let maps: Vec<GmMap> = (0..4).map(|s| map(1e-4, vec![comp(alphas[s], mu.0, mu.1, covs[s])])).collect();
         let nb: Vec<(f64, &GmMap)> = (1..4).map(|s| (weights[s], &maps[s])).collect();
         // Remark 4 off: T = 0 here, which would otherwise copy the own component.
         let f = Neighbourhood::new(weights[0], &nb, NO_R4).fuse(&maps[0]);
         assert_eq!(f.len(), 1);
         let c = f.components[0];
-        let all: Vec<(f64, Component)> = (0..4)
-            .map(|s| (weights[s], maps[s].components[0]))
-            .collect();
+        let all: Vec<(f64, Component)> = (0..4).map(|s| (weights[s], maps[s].components[0])).collect();
         let (w, q) = single_location_kla(&all);
         assert!(close(c.weight, w, 1e-12), "{} vs {w}", c.weight);
         assert!((c.mean - Vector2::new(mu.0, mu.1)).norm() < 1e-12);
         assert!((c.cov - q).norm() < 1e-12 * q.norm());
         if covs[0] == covs[1] {
             let prod: f64 = (0..4).map(|s| alphas[s].powf(weights[s])).product();
-            assert!(
-                close(c.weight, prod, 1e-12),
-                "{} vs Π α^π = {prod}",
-                c.weight
-            );
+            assert!(close(c.weight, prod, 1e-12), "{} vs Π α^π = {prod}", c.weight);
         }
     }
 }
@@ -395,24 +305,13 @@ fn chain_unmatched_components_get_total_exponents() {
     let c0 = comp(2.0, 0.0, 0.0, Matrix2::new(1.0, 0.1, 0.1, 2.0));
     let c1 = comp(0.7, 100.0, 0.0, Matrix2::new(0.5, 0.0, 0.0, 0.5));
     let c2 = comp(1.3, 0.0, 100.0, Matrix2::new(1.5, -0.2, -0.2, 1.0));
-    let (m0, m1, m2) = (
-        map(delta, vec![c0]),
-        map(delta, vec![c1]),
-        map(delta, vec![c2]),
-    );
+    let (m0, m1, m2) = (map(delta, vec![c0]), map(delta, vec![c1]), map(delta, vec![c2]));
     let f = Neighbourhood::new(p0, &[(p1, &m1), (p2, &m2)], CFG).fuse(&m0);
     assert_eq!(f.len(), 3);
     for (c, p) in [(c0, p0), (c1, p1), (c2, p2)] {
         let e = c.power(p);
-        let got = f
-            .components
-            .iter()
-            .find(|x| (x.mean - c.mean).norm() < 1e-9)
-            .unwrap();
-        assert!(
-            close(got.weight, e.weight * delta.powf(1.0 - p), 1e-12),
-            "{got:?} vs {e:?}"
-        );
+        let got = f.components.iter().find(|x| (x.mean - c.mean).norm() < 1e-9).unwrap();
+        assert!(close(got.weight, e.weight * delta.powf(1.0 - p), 1e-12), "{got:?} vs {e:?}");
         assert!((got.cov - e.cov).norm() < 1e-12 * e.cov.norm());
     }
 }
@@ -423,18 +322,8 @@ fn chain_output_is_reduced() {
     // into one component and the negligible one is pruned (below T_P after powering).
     let i = Matrix2::identity();
     let own = map(1e-4, vec![comp(1.0, 0.0, 0.0, i)]);
-    let n1 = map(
-        1e-4,
-        vec![
-            comp(1.0, 0.2, 0.0, i),
-            comp(1.0, 0.0, 0.2, i),
-            comp(1e-30, 40.0, 0.0, i),
-        ],
-    );
+    let n1 = map(1e-4, vec![comp(1.0, 0.2, 0.0, i), comp(1.0, 0.0, 0.2, i), comp(1e-30, 40.0, 0.0, i)]);
     let f = Neighbourhood::new(0.5, &[(0.25, &n1), (0.25, &n1)], CFG).fuse(&own);
     assert_eq!(f.len(), 1, "{f:?}");
-    assert!(f
-        .components
-        .iter()
-        .all(|c| c.weight >= REDUCER.prune_threshold));
+    assert!(f.components.iter().all(|c| c.weight >= REDUCER.prune_threshold));
 }
