@@ -1,1 +1,19 @@
-//! Scenario files, the world simulator, dataset loaders and topology scripts.
+//! `dmv-scenarios`: scenario files (TOML), the world simulator, and topology scripts for
+//! distributed multi-vehicle PHD-SLAM (Section VII-A of the paper).
+//!
+//! - [`scenario`]: the scenario format, [`load`] / [`parse`], and the embedded `paper-sim`.
+//! - [`sim`]: [`simulate`] ground truth, noisy odometry, detections and clutter, and the
+//!   distance-based communication graph; [`stats`] summarises a run.
+//! - [`topology`]: scripted adjacency (windows, events, partitions, drops).
+
+pub mod controls;
+mod filter_table;
+mod raw;
+pub mod scenario;
+pub mod sim;
+mod spans;
+
+
+pub use scenario::{embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel, PAPER_SIM_TOML};
+pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
+
