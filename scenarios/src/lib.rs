@@ -10,10 +10,15 @@ pub mod controls;
 mod filter_table;
 mod raw;
 pub mod scenario;
+#[cfg(test)]
+mod scenario_tests;
 pub mod sim;
+#[cfg(test)]
+mod sim_tests;
 mod spans;
 
-
-pub use scenario::{embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel, PAPER_SIM_TOML};
+pub use scenario::{
+    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel,
+    PAPER_SIM_TOML,
+};
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
-

@@ -28,7 +28,9 @@ impl<'de> Deserialize<'de> for Angle {
             }
             fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Angle, A::Error> {
                 let Some(unit) = map.next_key::<String>()? else {
-                    return Err(de::Error::custom("empty angle table: write `{ deg = .. }` or `{ rad = .. }`"));
+                    return Err(de::Error::custom(
+                        "empty angle table: write `{ deg = .. }` or `{ rad = .. }`",
+                    ));
                 };
                 let value: f64 = map.next_value()?;
                 let angle = match unit.as_str() {
@@ -37,7 +39,9 @@ impl<'de> Deserialize<'de> for Angle {
                     other => return Err(de::Error::unknown_field(other, &["deg", "rad"])),
                 };
                 if let Some(extra) = map.next_key::<String>()? {
-                    return Err(de::Error::custom(format!("angle has a second unit `{extra}`: give one of `deg`, `rad`")));
+                    return Err(de::Error::custom(format!(
+                        "angle has a second unit `{extra}`: give one of `deg`, `rad`"
+                    )));
                 }
                 Ok(Angle(angle))
             }

@@ -45,11 +45,14 @@ impl SpanIndex {
     pub fn parse(text: &str) -> Result<Self, SyntaxError> {
         let doc = ImDocument::parse(text.to_owned()).map_err(|e| SyntaxError {
             at: line_col(text, e.span().map_or(0, |s| s.start)),
-            message: e.message().trim().to_owned(),
+            message: e.message().trim().replace('\n', "; "),
         })?;
         let mut entries = Vec::new();
         walk_table(doc.as_table(), "", &mut entries);
-        Ok(Self { text: text.to_owned(), entries })
+        Ok(Self {
+            text: text.to_owned(),
+            entries,
+        })
     }
 
     /// Position of a byte offset.
@@ -74,6 +77,20 @@ impl SpanIndex {
     /// Whether the document spells out `path` itself.
     pub fn contains(&self, path: &str) -> bool {
         self.entries.iter().any(|e| e.path == path)
+    }
+
+    /// The innermost entry whose value span contains all of `range` (the table a "missing
+    /// field" error is about); `None` for the document root.
+    pub fn path_enclosing(&self, range: &Range<usize>) -> Option<&str> {
+        self.entries
+            .iter()
+            .filter_map(|e| {
+                let v = e.value.as_ref()?;
+                (v.start <= range.start && range.end <= v.end)
+                    .then_some((v.end - v.start, e.path.as_str()))
+            })
+            .min_by(|a, b| a.0.cmp(&b.0).then(b.1.len().cmp(&a.1.len())))
+            .map(|(_, p)| p)
     }
 
     /// The innermost entry whose key or value span contains `offset`.
@@ -140,18 +157,30 @@ fn walk_item(item: &Item, p: String, key_span: Option<Range<usize>>, out: &mut V
             // for `[a.b]` headers the key span sits inside the header: prefer the header
             let key = value.clone().or(key_span);
             if let Some(key) = key {
-                out.push(Entry { path: p.clone(), key, value });
+                out.push(Entry {
+                    path: p.clone(),
+                    key,
+                    value,
+                });
             }
             walk_table(t, &p, out);
         }
         Item::ArrayOfTables(a) => {
             if let Some(key) = key_span.or(value.clone()) {
-                out.push(Entry { path: p.clone(), key, value: value.clone() });
+                out.push(Entry {
+                    path: p.clone(),
+                    key,
+                    value: value.clone(),
+                });
             }
             for (i, t) in a.iter().enumerate() {
                 let q = format!("{p}[{i}]");
                 if let Some(span) = t.span() {
-                    out.push(Entry { path: q.clone(), key: span.clone(), value: Some(span) });
+                    out.push(Entry {
+                        path: q.clone(),
+                        key: span.clone(),
+                        value: Some(span),
+                    });
                 }
                 walk_table(t, &q, out);
             }
@@ -163,7 +192,11 @@ fn walk_value(v: &Value, p: String, key_span: Option<Range<usize>>, out: &mut Ve
     let value = v.span();
     if let Some(key) = key_span.or(value.clone()) {
         // an inline table or array spans its whole text; the keys inside refine it
-        out.push(Entry { path: p.clone(), key, value: value.clone() });
+        out.push(Entry {
+            path: p.clone(),
+            key,
+            value: value.clone(),
+        });
     }
     match v {
         Value::Array(a) => {
@@ -186,7 +219,8 @@ fn walk_value(v: &Value, p: String, key_span: Option<Range<usize>>, out: &mut Ve
 mod tests {
     use super::*;
 
-    const DOC: &str = "a = 1\n[b]\nc = [1, 2, { d = 3 }]\n[[e]]\nf = 'x'\n[[e]]\nf = 'y'\ng = { h = 5 }\n";
+    const DOC: &str =
+        "a = 1\n[b]\nc = [1, 2, { d = 3 }]\n[[e]]\nf = 'x'\n[[e]]\nf = 'y'\ng = { h = 5 }\n";
 
     #[test]
     fn locates_keys_and_ancestors() {
@@ -210,6 +244,16 @@ mod tests {
         assert_eq!(ix.path_at(at("'y'")), Some("e[1].f"));
         assert_eq!(ix.path_at(at("5 }")), Some("e[1].g.h"));
         assert_eq!(ix.path_at(at("1\n")), Some("a"));
+    }
+
+    #[test]
+    fn path_enclosing_finds_the_table() {
+        let ix = SpanIndex::parse(DOC).unwrap();
+        assert_eq!(ix.path_enclosing(&(0..DOC.len())), None);
+        let start = DOC.find("[[e]]\nf = 'y'").unwrap();
+        assert_eq!(ix.path_enclosing(&(start..start + 8)), Some("e[1]"));
+        let g = DOC.find("{ h").unwrap();
+        assert_eq!(ix.path_enclosing(&(g..g + 5)), Some("e[1].g"));
     }
 
     #[test]
