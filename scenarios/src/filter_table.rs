@@ -146,7 +146,9 @@ pub(crate) fn filter_config(
     cfg.validate().map_err(|source| {
         // resolve the wildcard fields of validate() to the sigma that is actually bad
         let sub = match source.field {
-            "motion.sigma_*" if cfg.motion.sigma_speed.is_nan() || cfg.motion.sigma_speed < 0.0 => "motion.sigma_speed",
+            "motion.sigma_*" if cfg.motion.sigma_speed.is_nan() || cfg.motion.sigma_speed < 0.0 => {
+                "motion.sigma_speed"
+            }
             "motion.sigma_*" => "motion.sigma_turn",
             "sensor.sigma_*"
                 if !(cfg.sensor.sigma_range > 0.0 && cfg.sensor.sigma_range.is_finite()) =>

@@ -16,9 +16,13 @@ pub mod sim;
 #[cfg(test)]
 mod sim_tests;
 mod spans;
+pub mod topology;
+#[cfg(test)]
+mod topology_tests;
 
 pub use scenario::{
     embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel,
     PAPER_SIM_TOML,
 };
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
+pub use topology::{Topology, TopologyError};

@@ -231,7 +231,7 @@ pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         origin: origin.to_owned(),
         line: e.at.line,
         column: e.at.column,
-        near: key_on_line(text, e.at.line),
+        near: e.near,
         message: e.message,
     })?;
     let ctx = Ctx {
@@ -241,16 +241,6 @@ pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
     let raw: RawScenario =
         toml::from_str(text).map_err(|e| ctx.serde_error(e.span(), e.message()))?;
     build(&ctx, text, raw)
-}
-
-/// The key written at the start of a line (`key = ...` or `[table]`), for syntax errors.
-fn key_on_line(text: &str, line: usize) -> Option<String> {
-    let l = text.lines().nth(line.checked_sub(1)?)?.trim();
-    let key = match l.split_once('=') {
-        Some((k, _)) => k.trim(),
-        None => l.trim_start_matches('[').trim_end_matches(']').trim(),
-    };
-    (!key.is_empty() && key.len() <= 80).then(|| key.to_owned())
 }
 
 /// Error construction with positions.
@@ -278,25 +268,7 @@ impl Ctx<'_> {
         span: Option<std::ops::Range<usize>>,
         message: &str,
     ) -> ScenarioError {
-        let at = span
-            .as_ref()
-            .map_or(crate::spans::LineCol { line: 1, column: 1 }, |s| {
-                self.index.line_col(s.start)
-            });
-        let missing = message
-            .strip_prefix("missing field `")
-            .and_then(|m| m.split('`').next());
-        let field = match (missing, &span) {
-            // the span is the table that lacks the key
-            (Some(key), Some(s)) => join(self.index.path_enclosing(s).unwrap_or(""), key),
-            (Some(key), None) => key.to_owned(),
-            (None, Some(s)) => self
-                .index
-                .path_at(s.start)
-                .unwrap_or("(document)")
-                .to_owned(),
-            (None, None) => "(document)".to_owned(),
-        };
+        let (at, field) = self.index.serde_location(span, message);
         ScenarioError::Field {
             origin: self.origin.to_owned(),
             line: at.line,

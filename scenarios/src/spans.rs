@@ -36,6 +36,8 @@ pub(crate) struct LineCol {
 #[derive(Debug, Clone)]
 pub(crate) struct SyntaxError {
     pub at: LineCol,
+    /// The key written on the offending line, if any.
+    pub near: Option<String>,
     pub message: String,
 }
 
@@ -45,6 +47,7 @@ impl SpanIndex {
     pub fn parse(text: &str) -> Result<Self, SyntaxError> {
         let doc = ImDocument::parse(text.to_owned()).map_err(|e| SyntaxError {
             at: line_col(text, e.span().map_or(0, |s| s.start)),
+            near: key_on_line(text, line_col(text, e.span().map_or(0, |s| s.start)).line),
             message: e.message().trim().replace('\n', "; "),
         })?;
         let mut entries = Vec::new();
@@ -79,6 +82,25 @@ impl SpanIndex {
         self.entries.iter().any(|e| e.path == path)
     }
 
+    /// Position and key path of a serde error: the innermost key around the span, or for
+    /// "missing field `x`" the table the span covers plus `x`.
+    pub fn serde_location(&self, span: Option<Range<usize>>, message: &str) -> (LineCol, String) {
+        let at = span
+            .as_ref()
+            .map_or(LineCol { line: 1, column: 1 }, |s| self.line_col(s.start));
+        let missing = message
+            .strip_prefix("missing field `")
+            .and_then(|m| m.split('`').next());
+        let field = match (missing, &span) {
+            // the span is the table that lacks the key
+            (Some(key), Some(s)) => join(self.path_enclosing(s).unwrap_or(""), key),
+            (Some(key), None) => key.to_owned(),
+            (None, Some(s)) => self.path_at(s.start).unwrap_or("(document)").to_owned(),
+            (None, None) => "(document)".to_owned(),
+        };
+        (at, field)
+    }
+
     /// The innermost entry whose value span contains all of `range` (the table a "missing
     /// field" error is about); `None` for the document root.
     pub fn path_enclosing(&self, range: &Range<usize>) -> Option<&str> {
@@ -111,6 +133,16 @@ impl SpanIndex {
             .min_by(|a, b| a.0.cmp(&b.0).then(b.1.len().cmp(&a.1.len())))
             .map(|(_, p)| p)
     }
+}
+
+/// The key written at the start of a line (`key = ...` or `[table]`), for syntax errors.
+fn key_on_line(text: &str, line: usize) -> Option<String> {
+    let l = text.lines().nth(line.checked_sub(1)?)?.trim();
+    let key = match l.split_once('=') {
+        Some((k, _)) => k.trim(),
+        None => l.trim_start_matches('[').trim_end_matches(']').trim(),
+    };
+    (!key.is_empty() && key.len() <= 80).then(|| key.to_owned())
 }
 
 /// The parent of a key path: `a.b[2]` → `a.b`, `a.b` → `a`, `a` → none.
