@@ -11,8 +11,8 @@
 //! area = { x = [0.0, 900.0], y = [0.0, 900.0] }
 //! landmarks = { count = 85, seed = 7 }      # or landmarks = [[x, y], ...]
 //! odometry = { sigma_speed = 0.025, sigma_turn = 0.02 }          # σ_δ [m/s], σ_Ω [rad/s]
-//! sensor = { sigma_range = 1.0, sigma_bearing = { deg = 0.5 },
-//!            detection_probability = 0.98, clutter_intensity = 0.0075 }  # bearing_offset = 0
+//! # σ_d [m], σ_φ, P_D, κ; optional bearing_offset (default 0)
+//! sensor = { sigma_range = 1.0, sigma_bearing = { deg = 0.5 }, detection_probability = 0.98, clutter_intensity = 0.0075 }
 //! fov = { min_range = 0.0, max_range = 150.0, min_bearing = { deg = -90 }, max_bearing = { deg = 90 } }
 //!
 //! [[vehicles]]
@@ -20,7 +20,7 @@
 //! initial_pose = { x = 50.0, y = 50.0, theta = { deg = 90 } }
 //! controls = [ { steps = 100, speed = 4.0 },                     # turn_rate defaults to 0
 //!              { steps = 16, speed = 4.0, turn = { deg = 90 } } ] # or turn_rate [rad/s]
-//! repeat = 3                               # optional: the list is repeated (default 1)
+//! repeat = 6                               # optional: the list is repeated (default 1)
 //!
 //! [[vehicles]]
 //! initial_pose = { x = 850.0, y = 50.0, theta = 3.14159 }
@@ -62,6 +62,12 @@ use rand_chacha::ChaCha8Rng;
 pub const PAPER_SIM_TOML: &str = include_str!("../data/paper-sim.toml");
 
 const EMBEDDED: &[(&str, &str)] = &[("paper-sim", PAPER_SIM_TOML)];
+
+/// Longest run a scenario may ask for (controls are expanded up front).
+pub const MAX_STEPS: usize = 10_000_000;
+
+/// Bound on the mean clutter count per scan, κ · FoV area in (r, φ).
+pub const MAX_CLUTTER_PER_SCAN: f64 = 10_000.0;
 
 /// Names accepted by [`load`] without a file.
 #[must_use]
@@ -284,8 +290,11 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario) -> Result<Scenario, ScenarioEr
     if !(raw.dt.is_finite() && raw.dt > 0.0) {
         return Err(ctx.invalid("dt", format!("must be positive and finite, got {}", raw.dt)));
     }
-    if raw.steps == 0 {
-        return Err(ctx.invalid("steps", "must be at least 1"));
+    if raw.steps == 0 || raw.steps > MAX_STEPS {
+        return Err(ctx.invalid(
+            "steps",
+            format!("must be in 1..={MAX_STEPS}, got {}", raw.steps),
+        ));
     }
     if raw.comm_range.is_nan() || raw.comm_range < 0.0 {
         return Err(ctx.invalid(
@@ -453,6 +462,14 @@ fn world(ctx: &Ctx, raw: &RawScenario) -> Result<WorldModel, ScenarioError> {
     }
     nonneg("sensor.clutter_intensity", s.clutter_intensity)?;
     nonneg("fov.min_range", f.min_range)?;
+    let clutter_mean =
+        s.clutter_intensity * (f.max_range - f.min_range) * (f.max_bearing.0 - f.min_bearing.0);
+    if clutter_mean > MAX_CLUTTER_PER_SCAN {
+        return Err(ctx.invalid(
+            "sensor.clutter_intensity",
+            format!("gives {clutter_mean:.0} clutter points per scan; at most {MAX_CLUTTER_PER_SCAN} are simulated"),
+        ));
+    }
     if !(f.max_range.is_finite() && f.max_range > f.min_range) {
         return Err(ctx.invalid(
             "fov.max_range",

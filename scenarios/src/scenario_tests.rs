@@ -337,3 +337,36 @@ fn loads_files_and_names_them_after_the_stem() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Extracts the ```toml block of a module's doc comment.
+pub(crate) fn doc_example(source: &str) -> String {
+    let lines: Vec<&str> = source
+        .lines()
+        .map(|l| {
+            l.strip_prefix("//!")
+                .map_or(l, |r| r.strip_prefix(' ').unwrap_or(r))
+        })
+        .collect();
+    let start = lines
+        .iter()
+        .position(|l| *l == "```toml")
+        .expect("doc has a toml example")
+        + 1;
+    let end = start + lines[start..].iter().position(|l| *l == "```").unwrap();
+    lines[start..end].join("\n")
+}
+
+#[test]
+fn the_documented_format_example_parses() {
+    let text = doc_example(include_str!("scenario.rs"));
+    let s = parse(&text, "doc-example.toml").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((s.vehicles.len(), s.steps), (2, 600));
+    assert_eq!(s.filter.particles, 100);
+}
+
+#[test]
+fn resource_bounds() {
+    expect_err(&with_line(4, "steps = 100000000000"), 4, "steps");
+    let l = "sensor = { sigma_range = 0.5, sigma_bearing = 0.01, detection_probability = 0.9, clutter_intensity = 1e6 }";
+    expect_err(&with_line(9, l), 9, "sensor.clutter_intensity");
+}

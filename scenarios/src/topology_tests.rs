@@ -308,3 +308,11 @@ fn syntax_type_and_unknown_key_errors() {
         "event[0]",
     );
 }
+
+#[test]
+fn the_documented_format_example_parses() {
+    let text = crate::scenario_tests::doc_example(include_str!("topology.rs"));
+    let t = Topology::parse(&text, "doc-example.toml").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((t.vehicles, t.windows.len(), t.events.len()), (4, 1, 1));
+    assert!(t.drop.is_some());
+}
