@@ -137,7 +137,7 @@ pub struct Scenario {
     pub landmarks: Vec<Vector2<f64>>,
     pub vehicles: Vec<VehicleSpec>,
     pub world: WorldModel,
-    /// T_d [m].
+    /// T_d (m).
     pub comm_range: f64,
     pub filter: FilterConfig,
 }

@@ -231,7 +231,7 @@ pub struct SimStats {
     pub links_max: usize,
     /// Fraction of the landmarks that were in some vehicle's FoV at some step.
     pub coverage: f64,
-    /// Length of each true trajectory [m], from the initial pose.
+    /// Length of each true trajectory (m), from the initial pose.
     pub distance_per_vehicle: Vec<f64>,
     /// First step with at least one link.
     pub first_link_step: Option<usize>,
