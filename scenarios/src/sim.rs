@@ -358,6 +358,14 @@ impl std::fmt::Display for SimStats {
             f,
             "positions within x [{x0:.1}, {x1:.1}] y [{y0:.1}, {y1:.1}]"
         )?;
+        let mut hist = vec![0usize; self.links_max + 1];
+        self.links_per_step.iter().for_each(|&l| hist[l] += 1);
+        let hist: Vec<String> = hist
+            .iter()
+            .enumerate()
+            .map(|(k, c)| format!("{k}:{c}"))
+            .collect();
+        writeln!(f, "steps with k links: {}", hist.join(" "))?;
         let bins: Vec<String> = self
             .links_per_step
             .chunks(25)
