@@ -51,8 +51,14 @@ pub struct FilterConfig {
     pub measurement_gate: f64,
     /// Pruning and merging after each correction and between pairwise fusions.
     pub reducer: ReducerConfig,
+    /// Components of the broadcast estimate `D̂` lighter than this are not sent. The paper's
+    /// T_P = 1e-5 keeps clutter remnants that consensus then shares and, being matched on both
+    /// sides, preserves forever (fuse(a, a) = a); unsent, they decay as unmatched (40).
+    pub broadcast_threshold: f64,
     /// Fusion gate T_ω of (45), on the powered components.
     pub fusion_gate: f64,
+    /// Which gated pairs are multiplied in (47): see [`crate::fusion::Pairing`].
+    pub fusion_pairing: crate::fusion::Pairing,
     /// Remark 4: matched pairs with a distance (45) at or below this are copied, not fused.
     pub consensus_epsilon: f64,
     /// Remark 3: every particle takes the fused estimate.
@@ -79,7 +85,9 @@ impl Default for FilterConfig {
             delta: 85.0 / (900.0 * 900.0),
             measurement_gate: 25.0,
             reducer: ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 2000 },
+            broadcast_threshold: 1e-3,
             fusion_gate: 5.0,
+            fusion_pairing: crate::fusion::Pairing::OneToOne,
             consensus_epsilon: 1e-9,
             remark3: false,
             likelihood: LikelihoodKind::SingleCluster,
@@ -145,6 +153,9 @@ impl FilterConfig {
         }
         if self.reducer.max_components == 0 {
             return bad("reducer.max_components", 0.0, "must be at least 1");
+        }
+        if !(self.broadcast_threshold >= 0.0) {
+            return bad("broadcast_threshold", self.broadcast_threshold, "must be non-negative");
         }
         if !pos(self.fusion_gate) {
             return bad("fusion_gate", self.fusion_gate, "must be positive");

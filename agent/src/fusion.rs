@@ -30,11 +30,36 @@ pub struct FusionConfig {
     pub consensus_epsilon: f64,
     /// Pruning and merging applied after each pairwise fusion of a [`Neighbourhood`] chain.
     pub reducer: ReducerConfig,
+    /// Which gated pairs are multiplied in (47).
+    pub pairing: Pairing,
+}
+
+/// Which gated pairs enter the product part of (47).
+///
+/// (47) sums over every pair of matched components. That is exact only when each map is well
+/// separated (one component per landmark, Remark 2): a landmark held as two components on each
+/// side yields four products, and since the power lifts light components (`w^π ≫ w` for small
+/// `w`), clutter remnants next to a landmark that pass the gate are multiplied into it. Over
+/// repeated consensus the landmark weights then grow without bound. `OneToOne` keeps at most one
+/// partner per component: the gated pairs are taken greedily by increasing distance (45) (ties
+/// by (k, n)), and gated components left without a partner count as unmatched (40)-(41).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pairing {
+    /// At most one partner per component, nearest first (the default).
+    OneToOne,
+    /// Every gated pair, as (47) is written.
+    AllGated,
 }
 
 impl From<&FilterConfig> for FusionConfig {
     fn from(c: &FilterConfig) -> Self {
-        Self { gate: c.fusion_gate, consensus_epsilon: c.consensus_epsilon, reducer: c.reducer }
+        Self {
+            gate: c.fusion_gate,
+            consensus_epsilon: c.consensus_epsilon,
+            reducer: c.reducer,
+            pairing: c.fusion_pairing,
+        }
     }
 }
 
@@ -52,6 +77,8 @@ struct PoweredMap {
     exponent: f64,
     /// Powered components, in the original order.
     powered: Vec<Component>,
+    /// The unmatched form of each component, (41) or its low-density limit: see [`unmatched`].
+    unmatched: Vec<Component>,
     /// Indices into `powered`, sorted by mean x (stable: ties keep the original order).
     order: Vec<usize>,
     /// `powered[order[p]].mean.x`, increasing.
@@ -67,7 +94,30 @@ impl PoweredMap {
         order.sort_by(|&a, &b| powered[a].mean.x.total_cmp(&powered[b].mean.x));
         let xs = order.iter().map(|&n| powered[n].mean.x).collect();
         let max_pxx = powered.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
-        Self { exponent, powered, order, xs, max_pxx }
+        let unmatched =
+            map.components.iter().zip(&powered).map(|(c, p)| unmatched(c, p, exponent, map.delta)).collect();
+        Self { exponent, powered, unmatched, order, xs, max_pxx }
+    }
+}
+
+/// The fused form of a component `c` that has no partner, given its power `p = [c]^π`.
+///
+/// (40)-(41) approximate `[G + Δ]^π Δ^(1−π) − Δ` by `[G]^π Δ^(1−π)`, which presumes `G ≫ Δ`
+/// where the component lives. Where `G ≪ Δ` the first-order expansion
+/// `(Δ + G)^π Δ^(1−π) = Δ + π G + O(G²/Δ)` is the right limit: the component keeps its shape and
+/// its weight is scaled by π. The two forms have the same peak at the density
+/// `p_c = Δ π^(−1/(1−π))` (4Δ for π = ½); we take (40)-(41) above it and the linear form below,
+/// which is the smaller of the two everywhere. Without the linear branch, components that no
+/// vehicle holds near the floor Δ (clutter remnants passed back and forth) converge to a peak of
+/// about `p_c` while their covariance grows by 1/π at every fusion, and never get pruned.
+#[must_use]
+pub fn unmatched(c: &Component, p: &Component, pi: f64, delta: f64) -> Component {
+    let peak = c.weight / (2.0 * std::f64::consts::PI * c.cov.determinant().max(0.0).sqrt());
+    let crossover = delta * pi.powf(-1.0 / (1.0 - pi));
+    if peak > crossover {
+        Component { weight: p.weight * delta.powf(1.0 - pi), ..*p }
+    } else {
+        Component { weight: c.weight * pi, ..*c }
     }
 }
 
@@ -115,12 +165,12 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
         return GmMap { components: other.components.clone(), delta: own.delta };
     }
     let prepared = PoweredMap::new(other, 1.0 - pi_own);
-    fuse_powered(own, pi_own, &prepared, cfg.gate, cfg.consensus_epsilon)
+    fuse_powered(own, pi_own, &prepared, cfg.gate, cfg.consensus_epsilon, cfg.pairing)
 }
 
 /// [`fuse_pair`] against a prepared (powered, x-sorted) other map whose exponent is `1 − π`
 /// (up to rounding in a chain). `π ≤ 0` leaves the other map alone (`A^0 = 1`).
-fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f64) -> GmMap {
+fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f64, pairing: Pairing) -> GmMap {
     let delta = own.delta;
     if pi_own.is_nan() || pi_own <= 0.0 {
         // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
@@ -176,13 +226,14 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
         own.components.iter().zip(&own_copied).map(|(c, &copied)| if copied { *c } else { c.power(pi_own) }).collect();
 
     // Step 4: copies and products, in (k, n) order.
+    let selected = select_pairs(&pairs, &own_copied, &other_copied, pairing);
     let mut own_fused = vec![false; own_pow.len()];
     let mut other_fused = vec![false; other.powered.len()];
     let mut out = Vec::with_capacity(pairs.len() + own_pow.len() + other.powered.len());
-    for p in &pairs {
+    for (p, &sel) in pairs.iter().zip(&selected) {
         if p.consensus {
             out.push(own.components[p.k]);
-        } else if !own_copied[p.k] && !other_copied[p.n] {
+        } else if sel {
             // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
             if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
                 out.push(f);
@@ -192,20 +243,44 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
         }
     }
 
-    // Step 5: unmatched components, (40) and (41).
-    let own_scale = delta.powf(other.exponent);
-    let other_scale = delta.powf(pi_own);
+    // Step 5: unmatched components, (40) and (41) (see [`unmatched`]).
     for (k, a) in own_pow.iter().enumerate() {
         if !own_copied[k] && !own_fused[k] {
-            out.push(Component { weight: a.weight * own_scale, ..*a });
+            out.push(unmatched(&own.components[k], a, pi_own, delta));
         }
     }
-    for (n, b) in other.powered.iter().enumerate() {
+    for (n, b) in other.unmatched.iter().enumerate() {
         if !other_copied[n] && !other_fused[n] {
-            out.push(Component { weight: b.weight * other_scale, ..*b });
+            out.push(*b);
         }
     }
     GmMap { components: out, delta }
+}
+
+/// Which of the gated `pairs` (in (k, n) order) are multiplied: every pair whose components are
+/// not Remark 4 copies, or with [`Pairing::OneToOne`] a greedy nearest-first one-to-one subset.
+fn select_pairs(pairs: &[GatedPair], own_copied: &[bool], other_copied: &[bool], pairing: Pairing) -> Vec<bool> {
+    let free = |p: &GatedPair| !p.consensus && !own_copied[p.k] && !other_copied[p.n];
+    match pairing {
+        Pairing::AllGated => pairs.iter().map(free).collect(),
+        Pairing::OneToOne => {
+            let mut idx: Vec<usize> = (0..pairs.len()).filter(|&i| free(&pairs[i])).collect();
+            // (k, n) order is the index order, so a stable sort by distance breaks ties by (k, n).
+            idx.sort_by(|&a, &b| pairs[a].t.total_cmp(&pairs[b].t));
+            let mut own_taken = vec![false; own_copied.len()];
+            let mut other_taken = vec![false; other_copied.len()];
+            let mut selected = vec![false; pairs.len()];
+            for i in idx {
+                let p = &pairs[i];
+                if !own_taken[p.k] && !other_taken[p.n] {
+                    own_taken[p.k] = true;
+                    other_taken[p.n] = true;
+                    selected[i] = true;
+                }
+            }
+            selected
+        }
+    }
 }
 
 /// One link of the chain: fuse the running product, raised to `own_exponent`, with a neighbour
@@ -272,11 +347,11 @@ impl Neighbourhood {
         let Some((first, rest)) = self.steps.split_first() else {
             return own.clone();
         };
-        let (gate, eps) = (self.cfg.gate, self.cfg.consensus_epsilon);
-        let mut acc = fuse_powered(own, first.own_exponent, &first.other, gate, eps);
+        let (gate, eps, pairing) = (self.cfg.gate, self.cfg.consensus_epsilon, self.cfg.pairing);
+        let mut acc = fuse_powered(own, first.own_exponent, &first.other, gate, eps, pairing);
         reduce_components(&mut acc.components, &self.cfg.reducer);
         for step in rest {
-            acc = fuse_powered(&acc, step.own_exponent, &step.other, gate, eps);
+            acc = fuse_powered(&acc, step.own_exponent, &step.other, gate, eps, pairing);
             reduce_components(&mut acc.components, &self.cfg.reducer);
         }
         acc
@@ -305,31 +380,36 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
             }
         }
     }
+    let mut pairs = Vec::new();
+    for k in 0..a.len() {
+        for n in 0..b.len() {
+            if t[k][n] <= cfg.gate {
+                pairs.push(GatedPair { k, n, t: t[k][n], consensus: copy_of[k] == Some(n) });
+            }
+        }
+    }
+    let selected = select_pairs(&pairs, &consumed_a, &consumed_b, cfg.pairing);
     let mut out = Vec::new();
     let mut used_a = vec![false; a.len()];
     let mut used_b = vec![false; b.len()];
-    for k in 0..a.len() {
-        for n in 0..b.len() {
-            if t[k][n] > cfg.gate {
-                continue;
-            }
-            if copy_of[k] == Some(n) {
-                out.push(own.components[k]);
-            } else if !consumed_a[k] && !consumed_b[n] {
-                if let Some(f) = a[k].product(&b[n]) {
-                    out.push(f);
-                    used_a[k] = true;
-                    used_b[n] = true;
-                }
+    for (p, &sel) in pairs.iter().zip(&selected) {
+        let (k, n) = (p.k, p.n);
+        if p.consensus {
+            out.push(own.components[k]);
+        } else if sel {
+            if let Some(f) = a[k].product(&b[n]) {
+                out.push(f);
+                used_a[k] = true;
+                used_b[n] = true;
             }
         }
     }
     let d = own.delta;
     for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
-        out.push(Component { weight: a[k].weight * d.powf(1.0 - pi), ..a[k] });
+        out.push(unmatched(&own.components[k], &a[k], pi, d));
     }
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
-        out.push(Component { weight: b[n].weight * d.powf(pi), ..b[n] });
+        out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta));
     }
     GmMap { components: out, delta: d }
 }

@@ -78,7 +78,7 @@ impl Team {
         let mut fusion_seconds = vec![0.0; n];
         let mut sent = vec![0usize; n];
         for _ in 0..self.consensus_steps {
-            let published: Vec<GmMap> = self.vehicles.par_iter().map(Vehicle::map_estimate).collect();
+            let published: Vec<GmMap> = self.vehicles.par_iter().map(Vehicle::broadcast_map).collect();
             let times: Vec<f64> = self
                 .vehicles
                 .par_iter_mut()

@@ -26,10 +26,7 @@ fn main() {
             match dmv_scenarios::parse(&text, "seed-sweep") {
                 Ok(s) => {
                     let st = stats(&simulate(&s, 0));
-                    println!(
-                        "landmark seed {seed:3}: in view {:.3}, coverage {:.3}",
-                        st.in_view_mean, st.coverage
-                    );
+                    println!("landmark seed {seed:3}: in view {:.3}, coverage {:.3}", st.in_view_mean, st.coverage);
                 }
                 Err(e) => {
                     eprintln!("{e}");

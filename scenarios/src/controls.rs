@@ -51,18 +51,8 @@ pub struct Pursuit {
 /// unless `looped`. Poses are propagated with the noiseless model (54), the same one the
 /// simulator uses for the ground truth, so the truth passes through the waypoints.
 #[must_use]
-pub fn follow_waypoints(
-    start: Pose,
-    points: &[Vector2<f64>],
-    p: &Pursuit,
-    dt: f64,
-    steps: usize,
-) -> Vec<Control> {
-    let model = UnicycleModel {
-        dt,
-        sigma_speed: 0.0,
-        sigma_turn: 0.0,
-    };
+pub fn follow_waypoints(start: Pose, points: &[Vector2<f64>], p: &Pursuit, dt: f64, steps: usize) -> Vec<Control> {
+    let model = UnicycleModel { dt, sigma_speed: 0.0, sigma_turn: 0.0 };
     let accept = (p.speed * dt).max(1.0);
     let mut pose = start;
     let mut k = 0usize;
@@ -104,14 +94,8 @@ mod tests {
 
     #[test]
     fn segments_expand_repeat_and_truncate() {
-        let a = Segment {
-            steps: 2,
-            control: Control::new(1.0, 0.0),
-        };
-        let b = Segment {
-            steps: 1,
-            control: Control::new(2.0, 0.1),
-        };
+        let a = Segment { steps: 2, control: Control::new(1.0, 0.0) };
+        let b = Segment { steps: 1, control: Control::new(2.0, 0.1) };
         let u = expand_segments(&[a, b], 2, 5).unwrap();
         let speeds: Vec<f64> = u.iter().map(|c| c.speed).collect();
         assert_eq!(speeds, vec![1.0, 1.0, 2.0, 1.0, 1.0]);
@@ -120,11 +104,7 @@ mod tests {
     }
 
     fn drive(start: Pose, u: &[Control], dt: f64) -> Vec<Pose> {
-        let m = UnicycleModel {
-            dt,
-            sigma_speed: 0.0,
-            sigma_turn: 0.0,
-        };
+        let m = UnicycleModel { dt, sigma_speed: 0.0, sigma_turn: 0.0 };
         let mut p = start;
         u.iter()
             .map(|c| {
@@ -137,27 +117,14 @@ mod tests {
     #[test]
     fn waypoints_are_reached_with_bounded_turn_rate() {
         // a target behind the vehicle and a sharp corner: both reached, |Ω| never above the bound
-        let pts = [
-            Vector2::new(-50.0, 0.0),
-            Vector2::new(-50.0, 80.0),
-            Vector2::new(40.0, 80.0),
-        ];
-        let p = Pursuit {
-            speed: 4.0,
-            max_turn_rate: 0.1,
-            looped: false,
-        };
+        let pts = [Vector2::new(-50.0, 0.0), Vector2::new(-50.0, 80.0), Vector2::new(40.0, 80.0)];
+        let p = Pursuit { speed: 4.0, max_turn_rate: 0.1, looped: false };
         let start = Pose::new(0.0, 0.0, 0.0);
         let u = follow_waypoints(start, &pts, &p, 1.0, 400);
-        assert!(u
-            .iter()
-            .all(|c| c.turn_rate.abs() <= 0.1 + 1e-12 && c.speed >= 0.0 && c.speed <= 4.0));
+        assert!(u.iter().all(|c| c.turn_rate.abs() <= 0.1 + 1e-12 && c.speed >= 0.0 && c.speed <= 4.0));
         let poses = drive(start, &u, 1.0);
         for w in &pts {
-            let closest = poses
-                .iter()
-                .map(|q| (q.position() - w).norm())
-                .fold(f64::INFINITY, f64::min);
+            let closest = poses.iter().map(|q| (q.position() - w).norm()).fold(f64::INFINITY, f64::min);
             assert!(closest <= 4.0, "waypoint {w:?} missed by {closest}");
         }
         // stopped at the end
@@ -166,17 +133,9 @@ mod tests {
 
     #[test]
     fn looped_waypoints_keep_going() {
-        let pts = [
-            Vector2::new(100.0, 0.0),
-            Vector2::new(100.0, 100.0),
-            Vector2::new(0.0, 100.0),
-            Vector2::new(0.0, 0.0),
-        ];
-        let p = Pursuit {
-            speed: 5.0,
-            max_turn_rate: 0.1,
-            looped: true,
-        };
+        let pts =
+            [Vector2::new(100.0, 0.0), Vector2::new(100.0, 100.0), Vector2::new(0.0, 100.0), Vector2::new(0.0, 0.0)];
+        let p = Pursuit { speed: 5.0, max_turn_rate: 0.1, looped: true };
         let u = follow_waypoints(Pose::new(0.0, 0.0, 0.0), &pts, &p, 1.0, 300);
         let driven: f64 = u.iter().map(|c| c.speed).sum();
         // a 400 m square twice and more in 300 s at ≤ 5 m/s

@@ -10,9 +10,7 @@ use toml::{Table, Value};
 
 /// Where in the world part of the file a filter key's default comes from.
 fn world_source(sub: &str) -> Option<String> {
-    let (head, tail) = sub
-        .split_once('.')
-        .map_or((sub, None), |(h, t)| (h, Some(t)));
+    let (head, tail) = sub.split_once('.').map_or((sub, None), |(h, t)| (h, Some(t)));
     Some(match (head, tail) {
         ("motion", Some("dt")) => "dt".to_owned(),
         ("motion", Some(t)) => format!("odometry.{t}"),
@@ -53,12 +51,7 @@ fn deep_merge(base: &mut Table, over: &Table) {
 }
 
 fn table(entries: &[(&str, Value)]) -> Value {
-    Value::Table(
-        entries
-            .iter()
-            .map(|(k, v)| ((*k).to_owned(), v.clone()))
-            .collect(),
-    )
+    Value::Table(entries.iter().map(|(k, v)| ((*k).to_owned(), v.clone())).collect())
 }
 
 /// The effective filter configuration of a scenario.
@@ -70,9 +63,7 @@ pub(crate) fn filter_config(
     n_landmarks: usize,
     area: &Area,
 ) -> Result<FilterConfig, ScenarioError> {
-    let internal = |e: &dyn std::fmt::Display| {
-        ctx.invalid("filter", format!("internal: default filter table: {e}"))
-    };
+    let internal = |e: &dyn std::fmt::Display| ctx.invalid("filter", format!("internal: default filter table: {e}"));
     let mut merged = Table::try_from(FilterConfig::default()).map_err(|e| internal(&e))?;
     let m = &world.motion;
     let s = &world.sensor;
@@ -80,11 +71,7 @@ pub(crate) fn filter_config(
     let mut w = vec![
         (
             "motion",
-            table(&[
-                ("dt", m.dt.into()),
-                ("sigma_speed", m.sigma_speed.into()),
-                ("sigma_turn", m.sigma_turn.into()),
-            ]),
+            table(&[("dt", m.dt.into()), ("sigma_speed", m.sigma_speed.into()), ("sigma_turn", m.sigma_turn.into())]),
         ),
         (
             "sensor",
@@ -121,11 +108,7 @@ pub(crate) fn filter_config(
         Ok(c) => c,
         Err(e) => {
             let synth = SpanIndex::parse(&text).map_err(|e| internal(&e.message))?;
-            let inner = Ctx {
-                origin: ctx.origin,
-                index: &synth,
-            }
-            .serde_error(e.span(), e.message());
+            let inner = Ctx { origin: ctx.origin, index: &synth }.serde_error(e.span(), e.message());
             let sub = inner.field().unwrap_or("").to_owned();
             let at = position(ctx.index, &sub);
             return Err(ScenarioError::Field {
@@ -138,21 +121,14 @@ pub(crate) fn filter_config(
         }
     };
     if cfg.motion.dt != raw.dt {
-        return Err(ctx.invalid(
-            "filter.motion.dt",
-            format!("must equal dt = {}, got {}", raw.dt, cfg.motion.dt),
-        ));
+        return Err(ctx.invalid("filter.motion.dt", format!("must equal dt = {}, got {}", raw.dt, cfg.motion.dt)));
     }
     cfg.validate().map_err(|source| {
         // resolve the wildcard fields of validate() to the sigma that is actually bad
         let sub = match source.field {
-            "motion.sigma_*" if cfg.motion.sigma_speed.is_nan() || cfg.motion.sigma_speed < 0.0 => {
-                "motion.sigma_speed"
-            }
+            "motion.sigma_*" if cfg.motion.sigma_speed.is_nan() || cfg.motion.sigma_speed < 0.0 => "motion.sigma_speed",
             "motion.sigma_*" => "motion.sigma_turn",
-            "sensor.sigma_*"
-                if !(cfg.sensor.sigma_range > 0.0 && cfg.sensor.sigma_range.is_finite()) =>
-            {
+            "sensor.sigma_*" if !(cfg.sensor.sigma_range > 0.0 && cfg.sensor.sigma_range.is_finite()) => {
                 "sensor.sigma_range"
             }
             "sensor.sigma_*" => "sensor.sigma_bearing",

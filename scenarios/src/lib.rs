@@ -21,8 +21,7 @@ pub mod topology;
 mod topology_tests;
 
 pub use scenario::{
-    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel,
-    PAPER_SIM_TOML,
+    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel, PAPER_SIM_TOML,
 };
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
 pub use topology::{Topology, TopologyError};

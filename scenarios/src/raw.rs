@@ -28,9 +28,7 @@ impl<'de> Deserialize<'de> for Angle {
             }
             fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Angle, A::Error> {
                 let Some(unit) = map.next_key::<String>()? else {
-                    return Err(de::Error::custom(
-                        "empty angle table: write `{ deg = .. }` or `{ rad = .. }`",
-                    ));
+                    return Err(de::Error::custom("empty angle table: write `{ deg = .. }` or `{ rad = .. }`"));
                 };
                 let value: f64 = map.next_value()?;
                 let angle = match unit.as_str() {

@@ -155,31 +155,13 @@ pub enum ScenarioError {
     },
     /// The text is not valid TOML.
     #[error("{origin}:{line}:{column}: TOML syntax error{}: {message}", near.as_ref().map(|k| format!(" near `{k}`")).unwrap_or_default())]
-    Syntax {
-        origin: String,
-        line: usize,
-        column: usize,
-        near: Option<String>,
-        message: String,
-    },
+    Syntax { origin: String, line: usize, column: usize, near: Option<String>, message: String },
     /// A key of the wrong type, an unknown key or a missing one.
     #[error("{origin}:{line}:{column}: field `{field}`: {message}")]
-    Field {
-        origin: String,
-        line: usize,
-        column: usize,
-        field: String,
-        message: String,
-    },
+    Field { origin: String, line: usize, column: usize, field: String, message: String },
     /// A value that parses but is out of range or inconsistent with the rest.
     #[error("{origin}:{line}:{column}: field `{field}`: {reason}")]
-    Invalid {
-        origin: String,
-        line: usize,
-        column: usize,
-        field: String,
-        reason: String,
-    },
+    Invalid { origin: String, line: usize, column: usize, field: String, reason: String },
     /// The filter configuration failed `FilterConfig::validate`.
     #[error("{origin}:{line}:{column}: field `{field}`: {source}")]
     Filter {
@@ -211,9 +193,7 @@ impl ScenarioError {
         match self {
             Self::Io { .. } => None,
             Self::Syntax { near, .. } => near.as_deref(),
-            Self::Field { field, .. }
-            | Self::Invalid { field, .. }
-            | Self::Filter { field, .. } => Some(field),
+            Self::Field { field, .. } | Self::Invalid { field, .. } | Self::Filter { field, .. } => Some(field),
         }
     }
 }
@@ -240,12 +220,8 @@ pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         near: e.near,
         message: e.message,
     })?;
-    let ctx = Ctx {
-        origin,
-        index: &index,
-    };
-    let raw: RawScenario =
-        toml::from_str(text).map_err(|e| ctx.serde_error(e.span(), e.message()))?;
+    let ctx = Ctx { origin, index: &index };
+    let raw: RawScenario = toml::from_str(text).map_err(|e| ctx.serde_error(e.span(), e.message()))?;
     build(&ctx, text, raw)
 }
 
@@ -269,11 +245,7 @@ impl Ctx<'_> {
 
     /// A serde error: the field is the innermost key around the span, plus the key a
     /// "missing field `x`" message names.
-    pub fn serde_error(
-        &self,
-        span: Option<std::ops::Range<usize>>,
-        message: &str,
-    ) -> ScenarioError {
+    pub fn serde_error(&self, span: Option<std::ops::Range<usize>>, message: &str) -> ScenarioError {
         let (at, field) = self.index.serde_location(span, message);
         ScenarioError::Field {
             origin: self.origin.to_owned(),
@@ -291,37 +263,20 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario) -> Result<Scenario, ScenarioEr
         return Err(ctx.invalid("dt", format!("must be positive and finite, got {}", raw.dt)));
     }
     if raw.steps == 0 || raw.steps > MAX_STEPS {
-        return Err(ctx.invalid(
-            "steps",
-            format!("must be in 1..={MAX_STEPS}, got {}", raw.steps),
-        ));
+        return Err(ctx.invalid("steps", format!("must be in 1..={MAX_STEPS}, got {}", raw.steps)));
     }
     if raw.comm_range.is_nan() || raw.comm_range < 0.0 {
-        return Err(ctx.invalid(
-            "comm_range",
-            format!("must be non-negative, got {}", raw.comm_range),
-        ));
+        return Err(ctx.invalid("comm_range", format!("must be non-negative, got {}", raw.comm_range)));
     }
     let [min_x, max_x] = raw.area.x;
     let [min_y, max_y] = raw.area.y;
     if !(finite(min_x) && finite(max_x) && min_x < max_x) {
-        return Err(ctx.invalid(
-            "area.x",
-            format!("must be [min, max] with min < max, got [{min_x}, {max_x}]"),
-        ));
+        return Err(ctx.invalid("area.x", format!("must be [min, max] with min < max, got [{min_x}, {max_x}]")));
     }
     if !(finite(min_y) && finite(max_y) && min_y < max_y) {
-        return Err(ctx.invalid(
-            "area.y",
-            format!("must be [min, max] with min < max, got [{min_y}, {max_y}]"),
-        ));
+        return Err(ctx.invalid("area.y", format!("must be [min, max] with min < max, got [{min_y}, {max_y}]")));
     }
-    let area = Area {
-        min_x,
-        max_x,
-        min_y,
-        max_y,
-    };
+    let area = Area { min_x, max_x, min_y, max_y };
     let landmarks = landmarks(ctx, &raw.landmarks, &area)?;
     let world = world(ctx, &raw)?;
     if raw.vehicles.is_empty() {
@@ -333,20 +288,10 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario) -> Result<Scenario, ScenarioEr
         .enumerate()
         .map(|(i, v)| vehicle(ctx, i, v, &area, raw.dt, raw.steps))
         .collect::<Result<Vec<_>, _>>()?;
-    let filter = crate::filter_table::filter_config(
-        ctx,
-        raw.filter.as_ref(),
-        &raw,
-        &world,
-        landmarks.len(),
-        &area,
-    )?;
+    let filter = crate::filter_table::filter_config(ctx, raw.filter.as_ref(), &raw, &world, landmarks.len(), &area)?;
     let name = raw.name.clone().unwrap_or_else(|| {
         let stem = ctx.origin.rsplit(['/', '\\']).next().unwrap_or(ctx.origin);
-        stem.strip_suffix(".toml")
-            .unwrap_or(stem)
-            .trim_start_matches("embedded:")
-            .to_owned()
+        stem.strip_suffix(".toml").unwrap_or(stem).trim_start_matches("embedded:").to_owned()
     });
     Ok(Scenario {
         name,
@@ -378,33 +323,23 @@ fn landmarks(ctx: &Ctx, v: &toml::Value, area: &Area) -> Result<Vec<Vector2<f64>
             .enumerate()
             .map(|(i, item)| {
                 let path = format!("landmarks[{i}]");
-                let xy = item
-                    .as_array()
-                    .filter(|a| a.len() == 2)
-                    .and_then(|a| Some(Vector2::new(num(&a[0])?, num(&a[1])?)));
-                let p =
-                    xy.ok_or_else(|| ctx.invalid(&path, "expected a pair of numbers [x, y]"))?;
+                let xy =
+                    item.as_array().filter(|a| a.len() == 2).and_then(|a| Some(Vector2::new(num(&a[0])?, num(&a[1])?)));
+                let p = xy.ok_or_else(|| ctx.invalid(&path, "expected a pair of numbers [x, y]"))?;
                 if !area.contains(&p) {
-                    return Err(ctx.invalid(
-                        &path,
-                        format!("landmark ({}, {}) is outside the area", p.x, p.y),
-                    ));
+                    return Err(ctx.invalid(&path, format!("landmark ({}, {}) is outside the area", p.x, p.y)));
                 }
                 Ok(p)
             })
             .collect(),
         toml::Value::Table(t) => {
             if let Some(k) = t.keys().find(|k| *k != "count" && *k != "seed") {
-                return Err(ctx.invalid(
-                    &join("landmarks", k),
-                    "unknown key: random landmarks take `count` and `seed`",
-                ));
+                return Err(ctx.invalid(&join("landmarks", k), "unknown key: random landmarks take `count` and `seed`"));
             }
             let int = |k: &str| -> Result<u64, ScenarioError> {
                 let path = join("landmarks", k);
-                let val = t.get(k).ok_or_else(|| {
-                    ctx.invalid(&path, "missing: random landmarks need `count` and `seed`")
-                })?;
+                let val =
+                    t.get(k).ok_or_else(|| ctx.invalid(&path, "missing: random landmarks need `count` and `seed`"))?;
                 val.as_integer()
                     .and_then(|i| u64::try_from(i).ok())
                     .ok_or_else(|| ctx.invalid(&path, "must be a non-negative integer"))
@@ -423,10 +358,7 @@ fn landmarks(ctx: &Ctx, v: &toml::Value, area: &Area) -> Result<Vec<Vector2<f64>
                 })
                 .collect())
         }
-        _ => Err(ctx.invalid(
-            "landmarks",
-            "expected a list [[x, y], ...] or a table { count, seed }",
-        )),
+        _ => Err(ctx.invalid("landmarks", "expected a list [[x, y], ...] or a table { count, seed }")),
     }
 }
 
@@ -455,15 +387,13 @@ fn world(ctx: &Ctx, raw: &RawScenario) -> Result<WorldModel, ScenarioError> {
         bearing_offset: s.bearing_offset.0,
     };
     if !(s.detection_probability >= 0.0 && s.detection_probability <= 1.0) {
-        return Err(ctx.invalid(
-            "sensor.detection_probability",
-            format!("must be in [0, 1], got {}", s.detection_probability),
-        ));
+        return Err(
+            ctx.invalid("sensor.detection_probability", format!("must be in [0, 1], got {}", s.detection_probability))
+        );
     }
     nonneg("sensor.clutter_intensity", s.clutter_intensity)?;
     nonneg("fov.min_range", f.min_range)?;
-    let clutter_mean =
-        s.clutter_intensity * (f.max_range - f.min_range) * (f.max_bearing.0 - f.min_bearing.0);
+    let clutter_mean = s.clutter_intensity * (f.max_range - f.min_range) * (f.max_bearing.0 - f.min_bearing.0);
     if clutter_mean > MAX_CLUTTER_PER_SCAN {
         return Err(ctx.invalid(
             "sensor.clutter_intensity",
@@ -473,17 +403,11 @@ fn world(ctx: &Ctx, raw: &RawScenario) -> Result<WorldModel, ScenarioError> {
     if !(f.max_range.is_finite() && f.max_range > f.min_range) {
         return Err(ctx.invalid(
             "fov.max_range",
-            format!(
-                "must be finite and exceed fov.min_range = {}, got {}",
-                f.min_range, f.max_range
-            ),
+            format!("must be finite and exceed fov.min_range = {}, got {}", f.min_range, f.max_range),
         ));
     }
     let pi = std::f64::consts::PI;
-    for (path, b) in [
-        ("fov.min_bearing", f.min_bearing.0),
-        ("fov.max_bearing", f.max_bearing.0),
-    ] {
+    for (path, b) in [("fov.min_bearing", f.min_bearing.0), ("fov.max_bearing", f.max_bearing.0)] {
         if !(b >= -pi && b <= pi) {
             return Err(ctx.invalid(path, format!("must lie in [-π, π], got {b}")));
         }
@@ -491,10 +415,7 @@ fn world(ctx: &Ctx, raw: &RawScenario) -> Result<WorldModel, ScenarioError> {
     if f.max_bearing.0 <= f.min_bearing.0 {
         return Err(ctx.invalid(
             "fov.min_bearing",
-            format!(
-                "must be below fov.max_bearing = {}, got {}",
-                f.max_bearing.0, f.min_bearing.0
-            ),
+            format!("must be below fov.max_bearing = {}, got {}", f.max_bearing.0, f.min_bearing.0),
         ));
     }
     let fov = FieldOfView {
@@ -524,10 +445,9 @@ fn vehicle(
     let at = |k: &str| join(&base, k);
     if let Some(id) = v.id {
         if id != i {
-            return Err(ctx.invalid(
-                &at("id"),
-                format!("vehicle ids are their 0-based position: expected {i}, got {id}"),
-            ));
+            return Err(
+                ctx.invalid(&at("id"), format!("vehicle ids are their 0-based position: expected {i}, got {id}"))
+            );
         }
     }
     let p = &v.initial_pose;
@@ -536,17 +456,11 @@ fn vehicle(
         return Err(ctx.invalid(&at("initial_pose.theta"), "must be finite"));
     }
     if !area.contains(&initial_pose.position()) {
-        return Err(ctx.invalid(
-            &at("initial_pose"),
-            format!("({}, {}) is outside the area", p.x, p.y),
-        ));
+        return Err(ctx.invalid(&at("initial_pose"), format!("({}, {}) is outside the area", p.x, p.y)));
     }
     let controls = match (&v.controls, &v.waypoints) {
         (Some(_), Some(_)) => {
-            return Err(ctx.invalid(
-                &at("waypoints"),
-                "give either `controls` or `waypoints`, not both",
-            ))
+            return Err(ctx.invalid(&at("waypoints"), "give either `controls` or `waypoints`, not both"))
         }
         (None, None) => return Err(ctx.invalid(&base, "needs `controls` or `waypoints`")),
         (Some(segs), None) => {
@@ -564,10 +478,7 @@ fn vehicle(
         }
         (None, Some(points)) => {
             if v.repeat.is_some() {
-                return Err(ctx.invalid(
-                    &at("repeat"),
-                    "only used with `controls` (waypoints take `loop`)",
-                ));
+                return Err(ctx.invalid(&at("repeat"), "only used with `controls` (waypoints take `loop`)"));
             }
             if points.is_empty() {
                 return Err(ctx.invalid(&at("waypoints"), "needs at least one waypoint"));
@@ -579,35 +490,21 @@ fn vehicle(
                     format!("({}, {}) is outside the area", pts[k].x, pts[k].y),
                 ));
             }
-            let speed = v
-                .speed
-                .ok_or_else(|| ctx.invalid(&at("waypoints"), "waypoints need a `speed`"))?;
+            let speed = v.speed.ok_or_else(|| ctx.invalid(&at("waypoints"), "waypoints need a `speed`"))?;
             if !(speed.is_finite() && speed > 0.0) {
-                return Err(ctx.invalid(
-                    &at("speed"),
-                    format!("must be positive and finite, got {speed}"),
-                ));
+                return Err(ctx.invalid(&at("speed"), format!("must be positive and finite, got {speed}")));
             }
             let max_turn_rate = v.max_turn_rate.map_or(0.1, |a| a.0);
             if !(max_turn_rate.is_finite() && max_turn_rate > 0.0) {
-                return Err(ctx.invalid(
-                    &at("max_turn_rate"),
-                    format!("must be positive and finite, got {max_turn_rate}"),
-                ));
+                return Err(
+                    ctx.invalid(&at("max_turn_rate"), format!("must be positive and finite, got {max_turn_rate}"))
+                );
             }
-            let pursuit = Pursuit {
-                speed,
-                max_turn_rate,
-                looped: v.looped.unwrap_or(false),
-            };
+            let pursuit = Pursuit { speed, max_turn_rate, looped: v.looped.unwrap_or(false) };
             follow_waypoints(initial_pose, &pts, &pursuit, dt, steps)
         }
     };
-    Ok(VehicleSpec {
-        id: i,
-        initial_pose,
-        controls,
-    })
+    Ok(VehicleSpec { id: i, initial_pose, controls })
 }
 
 fn segments(
@@ -628,9 +525,7 @@ fn segments(
             return Err(ctx.invalid(&join(&sp, "speed"), "must be finite"));
         }
         let turn_rate = match (s.turn_rate, s.turn) {
-            (Some(_), Some(_)) => {
-                return Err(ctx.invalid(&join(&sp, "turn"), "give `turn` or `turn_rate`, not both"))
-            }
+            (Some(_), Some(_)) => return Err(ctx.invalid(&join(&sp, "turn"), "give `turn` or `turn_rate`, not both")),
             (Some(r), None) => r.0,
             (None, Some(t)) => t.0 / (s.steps as f64 * dt),
             (None, None) => 0.0,
@@ -638,19 +533,12 @@ fn segments(
         if !turn_rate.is_finite() {
             return Err(ctx.invalid(&join(&sp, "turn_rate"), "must be finite"));
         }
-        segs.push(Segment {
-            steps: s.steps,
-            control: Control::new(s.speed, turn_rate),
-        });
+        segs.push(Segment { steps: s.steps, control: Control::new(s.speed, turn_rate) });
     }
     if repeat == 0 {
         return Err(ctx.invalid(&path.replace(".controls", ".repeat"), "must be at least 1"));
     }
-    let total: usize = segs
-        .iter()
-        .map(|s| s.steps)
-        .sum::<usize>()
-        .saturating_mul(repeat);
+    let total: usize = segs.iter().map(|s| s.steps).sum::<usize>().saturating_mul(repeat);
     expand_segments(&segs, repeat, steps).ok_or_else(|| {
         ctx.invalid(path, format!("the control segments cover {total} steps (with repeat = {repeat}) but the scenario has steps = {steps}"))
     })

@@ -32,11 +32,7 @@ particles = 10
 
 /// BASE with line `n` (1-based) replaced.
 fn with_line(n: usize, new: &str) -> String {
-    BASE.lines()
-        .enumerate()
-        .map(|(i, l)| if i + 1 == n { new } else { l })
-        .collect::<Vec<_>>()
-        .join("\n")
+    BASE.lines().enumerate().map(|(i, l)| if i + 1 == n { new } else { l }).collect::<Vec<_>>().join("\n")
 }
 
 /// Parses `text` as `bad.toml`, expecting an error at `line` about `field`.
@@ -44,10 +40,7 @@ fn expect_err(text: &str, line: usize, field: &str) -> ScenarioError {
     let e = parse(text, "bad.toml").expect_err("malformed scenario must not parse");
     let msg = e.to_string();
     eprintln!("{msg}");
-    assert!(
-        msg.contains(&format!("bad.toml:{line}:")),
-        "wrong file/line in: {msg}"
-    );
+    assert!(msg.contains(&format!("bad.toml:{line}:")), "wrong file/line in: {msg}");
     assert!(msg.contains(field), "field `{field}` missing in: {msg}");
     assert_eq!(e.line(), Some(line), "{msg}");
     e
@@ -70,10 +63,7 @@ fn base_parses_with_expanded_controls() {
     assert!((s.world.sensor.sigma_bearing - 1f64.to_radians()).abs() < 1e-15);
     assert!((s.world.fov.max_bearing - PI / 3.0).abs() < 1e-12);
     // waypoints: bounded turn rate, positive speed until the last waypoint is reached
-    assert!(s.vehicles[1]
-        .controls
-        .iter()
-        .all(|c| c.turn_rate.abs() <= 0.1 + 1e-12 && c.speed <= 2.0));
+    assert!(s.vehicles[1].controls.iter().all(|c| c.turn_rate.abs() <= 0.1 + 1e-12 && c.speed <= 2.0));
     assert!(s.vehicles[1].controls[0].speed > 0.0);
 }
 
@@ -90,10 +80,7 @@ fn filter_defaults_come_from_the_world_and_keys_override_one_by_one() {
     assert!((f.delta - 2.0 / 20_000.0).abs() < 1e-18);
     // everything else: FilterConfig::default()
     let d = FilterConfig::default();
-    assert_eq!(
-        (f.fusion_gate, f.reducer, f.likelihood),
-        (d.fusion_gate, d.reducer, d.likelihood)
-    );
+    assert_eq!((f.fusion_gate, f.reducer, f.likelihood), (d.fusion_gate, d.reducer, d.likelihood));
     // override a single nested key: the rest of the table still comes from the world
     let text = format!("{BASE}\n[filter.sensor]\nsigma_range = 2.5\n");
     let s = parse(&text, "ok.toml").unwrap();
@@ -111,19 +98,12 @@ fn paper_sim_filter_is_the_default_filter() {
     assert_eq!(crate::embedded_names(), &["paper-sim"]);
     let d = FilterConfig::default();
     let f = &s.filter;
-    assert_eq!(
-        (f.particles, f.fusion_gate, f.reducer),
-        (100, 5.0, d.reducer)
-    );
-    assert_eq!(
-        (f.detection_probability, f.clutter_intensity),
-        (0.98, 0.0075)
-    );
+    assert_eq!((f.particles, f.fusion_gate, f.reducer), (100, 5.0, d.reducer));
+    assert_eq!((f.detection_probability, f.clutter_intensity), (0.98, 0.0075));
     assert_eq!(f.motion, d.motion);
     assert!((f.sensor.sigma_bearing - d.sensor.sigma_bearing).abs() < 1e-15);
     assert!(
-        (f.fov.min_bearing - d.fov.min_bearing).abs() < 1e-15
-            && (f.fov.max_bearing - d.fov.max_bearing).abs() < 1e-15
+        (f.fov.min_bearing - d.fov.min_bearing).abs() < 1e-15 && (f.fov.max_bearing - d.fov.max_bearing).abs() < 1e-15
     );
     assert!((f.delta - d.delta).abs() < 1e-18);
 }
@@ -139,11 +119,7 @@ fn landmarks_from_count_and_seed_are_reproducible_and_inside() {
     // uniform: mean near the centre (σ of the mean ≈ 200/√12/√500 ≈ 2.6 m in x)
     let mx = a.landmarks.iter().map(|p| p.x).sum::<f64>() / 500.0;
     assert!((mx - 100.0).abs() < 13.0, "mean x {mx}");
-    let c = parse(
-        &with_line(7, "landmarks = { count = 500, seed = 12 }"),
-        "ok.toml",
-    )
-    .unwrap();
+    let c = parse(&with_line(7, "landmarks = { count = 500, seed = 12 }"), "ok.toml").unwrap();
     assert_ne!(a.landmarks, c.landmarks);
 }
 
@@ -157,16 +133,9 @@ fn syntax_error_names_line_and_key() {
 fn type_errors_name_the_field() {
     let e = expect_err(&with_line(4, "steps = \"many\""), 4, "steps");
     assert!(matches!(e, ScenarioError::Field { .. }));
+    expect_err(&with_line(14, "controls = [{ steps = 50, speed = \"fast\" }]"), 14, "vehicles[0].controls[0].speed");
     expect_err(
-        &with_line(14, "controls = [{ steps = 50, speed = \"fast\" }]"),
-        14,
-        "vehicles[0].controls[0].speed",
-    );
-    expect_err(
-        &with_line(
-            18,
-            "initial_pose = { x = 190.0, y = 90.0, theta = { grad = 5 } }",
-        ),
+        &with_line(18, "initial_pose = { x = 190.0, y = 90.0, theta = { grad = 5 } }"),
         18,
         "vehicles[1].initial_pose.theta",
     );
@@ -177,29 +146,15 @@ fn unknown_and_missing_fields() {
     expect_err(&with_line(17, "colour = 1"), 17, "colour");
     let e = expect_err(&with_line(3, ""), 1, "field `dt`");
     assert!(e.to_string().contains("missing"));
-    let text = with_line(
-        20,
-        "speed = 2.0\n[vehicles.initial_pose]\nx = 1.0\ntheta = 0.0",
-    )
-    .replace(
-        "initial_pose = { x = 190.0, y = 90.0, theta = { deg = 180 } }",
-        "",
-    );
+    let text = with_line(20, "speed = 2.0\n[vehicles.initial_pose]\nx = 1.0\ntheta = 0.0")
+        .replace("initial_pose = { x = 190.0, y = 90.0, theta = { deg = 180 } }", "");
     expect_err(&text, 21, "vehicles[1].initial_pose.y");
-    expect_err(
-        &with_line(13, "initial_pose = { y = 10.0, theta = 0.0 }"),
-        13,
-        "vehicles[0].initial_pose.x",
-    );
+    expect_err(&with_line(13, "initial_pose = { y = 10.0, theta = 0.0 }"), 13, "vehicles[0].initial_pose.x");
 }
 
 #[test]
 fn negative_sigma() {
-    expect_err(
-        &with_line(8, "odometry = { sigma_speed = -0.1, sigma_turn = 0.01 }"),
-        8,
-        "odometry.sigma_speed",
-    );
+    expect_err(&with_line(8, "odometry = { sigma_speed = -0.1, sigma_turn = 0.01 }"), 8, "odometry.sigma_speed");
 }
 
 #[test]
@@ -210,23 +165,12 @@ fn empty_vehicle_list() {
 
 #[test]
 fn control_sequence_too_short() {
-    let e = expect_err(
-        &with_line(14, "controls = [{ steps = 30, speed = 1.0 }]"),
-        14,
-        "vehicles[0].controls",
-    );
+    let e = expect_err(&with_line(14, "controls = [{ steps = 30, speed = 1.0 }]"), 14, "vehicles[0].controls");
     assert!(e.to_string().contains("30") && e.to_string().contains("50"));
     // repeat makes it long enough
     let text = with_line(14, "controls = [{ steps = 10, speed = 1.0 }]\nrepeat = 5");
-    assert_eq!(
-        parse(&text, "ok.toml").unwrap().vehicles[0].controls.len(),
-        50
-    );
-    expect_err(
-        &with_line(14, "controls = [{ steps = 0, speed = 1.0 }]"),
-        14,
-        "vehicles[0].controls[0].steps",
-    );
+    assert_eq!(parse(&text, "ok.toml").unwrap().vehicles[0].controls.len(), 50);
+    expect_err(&with_line(14, "controls = [{ steps = 0, speed = 1.0 }]"), 14, "vehicles[0].controls[0].steps");
 }
 
 #[test]
@@ -239,61 +183,33 @@ fn fov_min_above_max() {
 
 #[test]
 fn landmark_outside_the_area() {
-    let e = expect_err(
-        &with_line(7, "landmarks = [[10.0, 20.0], [250.0, 50.0]]"),
-        7,
-        "landmarks[1]",
-    );
+    let e = expect_err(&with_line(7, "landmarks = [[10.0, 20.0], [250.0, 50.0]]"), 7, "landmarks[1]");
     assert!(e.to_string().contains("outside"));
-    expect_err(
-        &with_line(7, "landmarks = { count = 5 }"),
-        7,
-        "landmarks.seed",
-    );
+    expect_err(&with_line(7, "landmarks = { count = 5 }"), 7, "landmarks.seed");
     expect_err(&with_line(7, "landmarks = [[1.0]]"), 7, "landmarks[0]");
 }
 
 #[test]
 fn filter_validation_points_at_the_key() {
-    let e = expect_err(
-        &format!("{BASE}detection_probability = 1.5\n"),
-        24,
-        "filter.detection_probability",
-    );
+    let e = expect_err(&format!("{BASE}detection_probability = 1.5\n"), 24, "filter.detection_probability");
     assert!(matches!(e, ScenarioError::Filter { .. }));
     assert!(e.to_string().contains("1.5"));
     // a value inherited from the world is blamed on the world key that set it
     let l = "sensor = { sigma_range = 0.0, sigma_bearing = { deg = 1 }, detection_probability = 0.9, clutter_intensity = 0.001 }";
     expect_err(&with_line(9, l), 9, "filter.sensor.sigma_range");
     // type error and unknown key inside [filter]
-    expect_err(
-        &with_line(23, "particles = \"ten\""),
-        23,
-        "filter.particles",
-    );
+    expect_err(&with_line(23, "particles = \"ten\""), 23, "filter.particles");
     expect_err(&with_line(23, "partikles = 10"), 23, "partikles");
-    expect_err(
-        &format!("{BASE}[filter.motion]\ndt = 2.0\n"),
-        25,
-        "filter.motion.dt",
-    );
+    expect_err(&format!("{BASE}[filter.motion]\ndt = 2.0\n"), 25, "filter.motion.dt");
 }
 
 #[test]
 fn vehicle_plan_errors() {
     expect_err(&with_line(17, "id = 5"), 17, "vehicles[1].id");
-    expect_err(
-        &with_line(19, "waypoints = [[100.0, 50.0], [20.0, 180.0]]"),
-        19,
-        "vehicles[1].waypoints[1]",
-    );
+    expect_err(&with_line(19, "waypoints = [[100.0, 50.0], [20.0, 180.0]]"), 19, "vehicles[1].waypoints[1]");
     expect_err(&with_line(20, "speed = -2.0"), 20, "vehicles[1].speed");
     expect_err(&with_line(20, ""), 19, "vehicles[1].waypoints");
-    expect_err(
-        &with_line(13, "initial_pose = { x = 500.0, y = 10.0, theta = 0.0 }"),
-        13,
-        "vehicles[0].initial_pose",
-    );
+    expect_err(&with_line(13, "initial_pose = { x = 500.0, y = 10.0, theta = 0.0 }"), 13, "vehicles[0].initial_pose");
     let both = with_line(20, "speed = 2.0\ncontrols = [{ steps = 50 }]");
     expect_err(&both, 19, "vehicles[1].waypoints");
 }
@@ -302,11 +218,7 @@ fn vehicle_plan_errors() {
 fn scalar_range_errors() {
     expect_err(&with_line(3, "dt = 0.0"), 3, "dt");
     expect_err(&with_line(4, "steps = 0"), 4, "steps");
-    expect_err(
-        &with_line(6, "area = { x = [200.0, 0.0], y = [0.0, 100.0] }"),
-        6,
-        "area.x",
-    );
+    expect_err(&with_line(6, "area = { x = [200.0, 0.0], y = [0.0, 100.0] }"), 6, "area.x");
     expect_err(&with_line(9, "sensor = { sigma_range = 0.5, sigma_bearing = 0.01, detection_probability = 2.0, clutter_intensity = 0.001 }"), 9, "sensor.detection_probability");
 }
 
@@ -315,10 +227,7 @@ fn missing_file_names_the_path() {
     let e = load("/nonexistent/dir/scenario.toml").unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, ScenarioError::Io { .. }));
-    assert!(
-        msg.contains("/nonexistent/dir/scenario.toml") && msg.contains("paper-sim"),
-        "{msg}"
-    );
+    assert!(msg.contains("/nonexistent/dir/scenario.toml") && msg.contains("paper-sim"), "{msg}");
 }
 
 #[test]
@@ -331,27 +240,15 @@ fn loads_files_and_names_them_after_the_stem() {
     assert_eq!(s.name, "my-world");
     std::fs::write(&path, with_line(4, "steps = -3")).unwrap();
     let msg = load(path.to_str().unwrap()).unwrap_err().to_string();
-    assert!(
-        msg.contains("my-world.toml:4:") && msg.contains("steps"),
-        "{msg}"
-    );
+    assert!(msg.contains("my-world.toml:4:") && msg.contains("steps"), "{msg}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Extracts the ```toml block of a module's doc comment.
 pub(crate) fn doc_example(source: &str) -> String {
-    let lines: Vec<&str> = source
-        .lines()
-        .map(|l| {
-            l.strip_prefix("//!")
-                .map_or(l, |r| r.strip_prefix(' ').unwrap_or(r))
-        })
-        .collect();
-    let start = lines
-        .iter()
-        .position(|l| *l == "```toml")
-        .expect("doc has a toml example")
-        + 1;
+    let lines: Vec<&str> =
+        source.lines().map(|l| l.strip_prefix("//!").map_or(l, |r| r.strip_prefix(' ').unwrap_or(r))).collect();
+    let start = lines.iter().position(|l| *l == "```toml").expect("doc has a toml example") + 1;
     let end = start + lines[start..].iter().position(|l| *l == "```").unwrap();
     lines[start..end].join("\n")
 }
@@ -367,6 +264,7 @@ fn the_documented_format_example_parses() {
 #[test]
 fn resource_bounds() {
     expect_err(&with_line(4, "steps = 100000000000"), 4, "steps");
-    let l = "sensor = { sigma_range = 0.5, sigma_bearing = 0.01, detection_probability = 0.9, clutter_intensity = 1e6 }";
+    let l =
+        "sensor = { sigma_range = 0.5, sigma_bearing = 0.01, detection_probability = 0.9, clutter_intensity = 1e6 }";
     expect_err(&with_line(9, l), 9, "sensor.clutter_intensity");
 }

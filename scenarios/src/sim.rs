@@ -68,11 +68,7 @@ pub fn rng_for(seed: u64, trial: u64, vehicle: usize, purpose: RngPurpose) -> Ch
         key[8 * i..8 * i + 8].copy_from_slice(&w.to_le_bytes());
     }
     let mut rng = ChaCha8Rng::from_seed(key);
-    rng.set_stream(
-        (vehicle as u64)
-            .wrapping_mul(8)
-            .wrapping_add(purpose as u64),
-    );
+    rng.set_stream((vehicle as u64).wrapping_mul(8).wrapping_add(purpose as u64));
     rng
 }
 
@@ -125,11 +121,7 @@ fn gauss(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
 #[must_use]
 pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
     let w = &s.world;
-    let truth = UnicycleModel {
-        dt: s.dt,
-        sigma_speed: 0.0,
-        sigma_turn: 0.0,
-    };
+    let truth = UnicycleModel { dt: s.dt, sigma_speed: 0.0, sigma_turn: 0.0 };
     let mut streams: Vec<Streams> = (0..s.vehicles.len())
         .map(|v| Streams {
             odometry: rng_for(s.seed, trial, v, RngPurpose::Odometry),
@@ -139,9 +131,7 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
         })
         .collect();
     let clutter_mean = w.clutter_intensity * w.fov.measurement_area();
-    let clutter = (clutter_mean > 0.0)
-        .then(|| Poisson::new(clutter_mean).ok())
-        .flatten();
+    let clutter = (clutter_mean > 0.0).then(|| Poisson::new(clutter_mean).ok()).flatten();
     let mut poses: Vec<Pose> = s.vehicles.iter().map(|v| v.initial_pose).collect();
     let mut steps = Vec::with_capacity(s.steps);
     for t in 0..s.steps {
@@ -176,27 +166,17 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
                 let f = &w.fov;
                 for _ in 0..n as usize {
                     let r = f.min_range + (f.max_range - f.min_range) * unit_f64(&mut rng.clutter);
-                    let b = f.min_bearing
-                        + (f.max_bearing - f.min_bearing) * unit_f64(&mut rng.clutter);
+                    let b = f.min_bearing + (f.max_bearing - f.min_bearing) * unit_f64(&mut rng.clutter);
                     measurements.push(Measurement::new(r, b));
                 }
             }
             measurements.shuffle(&mut rng.shuffle);
-            vehicles.push(VehicleStep {
-                true_pose: pose,
-                odometry,
-                measurements,
-                in_view,
-            });
+            vehicles.push(VehicleStep { true_pose: pose, odometry, measurements, in_view });
         }
         let edges = distance_edges(&poses, s.comm_range);
         steps.push(SimStep { t, vehicles, edges });
     }
-    SimRun {
-        landmarks: s.landmarks.clone(),
-        initial_poses: s.vehicles.iter().map(|v| v.initial_pose).collect(),
-        steps,
-    }
+    SimRun { landmarks: s.landmarks.clone(), initial_poses: s.vehicles.iter().map(|v| v.initial_pose).collect(), steps }
 }
 
 /// Links of the distance rule: (a, b), a < b, iff `|p_a − p_b| < range`; sorted.
@@ -244,29 +224,16 @@ pub struct SimStats {
 /// Computes [`SimStats`] of a run.
 #[must_use]
 pub fn stats(run: &SimRun) -> SimStats {
-    let n = run
-        .initial_poses
-        .len()
-        .max(run.steps.first().map_or(0, |s| s.vehicles.len()));
+    let n = run.initial_poses.len().max(run.steps.first().map_or(0, |s| s.vehicles.len()));
     let steps = run.steps.len();
     let denom = (steps.max(1)) as f64;
     let mut in_view_per_vehicle = vec![0.0; n];
     let mut seen = vec![false; run.landmarks.len()];
     let mut distance = vec![0.0; n];
     let mut prev: Vec<Pose> = run.initial_poses.clone();
-    let mut bounds = [
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    ];
+    let mut bounds = [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY];
     let mut grow = |p: &Pose| {
-        bounds = [
-            bounds[0].min(p.x),
-            bounds[1].max(p.x),
-            bounds[2].min(p.y),
-            bounds[3].max(p.y),
-        ];
+        bounds = [bounds[0].min(p.x), bounds[1].max(p.x), bounds[2].min(p.y), bounds[3].max(p.y)];
     };
     prev.iter().for_each(&mut grow);
     let mut scans = 0usize;
@@ -304,11 +271,7 @@ pub fn stats(run: &SimRun) -> SimStats {
             links_per_step.iter().filter(|&&l| l == full).count() as f64 / denom
         },
         links_per_step,
-        coverage: if seen.is_empty() {
-            0.0
-        } else {
-            seen.iter().filter(|&&s| s).count() as f64 / seen.len() as f64
-        },
+        coverage: if seen.is_empty() { 0.0 } else { seen.iter().filter(|&&s| s).count() as f64 / seen.len() as f64 },
         distance_per_vehicle: distance,
         bounds,
     }
@@ -318,32 +281,16 @@ impl std::fmt::Display for SimStats {
     /// A human summary, including the link count per 25-step bin as a one-line timeline.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "vehicles {} steps {}", self.vehicles, self.steps)?;
-        let per: Vec<String> = self
-            .in_view_per_vehicle
-            .iter()
-            .map(|x| format!("{x:.2}"))
-            .collect();
+        let per: Vec<String> = self.in_view_per_vehicle.iter().map(|x| format!("{x:.2}")).collect();
         writeln!(
             f,
             "landmarks in view per vehicle per step: {:.2} (per vehicle {})",
             self.in_view_mean,
             per.join(", ")
         )?;
-        writeln!(
-            f,
-            "scan size (detections + clutter): {:.2}",
-            self.measurements_mean
-        )?;
-        writeln!(
-            f,
-            "coverage (landmarks ever in view): {:.1} %",
-            100.0 * self.coverage
-        )?;
-        let km: Vec<String> = self
-            .distance_per_vehicle
-            .iter()
-            .map(|d| format!("{:.2}", d / 1000.0))
-            .collect();
+        writeln!(f, "scan size (detections + clutter): {:.2}", self.measurements_mean)?;
+        writeln!(f, "coverage (landmarks ever in view): {:.1} %", 100.0 * self.coverage)?;
+        let km: Vec<String> = self.distance_per_vehicle.iter().map(|d| format!("{:.2}", d / 1000.0)).collect();
         writeln!(f, "distance driven [km]: {}", km.join(", "))?;
         writeln!(f, "first link at step: {:?}", self.first_link_step)?;
         writeln!(
@@ -354,17 +301,10 @@ impl std::fmt::Display for SimStats {
             100.0 * self.fully_connected_fraction
         )?;
         let [x0, x1, y0, y1] = self.bounds;
-        writeln!(
-            f,
-            "positions within x [{x0:.1}, {x1:.1}] y [{y0:.1}, {y1:.1}]"
-        )?;
+        writeln!(f, "positions within x [{x0:.1}, {x1:.1}] y [{y0:.1}, {y1:.1}]")?;
         let mut hist = vec![0usize; self.links_max + 1];
         self.links_per_step.iter().for_each(|&l| hist[l] += 1);
-        let hist: Vec<String> = hist
-            .iter()
-            .enumerate()
-            .map(|(k, c)| format!("{k}:{c}"))
-            .collect();
+        let hist: Vec<String> = hist.iter().enumerate().map(|(k, c)| format!("{k}:{c}")).collect();
         writeln!(f, "steps with k links: {}", hist.join(" "))?;
         let bins: Vec<String> = self
             .links_per_step

@@ -2,9 +2,7 @@
 //! detections, clutter, shuffling, links and stats; and the paper-sim design constraints.
 
 use crate::scenario::{load, parse, Scenario};
-use crate::sim::{
-    distance_edges, rng_for, simulate, splitmix64, stats, RngPurpose, SimRun, SimStep, VehicleStep,
-};
+use crate::sim::{distance_edges, rng_for, simulate, splitmix64, stats, RngPurpose, SimRun, SimStep, VehicleStep};
 use dmv_agent::{Control, Measurement, Pose, UnicycleModel};
 use nalgebra::Vector2;
 use rand::RngCore;
@@ -32,24 +30,20 @@ controls = [{{ steps = {steps}, speed = 0.5 }}]
     parse(&text, "sim-test.toml").unwrap()
 }
 
-const NOISY: &str = "{ sigma_range = 1.0, sigma_bearing = 0.01, detection_probability = 0.9, clutter_intensity = 0.01 }";
+const NOISY: &str =
+    "{ sigma_range = 1.0, sigma_bearing = 0.01, detection_probability = 0.9, clutter_intensity = 0.01 }";
 const EXACT: &str = "{ sigma_range = 0.0, sigma_bearing = 0.0, detection_probability = 1.0, clutter_intensity = 0.0 }";
-const FILTER_OK: &str = "[filter]\nclutter_intensity = 0.01\n[filter.sensor]\nsigma_range = 1.0\nsigma_bearing = 0.01\n";
+const FILTER_OK: &str =
+    "[filter]\nclutter_intensity = 0.01\n[filter.sensor]\nsigma_range = 1.0\nsigma_bearing = 0.01\n";
 
 #[test]
 fn runs_are_deterministic_and_trials_differ() {
     let s = world(NOISY, "{ count = 40, seed = 2 }", 100, "");
     assert_eq!(simulate(&s, 4), simulate(&s, 4));
     let (a, b) = (simulate(&s, 4), simulate(&s, 5));
-    assert_ne!(
-        a.steps[0].vehicles[0].odometry,
-        b.steps[0].vehicles[0].odometry
-    );
+    assert_ne!(a.steps[0].vehicles[0].odometry, b.steps[0].vehicles[0].odometry);
     // the truth does not depend on the trial
-    assert_eq!(
-        a.steps[99].vehicles[1].true_pose,
-        b.steps[99].vehicles[1].true_pose
-    );
+    assert_eq!(a.steps[99].vehicles[1].true_pose, b.steps[99].vehicles[1].true_pose);
 }
 
 #[test]
@@ -62,10 +56,7 @@ fn vehicles_have_independent_streams() {
     for (x, y) in a.steps.iter().zip(&b.steps) {
         assert_eq!(x.vehicles[0], y.vehicles[0]);
     }
-    assert_ne!(
-        a.steps[59].vehicles[1].true_pose,
-        b.steps[59].vehicles[1].true_pose
-    );
+    assert_ne!(a.steps[59].vehicles[1].true_pose, b.steps[59].vehicles[1].true_pose);
 }
 
 #[test]
@@ -73,10 +64,7 @@ fn rng_streams() {
     // SplitMix64 reference value: first output of the generator seeded with 0
     assert_eq!(splitmix64(0), 0xE220_A839_7B1D_CDAF);
     let draw = |seed, trial, v, p| rng_for(seed, trial, v, p).next_u64();
-    assert_eq!(
-        draw(1, 2, 3, RngPurpose::Odometry),
-        draw(1, 2, 3, RngPurpose::Odometry)
-    );
+    assert_eq!(draw(1, 2, 3, RngPurpose::Odometry), draw(1, 2, 3, RngPurpose::Odometry));
     let all = [
         draw(1, 2, 3, RngPurpose::Odometry),
         draw(1, 2, 3, RngPurpose::Detection),
@@ -97,25 +85,14 @@ fn rng_streams() {
 fn step_convention_and_odometry_noise() {
     let s = world(NOISY, "[]", 2000, "");
     let run = simulate(&s, 0);
-    let m = UnicycleModel {
-        dt: 1.0,
-        sigma_speed: 0.0,
-        sigma_turn: 0.0,
-    };
+    let m = UnicycleModel { dt: 1.0, sigma_speed: 0.0, sigma_turn: 0.0 };
     // step 0 applies u_0 to the initial pose; step t applies u_t to step t-1's pose
-    let p0 = m.propagate(
-        &s.vehicles[0].initial_pose,
-        &s.vehicles[0].controls[0],
-        [0.0, 0.0],
-    );
+    let p0 = m.propagate(&s.vehicles[0].initial_pose, &s.vehicles[0].controls[0], [0.0, 0.0]);
     assert_eq!(run.steps[0].vehicles[0].true_pose, p0);
     assert_eq!(run.initial_poses[0], s.vehicles[0].initial_pose);
     for t in 1..2000 {
         let prev = run.steps[t - 1].vehicles[0].true_pose;
-        assert_eq!(
-            run.steps[t].vehicles[0].true_pose,
-            m.propagate(&prev, &s.vehicles[0].controls[t], [0.0, 0.0])
-        );
+        assert_eq!(run.steps[t].vehicles[0].true_pose, m.propagate(&prev, &s.vehicles[0].controls[t], [0.0, 0.0]));
         assert_eq!(run.steps[t].t, t);
     }
     // odometry = control + N(0, σ²): mean within 4 standard errors, σ within 6 %
@@ -144,11 +121,8 @@ fn noiseless_sensor_measures_exactly_the_landmarks_in_view() {
     let mut seen_any = false;
     for st in &run.steps {
         for v in &st.vehicles {
-            let mut expect: Vec<Measurement> = v
-                .in_view
-                .iter()
-                .map(|&j| s.world.sensor.predict(&s.landmarks[j], &v.true_pose))
-                .collect();
+            let mut expect: Vec<Measurement> =
+                v.in_view.iter().map(|&j| s.world.sensor.predict(&s.landmarks[j], &v.true_pose)).collect();
             let mut got = v.measurements.clone();
             let key = |m: &Measurement| (m.range, m.bearing);
             expect.sort_by(|a, b| key(a).partial_cmp(&key(b)).unwrap());
@@ -156,10 +130,7 @@ fn noiseless_sensor_measures_exactly_the_landmarks_in_view() {
             assert_eq!(got, expect);
             // in_view is exactly the landmarks whose true measurement is in the FoV
             for (j, lm) in s.landmarks.iter().enumerate() {
-                let inside = s
-                    .world
-                    .fov
-                    .contains(&s.world.sensor.predict(lm, &v.true_pose));
+                let inside = s.world.fov.contains(&s.world.sensor.predict(lm, &v.true_pose));
                 assert_eq!(inside, v.in_view.contains(&j));
             }
             seen_any |= !v.in_view.is_empty();
@@ -193,36 +164,23 @@ fn detection_probability_and_measurement_noise() {
     assert!((pd - 0.9).abs() < 0.025, "P_D estimate {pd}");
     let mean = r_err / hits as f64;
     let sd = (r_err2 / hits as f64 - mean * mean).sqrt();
-    assert!(
-        mean.abs() < 0.1 && (sd - 1.0).abs() < 0.06,
-        "range noise mean {mean} sd {sd}"
-    );
+    assert!(mean.abs() < 0.1 && (sd - 1.0).abs() < 0.06, "range noise mean {mean} sd {sd}");
 }
 
 #[test]
 fn clutter_is_poisson_uniform_in_the_fov_and_shuffled() {
     let sensor = "{ sigma_range = 0.0, sigma_bearing = 0.0, detection_probability = 1.0, clutter_intensity = 0.01 }";
-    let s = world(
-        sensor,
-        "[[30.0, 5.0], [60.0, 10.0], [40.0, -20.0]]",
-        1500,
-        FILTER_OK,
-    );
+    let s = world(sensor, "[[30.0, 5.0], [60.0, 10.0], [40.0, -20.0]]", 1500, FILTER_OK);
     let run = simulate(&s, 3);
     let f = s.world.fov;
     let lambda = 0.01 * f.measurement_area(); // 3.0 per scan
-    let (mut count, mut r_sum, mut scans, mut clutter_before_detection) =
-        (0usize, 0.0, 0usize, false);
+    let (mut count, mut r_sum, mut scans, mut clutter_before_detection) = (0usize, 0.0, 0usize, false);
     for st in &run.steps {
         let v = &st.vehicles[0];
-        let truth: Vec<Measurement> = v
-            .in_view
-            .iter()
-            .map(|&j| s.world.sensor.predict(&s.landmarks[j], &v.true_pose))
-            .collect();
+        let truth: Vec<Measurement> =
+            v.in_view.iter().map(|&j| s.world.sensor.predict(&s.landmarks[j], &v.true_pose)).collect();
         let is_detection = |z: &Measurement| truth.contains(z);
-        let clutter: Vec<&Measurement> =
-            v.measurements.iter().filter(|z| !is_detection(z)).collect();
+        let clutter: Vec<&Measurement> = v.measurements.iter().filter(|z| !is_detection(z)).collect();
         assert_eq!(v.measurements.len() - clutter.len(), truth.len());
         count += clutter.len();
         r_sum += clutter.iter().map(|z| z.range).sum::<f64>();
@@ -233,10 +191,7 @@ fn clutter_is_poisson_uniform_in_the_fov_and_shuffled() {
         scans += 1;
     }
     let mean = count as f64 / scans as f64;
-    assert!(
-        (mean - lambda).abs() < 4.0 * (lambda / scans as f64).sqrt(),
-        "clutter mean {mean} vs {lambda}"
-    );
+    assert!((mean - lambda).abs() < 4.0 * (lambda / scans as f64).sqrt(), "clutter mean {mean} vs {lambda}");
     let r_mean = r_sum / count as f64;
     assert!((r_mean - 50.0).abs() < 2.0, "clutter range mean {r_mean}");
     assert!(clutter_before_detection, "scans are not shuffled");
@@ -244,12 +199,8 @@ fn clutter_is_poisson_uniform_in_the_fov_and_shuffled() {
 
 #[test]
 fn links_follow_the_distance_rule() {
-    let poses = [
-        Pose::new(0.0, 0.0, 0.0),
-        Pose::new(3.0, 4.0, 0.0),
-        Pose::new(10.0, 0.0, 0.0),
-        Pose::new(0.0, 5.0, 1.0),
-    ];
+    let poses =
+        [Pose::new(0.0, 0.0, 0.0), Pose::new(3.0, 4.0, 0.0), Pose::new(10.0, 0.0, 0.0), Pose::new(0.0, 5.0, 1.0)];
     assert_eq!(distance_edges(&poses, 5.0), vec![(1, 3)]);
     assert_eq!(distance_edges(&poses, 5.0001), vec![(0, 1), (0, 3), (1, 3)]);
     assert_eq!(distance_edges(&poses, 100.0).len(), 6);
@@ -275,16 +226,8 @@ fn stats_on_a_hand_made_run() {
         landmarks: vec![Vector2::zeros(); 4],
         initial_poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(10.0, 0.0, 0.0)],
         steps: vec![
-            SimStep {
-                t: 0,
-                vehicles: vec![vs(1.0, vec![0]), vs(10.0, vec![])],
-                edges: vec![],
-            },
-            SimStep {
-                t: 1,
-                vehicles: vec![vs(3.0, vec![0, 1]), vs(10.0, vec![1])],
-                edges: vec![(0, 1)],
-            },
+            SimStep { t: 0, vehicles: vec![vs(1.0, vec![0]), vs(10.0, vec![])], edges: vec![] },
+            SimStep { t: 1, vehicles: vec![vs(3.0, vec![0, 1]), vs(10.0, vec![1])], edges: vec![(0, 1)] },
         ],
     };
     let st = stats(&run);
@@ -292,10 +235,7 @@ fn stats_on_a_hand_made_run() {
     assert_eq!(st.in_view_mean, 1.0);
     assert_eq!(st.measurements_mean, 2.0);
     assert_eq!(st.links_per_step, vec![0, 1]);
-    assert_eq!(
-        (st.links_mean, st.links_max, st.first_link_step),
-        (0.5, 1, Some(1))
-    );
+    assert_eq!((st.links_mean, st.links_max, st.first_link_step), (0.5, 1, Some(1)));
     assert_eq!(st.fully_connected_fraction, 0.5);
     assert_eq!(st.coverage, 0.5);
     assert_eq!(st.distance_per_vehicle, vec![3.0, 0.0]);
@@ -310,81 +250,38 @@ fn paper_sim_design_constraints() {
     let s = load("paper-sim").unwrap();
     let pi = std::f64::consts::PI;
     // the paper's world
-    assert_eq!(
-        (s.vehicles.len(), s.landmarks.len(), s.dt, s.comm_range),
-        (4, 85, 1.0, 300.0)
-    );
-    assert_eq!(
-        (s.area.min_x, s.area.max_x, s.area.min_y, s.area.max_y),
-        (0.0, 900.0, 0.0, 900.0)
-    );
+    assert_eq!((s.vehicles.len(), s.landmarks.len(), s.dt, s.comm_range), (4, 85, 1.0, 300.0));
+    assert_eq!((s.area.min_x, s.area.max_x, s.area.min_y, s.area.max_y), (0.0, 900.0, 0.0, 900.0));
     let w = &s.world;
     assert_eq!((w.motion.sigma_speed, w.motion.sigma_turn), (0.025, 0.02));
-    assert_eq!(
-        (
-            w.sensor.sigma_range,
-            w.detection_probability,
-            w.clutter_intensity
-        ),
-        (1.0, 0.98, 0.0075)
-    );
+    assert_eq!((w.sensor.sigma_range, w.detection_probability, w.clutter_intensity), (1.0, 0.98, 0.0075));
     assert!((w.sensor.sigma_bearing - 0.5 * pi / 180.0).abs() < 1e-15);
-    assert!(
-        (w.fov.min_bearing + pi / 2.0).abs() < 1e-15
-            && (w.fov.max_bearing - pi / 2.0).abs() < 1e-15
-    );
+    assert!((w.fov.min_bearing + pi / 2.0).abs() < 1e-15 && (w.fov.max_bearing - pi / 2.0).abs() < 1e-15);
     assert_eq!((w.fov.min_range, w.fov.max_range), (0.0, 150.0));
     assert!((w.clutter_intensity * w.fov.measurement_area() - 3.5).abs() < 0.05);
     // moderate turn rates
-    assert!(s
-        .vehicles
-        .iter()
-        .flat_map(|v| &v.controls)
-        .all(|u| u.turn_rate.abs() <= 0.1));
+    assert!(s.vehicles.iter().flat_map(|v| &v.controls).all(|u| u.turn_rate.abs() <= 0.1));
     assert!(s.steps >= 600);
     let st = stats(&simulate(&s, 0));
     // about 4 landmarks in view per vehicle and step (paper: 4.06)
-    assert!(
-        (3.7..=4.4).contains(&st.in_view_mean),
-        "in view {}",
-        st.in_view_mean
-    );
+    assert!((3.7..=4.4).contains(&st.in_view_mean), "in view {}", st.in_view_mean);
     // no links before about 100 s
     let first = st.first_link_step.expect("vehicles never meet");
     assert!((95..=140).contains(&first), "first link at {first}");
     // time-varying afterwards: every count 0..=6 occurs and the count changes often
     for k in 0..=6 {
-        assert!(
-            st.links_per_step.contains(&k),
-            "link count {k} never occurs"
-        );
+        assert!(st.links_per_step.contains(&k), "link count {k} never occurs");
     }
-    let changes = st
-        .links_per_step
-        .windows(2)
-        .filter(|w| w[0] != w[1])
-        .count();
+    let changes = st.links_per_step.windows(2).filter(|w| w[0] != w[1]).count();
     assert!(changes >= 30, "only {changes} link changes");
     // links come back after the first meeting
     assert!(st.links_per_step[first + 200..].iter().any(|&l| l > 0));
     // full connection only briefly
-    assert!(
-        st.fully_connected_fraction > 0.0 && st.fully_connected_fraction < 0.1,
-        "{}",
-        st.fully_connected_fraction
-    );
+    assert!(st.fully_connected_fraction > 0.0 && st.fully_connected_fraction < 0.1, "{}", st.fully_connected_fraction);
     // ≥ 2 km each, inside the area, ≥ 90 % of the landmarks seen
-    assert!(
-        st.distance_per_vehicle.iter().all(|&d| d >= 2000.0),
-        "{:?}",
-        st.distance_per_vehicle
-    );
+    assert!(st.distance_per_vehicle.iter().all(|&d| d >= 2000.0), "{:?}", st.distance_per_vehicle);
     let [x0, x1, y0, y1] = st.bounds;
-    assert!(
-        x0 >= 0.0 && x1 <= 900.0 && y0 >= 0.0 && y1 <= 900.0,
-        "{:?}",
-        st.bounds
-    );
+    assert!(x0 >= 0.0 && x1 <= 900.0 && y0 >= 0.0 && y1 <= 900.0, "{:?}", st.bounds);
     assert!(st.coverage >= 0.9, "coverage {}", st.coverage);
     // the truth is trial-independent, so these are properties of the design
     assert_eq!(stats(&simulate(&s, 17)).links_per_step, st.links_per_step);

@@ -52,10 +52,7 @@ impl SpanIndex {
         })?;
         let mut entries = Vec::new();
         walk_table(doc.as_table(), "", &mut entries);
-        Ok(Self {
-            text: text.to_owned(),
-            entries,
-        })
+        Ok(Self { text: text.to_owned(), entries })
     }
 
     /// Position of a byte offset.
@@ -85,12 +82,8 @@ impl SpanIndex {
     /// Position and key path of a serde error: the innermost key around the span, or for
     /// "missing field `x`" the table the span covers plus `x`.
     pub fn serde_location(&self, span: Option<Range<usize>>, message: &str) -> (LineCol, String) {
-        let at = span
-            .as_ref()
-            .map_or(LineCol { line: 1, column: 1 }, |s| self.line_col(s.start));
-        let missing = message
-            .strip_prefix("missing field `")
-            .and_then(|m| m.split('`').next());
+        let at = span.as_ref().map_or(LineCol { line: 1, column: 1 }, |s| self.line_col(s.start));
+        let missing = message.strip_prefix("missing field `").and_then(|m| m.split('`').next());
         let field = match (missing, &span) {
             // the span is the table that lacks the key
             (Some(key), Some(s)) => join(self.path_enclosing(s).unwrap_or(""), key),
@@ -108,8 +101,7 @@ impl SpanIndex {
             .iter()
             .filter_map(|e| {
                 let v = e.value.as_ref()?;
-                (v.start <= range.start && range.end <= v.end)
-                    .then_some((v.end - v.start, e.path.as_str()))
+                (v.start <= range.start && range.end <= v.end).then_some((v.end - v.start, e.path.as_str()))
             })
             .min_by(|a, b| a.0.cmp(&b.0).then(b.1.len().cmp(&a.1.len())))
             .map(|(_, p)| p)
@@ -189,30 +181,18 @@ fn walk_item(item: &Item, p: String, key_span: Option<Range<usize>>, out: &mut V
             // for `[a.b]` headers the key span sits inside the header: prefer the header
             let key = value.clone().or(key_span);
             if let Some(key) = key {
-                out.push(Entry {
-                    path: p.clone(),
-                    key,
-                    value,
-                });
+                out.push(Entry { path: p.clone(), key, value });
             }
             walk_table(t, &p, out);
         }
         Item::ArrayOfTables(a) => {
             if let Some(key) = key_span.or(value.clone()) {
-                out.push(Entry {
-                    path: p.clone(),
-                    key,
-                    value: value.clone(),
-                });
+                out.push(Entry { path: p.clone(), key, value: value.clone() });
             }
             for (i, t) in a.iter().enumerate() {
                 let q = format!("{p}[{i}]");
                 if let Some(span) = t.span() {
-                    out.push(Entry {
-                        path: q.clone(),
-                        key: span.clone(),
-                        value: Some(span),
-                    });
+                    out.push(Entry { path: q.clone(), key: span.clone(), value: Some(span) });
                 }
                 walk_table(t, &q, out);
             }
@@ -224,11 +204,7 @@ fn walk_value(v: &Value, p: String, key_span: Option<Range<usize>>, out: &mut Ve
     let value = v.span();
     if let Some(key) = key_span.or(value.clone()) {
         // an inline table or array spans its whole text; the keys inside refine it
-        out.push(Entry {
-            path: p.clone(),
-            key,
-            value: value.clone(),
-        });
+        out.push(Entry { path: p.clone(), key, value: value.clone() });
     }
     match v {
         Value::Array(a) => {
@@ -251,8 +227,7 @@ fn walk_value(v: &Value, p: String, key_span: Option<Range<usize>>, out: &mut Ve
 mod tests {
     use super::*;
 
-    const DOC: &str =
-        "a = 1\n[b]\nc = [1, 2, { d = 3 }]\n[[e]]\nf = 'x'\n[[e]]\nf = 'y'\ng = { h = 5 }\n";
+    const DOC: &str = "a = 1\n[b]\nc = [1, 2, { d = 3 }]\n[[e]]\nf = 'x'\n[[e]]\nf = 'y'\ng = { h = 5 }\n";
 
     #[test]
     fn locates_keys_and_ancestors() {

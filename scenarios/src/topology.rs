@@ -120,31 +120,13 @@ pub enum TopologyError {
     },
     /// The text is not valid TOML.
     #[error("{origin}:{line}:{column}: TOML syntax error{}: {message}", near.as_ref().map(|k| format!(" near `{k}`")).unwrap_or_default())]
-    Syntax {
-        origin: String,
-        line: usize,
-        column: usize,
-        near: Option<String>,
-        message: String,
-    },
+    Syntax { origin: String, line: usize, column: usize, near: Option<String>, message: String },
     /// A key of the wrong type, an unknown key or a missing one.
     #[error("{origin}:{line}:{column}: field `{field}`: {message}")]
-    Field {
-        origin: String,
-        line: usize,
-        column: usize,
-        field: String,
-        message: String,
-    },
+    Field { origin: String, line: usize, column: usize, field: String, message: String },
     /// A value that parses but is out of range or inconsistent (ids, names, windows).
     #[error("{origin}:{line}:{column}: field `{field}`: {reason}")]
-    Invalid {
-        origin: String,
-        line: usize,
-        column: usize,
-        field: String,
-        reason: String,
-    },
+    Invalid { origin: String, line: usize, column: usize, field: String, reason: String },
 }
 
 impl TopologyError {
@@ -153,9 +135,7 @@ impl TopologyError {
     pub fn line(&self) -> Option<usize> {
         match self {
             Self::Io { .. } => None,
-            Self::Syntax { line, .. } | Self::Field { line, .. } | Self::Invalid { line, .. } => {
-                Some(*line)
-            }
+            Self::Syntax { line, .. } | Self::Field { line, .. } | Self::Invalid { line, .. } => Some(*line),
         }
     }
 }
@@ -228,13 +208,8 @@ impl Ctx<'_> {
         if id < self.vehicles {
             Ok(id)
         } else {
-            Err(self.invalid(
-                field,
-                format!(
-                    "vehicle id {id} out of range: the script has vehicles = {}",
-                    self.vehicles
-                ),
-            ))
+            Err(self
+                .invalid(field, format!("vehicle id {id} out of range: the script has vehicles = {}", self.vehicles)))
         }
     }
 
@@ -246,10 +221,7 @@ impl Ctx<'_> {
                 let f = format!("{field}[{k}]");
                 let (a, b) = (self.id(&f, a)?, self.id(&f, b)?);
                 if a == b {
-                    return Err(self.invalid(
-                        &f,
-                        format!("a link needs two different vehicles, got [{a}, {b}]"),
-                    ));
+                    return Err(self.invalid(&f, format!("a link needs two different vehicles, got [{a}, {b}]")));
                 }
                 Ok((a.min(b), a.max(b)))
             })
@@ -260,10 +232,8 @@ impl Ctx<'_> {
 impl Topology {
     /// Reads and parses a topology file.
     pub fn load(path: &str) -> Result<Self, TopologyError> {
-        let text = std::fs::read_to_string(path).map_err(|source| TopologyError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| TopologyError::Io { path: path.to_owned(), source })?;
         Self::parse(&text, path)
     }
 
@@ -286,11 +256,7 @@ impl Topology {
                 message: e.message().trim().to_owned(),
             }
         })?;
-        let ctx = Ctx {
-            origin,
-            index: &index,
-            vehicles: raw.vehicles,
-        };
+        let ctx = Ctx { origin, index: &index, vehicles: raw.vehicles };
         if raw.vehicles == 0 {
             return Err(ctx.invalid("vehicles", "must be at least 1"));
         }
@@ -305,10 +271,7 @@ impl Topology {
                 ctx.id(&format!("{field}[{k}]"), id)?;
                 if let Some(other) = owner.insert(id, name) {
                     if other != name {
-                        return Err(ctx.invalid(
-                            &field,
-                            format!("vehicle {id} is already in group `{other}`"),
-                        ));
+                        return Err(ctx.invalid(&field, format!("vehicle {id} is already in group `{other}`")));
                     }
                 }
             }
@@ -318,16 +281,9 @@ impl Topology {
         for (i, w) in raw.window.iter().enumerate() {
             let field = format!("window[{i}]");
             if w.from > w.to {
-                return Err(ctx.invalid(
-                    &format!("{field}.from"),
-                    format!("from = {} is after to = {}", w.from, w.to),
-                ));
+                return Err(ctx.invalid(&format!("{field}.from"), format!("from = {} is after to = {}", w.from, w.to)));
             }
-            let edges = w
-                .edges
-                .as_ref()
-                .map(|e| ctx.links(&format!("{field}.edges"), e))
-                .transpose()?;
+            let edges = w.edges.as_ref().map(|e| ctx.links(&format!("{field}.edges"), e)).transpose()?;
             let mut groups = Vec::with_capacity(w.partition.len());
             for (k, name) in w.partition.iter().enumerate() {
                 let group = raw.partitions.get(name).ok_or_else(|| {
@@ -336,23 +292,13 @@ impl Topology {
                         &format!("{field}.partition[{k}]"),
                         format!(
                             "unknown partition `{name}` (defined: {})",
-                            if known.is_empty() {
-                                "none".to_owned()
-                            } else {
-                                known.join(", ")
-                            }
+                            if known.is_empty() { "none".to_owned() } else { known.join(", ") }
                         ),
                     )
                 })?;
                 groups.push(group.clone());
             }
-            windows.push(Window {
-                from: w.from,
-                to: w.to,
-                mode: w.mode,
-                edges,
-                partition: groups,
-            });
+            windows.push(Window { from: w.from, to: w.to, mode: w.mode, edges, partition: groups });
         }
         let mut events = Vec::with_capacity(raw.event.len());
         for (i, e) in raw.event.iter().enumerate() {
@@ -365,40 +311,22 @@ impl Topology {
                 .find(|l| down.contains(l) || clear.contains(l))
                 .or_else(|| down.iter().find(|l| clear.contains(l)))
             {
-                return Err(ctx.invalid(
-                    &field,
-                    format!("link [{}, {}] is given two states in one event", l.0, l.1),
-                ));
+                return Err(ctx.invalid(&field, format!("link [{}, {}] is given two states in one event", l.0, l.1)));
             }
-            events.push(LinkEvent {
-                at: e.at,
-                up,
-                down,
-                clear,
-            });
+            events.push(LinkEvent { at: e.at, up, down, clear });
         }
         events.sort_by_key(|e| e.at); // stable: file order on ties
         let drop = match &raw.drop {
             None => None,
             Some(d) => {
                 if !(0.0..=1.0).contains(&d.probability) {
-                    return Err(ctx.invalid(
-                        "drop.probability",
-                        format!("must be in [0, 1], got {}", d.probability),
-                    ));
+                    return Err(ctx.invalid("drop.probability", format!("must be in [0, 1], got {}", d.probability)));
                 }
                 let (from, to) = (d.from.unwrap_or(0), d.to.unwrap_or(usize::MAX));
                 if from > to {
-                    return Err(
-                        ctx.invalid("drop.from", format!("from = {from} is after to = {to}"))
-                    );
+                    return Err(ctx.invalid("drop.from", format!("from = {from} is after to = {to}")));
                 }
-                Some(LinkDrop {
-                    probability: d.probability,
-                    seed: d.seed,
-                    from,
-                    to,
-                })
+                Some(LinkDrop { probability: d.probability, seed: d.seed, from, to })
             }
         };
         Ok(Self {
@@ -424,28 +352,14 @@ impl Topology {
             near: e.near,
             message: e.message,
         })?;
-        let ctx = Ctx {
-            origin: &self.origin,
-            index: &index,
-            vehicles: self.vehicles,
-        };
-        Err(ctx.invalid(
-            "vehicles",
-            format!(
-                "the script is for {} vehicles but the run has {n_vehicles}",
-                self.vehicles
-            ),
-        ))
+        let ctx = Ctx { origin: &self.origin, index: &index, vehicles: self.vehicles };
+        Err(ctx
+            .invalid("vehicles", format!("the script is for {} vehicles but the run has {n_vehicles}", self.vehicles)))
     }
 
     /// The links at step `t` (see the module doc for the order of the rules).
     #[must_use]
-    pub fn edges(
-        &self,
-        t: usize,
-        distance_edges: &[(usize, usize)],
-        n_vehicles: usize,
-    ) -> Vec<(usize, usize)> {
+    pub fn edges(&self, t: usize, distance_edges: &[(usize, usize)], n_vehicles: usize) -> Vec<(usize, usize)> {
         let norm = |&(a, b): &(usize, usize)| (a.min(b), a.max(b));
         let mut set: BTreeSet<(usize, usize)> = distance_edges.iter().map(norm).collect();
         for w in self.windows.iter().filter(|w| w.from <= t && t <= w.to) {

@@ -7,7 +7,8 @@ use proptest::prelude::*;
 use std::f64::consts::PI;
 
 const REDUCER: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 10_000 };
-const CFG: FusionConfig = FusionConfig { gate: 5.0, consensus_epsilon: 1e-9, reducer: REDUCER };
+const CFG: FusionConfig =
+    FusionConfig { gate: 5.0, consensus_epsilon: 1e-9, reducer: REDUCER, pairing: Pairing::AllGated };
 /// Remark 4 off, to exercise the products themselves.
 const NO_R4: FusionConfig = FusionConfig { consensus_epsilon: -1.0, ..CFG };
 
@@ -180,8 +181,9 @@ proptest! {
     /// The x-windowed gate gives exactly (bit for bit) the result of the full double loop.
     #[test]
     fn windowed_equals_quadratic(own in arb_map(30), other in arb_map(30), pi in 0.05..0.95f64,
-                                 gate in 0.5..12.0f64, eps in prop::sample::select(vec![-1.0, 1e-9, 0.3])) {
-        let cfg = FusionConfig { gate, consensus_epsilon: eps, ..CFG };
+                                 gate in 0.5..12.0f64, eps in prop::sample::select(vec![-1.0, 1e-9, 0.3]),
+                                 pairing in prop::sample::select(vec![Pairing::AllGated, Pairing::OneToOne])) {
+        let cfg = FusionConfig { gate, consensus_epsilon: eps, pairing, ..CFG };
         prop_assert_eq!(fuse_pair(&own, pi, &other, &cfg), fuse_pair_reference(&own, pi, &other, &cfg));
     }
 
@@ -326,4 +328,30 @@ fn chain_output_is_reduced() {
     let f = Neighbourhood::new(0.5, &[(0.25, &n1), (0.25, &n1)], CFG).fuse(&own);
     assert_eq!(f.len(), 1, "{f:?}");
     assert!(f.components.iter().all(|c| c.weight >= REDUCER.prune_threshold));
+}
+
+/// One-to-one pairing: a landmark held as two components on each side is fused into two
+/// products (nearest first), not four, so the fused mass does not double; a light remnant next
+/// to a landmark that loses its partner is scaled by Δ^(1−π) like any unmatched component.
+#[test]
+fn one_to_one_pairing_does_not_inflate() {
+    let c = |w: f64, x: f64| Component::new(w, Vector2::new(x, 0.0), Matrix2::identity());
+    let own = GmMap { components: vec![c(0.5, 0.0), c(0.5, 0.4)], delta: 1e-4 };
+    let other = GmMap { components: vec![c(0.5, 0.05), c(0.5, 0.45)], delta: 1e-4 };
+    let all = fuse_pair(&own, 0.5, &other, &NO_R4);
+    let one = fuse_pair(&own, 0.5, &other, &FusionConfig { pairing: Pairing::OneToOne, ..NO_R4 });
+    assert_eq!(all.len(), 4);
+    assert_eq!(one.len(), 2);
+    // nearest first: (0, 0) at distance 0.05 and (1, 1) at 0.05, not the crossed pairs
+    assert!((one.components[0].mean.x - 0.025).abs() < 1e-12);
+    assert!((one.components[1].mean.x - 0.425).abs() < 1e-12);
+    assert!(one.total_weight() < 0.75 * all.total_weight());
+    // a heavy landmark and a light remnant beside it against one neighbour component
+    let own = GmMap { components: vec![c(1.0, 0.0), c(0.01, 1.0)], delta: 1e-4 };
+    let other = GmMap { components: vec![c(1.0, 0.1)], delta: 1e-4 };
+    let one = fuse_pair(&own, 0.5, &other, &FusionConfig { pairing: Pairing::OneToOne, ..NO_R4 });
+    assert_eq!(one.len(), 2);
+    let remnant = one.components[1];
+    let expect = c(0.01, 1.0).power(0.5).weight * 1e-4f64.powf(0.5);
+    assert!((remnant.weight - expect).abs() < 1e-15);
 }
