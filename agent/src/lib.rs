@@ -2,6 +2,7 @@
 //! (the paper in `../shared/paper/dmv-phd-slam.md`). Pure math: no IPC, no wall clock in the
 //! estimates, seeded RNGs, fixed reduction orders.
 
+pub mod ackermann;
 pub mod config;
 pub mod gaussian;
 pub mod gm;
