@@ -1,1 +1,2 @@
 //! Scenario files, the world simulator, dataset loaders and topology scripts.
+pub mod datasets;
