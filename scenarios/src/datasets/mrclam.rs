@@ -24,10 +24,8 @@ pub const ROBOT_SUBJECTS: std::ops::RangeInclusive<u32> = 1..=5;
 const BARCODES: Schema<2> = Schema { columns: ["subject #", "barcode #"], time_column: None };
 const LANDMARKS: Schema<5> =
     Schema { columns: ["subject #", "x [m]", "y [m]", "x std-dev [m]", "y std-dev [m]"], time_column: None };
-const ODOMETRY: Schema<3> = Schema {
-    columns: ["time [s]", "forward velocity [m/s]", "angular velocity [rad/s]"],
-    time_column: Some(0),
-};
+const ODOMETRY: Schema<3> =
+    Schema { columns: ["time [s]", "forward velocity [m/s]", "angular velocity [rad/s]"], time_column: Some(0) };
 const MEASUREMENTS: Schema<4> =
     Schema { columns: ["time [s]", "barcode #", "range [m]", "bearing [rad]"], time_column: Some(0) };
 const GROUND_TRUTH: Schema<4> =
@@ -273,7 +271,8 @@ fn load_robot(
 
     let meas_path = dir.join(format!("Robot{robot}_Measurement.dat"));
     let rows = read_table(&meas_path, &MEASUREMENTS)?;
-    let mut stats = RobotStats { robot, odometry_rows: odometry.len(), measurement_rows: rows.len(), ..Default::default() };
+    let mut stats =
+        RobotStats { robot, odometry_rows: odometry.len(), measurement_rows: rows.len(), ..Default::default() };
     let mut landmark_measurements = Vec::new();
     let mut robot_sightings = Vec::new();
     for row in &rows {
@@ -451,11 +450,9 @@ impl MrclamDataset {
     /// The number of whole steps of `dt` between [`Self::start_time`] and [`Self::end_time`].
     #[must_use]
     pub fn step_count(&self, dt: f64) -> usize {
-        if !(dt > 0.0) {
-            return 0;
-        }
         let n = ((self.end_time - self.start_time) / dt).floor();
-        if n.is_finite() && n > 0.0 {
+        // NaN dt or span gives NaN n, which fails every comparison: no steps.
+        if dt > 0.0 && n.is_finite() && n > 0.0 {
             n as usize
         } else {
             0

@@ -12,7 +12,10 @@ fn fixture(name: &str, overrides: &[(&str, &str)], with_gt: bool) -> PathBuf {
     // Subjects 1-5 robots (barcodes 5, 14, 41, 32, 23), 6-7 landmarks (barcodes 72, 27); subject 8
     // (barcode 54) has a barcode but no surveyed position.
     files.insert("Barcodes.dat".into(), format!("{HEADER}  1 \t 5\n 2 \t 14\n 3\t41\n4 32\n5 23\n6 72\n7 27\n8 54\n"));
-    files.insert("Landmark_Groundtruth.dat".into(), format!("{HEADER}6 \t 1.0 \t 2.0 \t 0.001 \t 0.002\n7 3.0 4.0 0.0 0.0\n"));
+    files.insert(
+        "Landmark_Groundtruth.dat".into(),
+        format!("{HEADER}6 \t 1.0 \t 2.0 \t 0.001 \t 0.002\n7 3.0 4.0 0.0 0.0\n"),
+    );
     files.insert("Robot1_Odometry.dat".into(), format!("{HEADER}10.0 1.0 0.0\n10.5 3.0 1.0\n12.0 0.0 0.0\n"));
     // 72 → landmark 6, 14 → robot 2, 99 → stray, 54 → subject 8 (unsurveyed), 27 → landmark 7.
     files.insert(
@@ -51,7 +54,10 @@ fn maps_barcodes_and_separates_sightings_strays_and_unsurveyed() {
     assert_eq!(r1.robot_sightings.len(), 1);
     assert_eq!((r1.robot_sightings[0].subject, r1.robot_sightings[0].barcode), (2, 14));
     let s = &d.stats.robots[0];
-    assert_eq!((s.measurement_rows, s.landmark_measurements, s.robot_sightings, s.stray, s.unsurveyed), (5, 2, 1, 1, 1));
+    assert_eq!(
+        (s.measurement_rows, s.landmark_measurements, s.robot_sightings, s.stray, s.unsurveyed),
+        (5, 2, 1, 1, 1)
+    );
     assert_eq!(s.stray_barcodes, BTreeSet::from([99]));
     // Robots 1-5 start at 10, 10, 11, 12, 13 s: the latest first-odometry time is 13 s; robot 1 ends first.
     assert_eq!(d.start_time, 13.0);
@@ -95,7 +101,8 @@ fn mean_control_preserves_integrated_distance_and_heading() {
     let r1 = d.robot(1).unwrap();
     let dt = 0.3;
     let steps = r1.steps(9.8, dt, 10);
-    let (dist, turn) = steps.iter().fold((0.0, 0.0), |acc, s| (acc.0 + s.control.speed * dt, acc.1 + s.control.turn_rate * dt));
+    let (dist, turn) =
+        steps.iter().fold((0.0, 0.0), |acc, s| (acc.0 + s.control.speed * dt, acc.1 + s.control.turn_rate * dt));
     // ∫v over [9.8, 12.8) = 0.5·1 + 1.5·3 = 5.0 m; ∫ω = 1.5 rad.
     assert!((dist - 5.0).abs() < 1e-12 && (turn - 1.5).abs() < 1e-12, "{dist} {turn}");
 }
@@ -110,20 +117,15 @@ fn ground_truth_interpolates_linearly_and_on_the_shortest_arc() {
     assert!(wrap_angle(p.theta - PI).abs() < 1e-12, "{}", p.theta);
     let q = r1.ground_truth_at(10.5).unwrap();
     assert!(wrap_angle(q.theta - (3.0 + 0.75 * (2.0 * PI - 6.0))).abs() < 1e-12);
-    assert_eq!(r1.ground_truth_at(11.0).unwrap().pose_eq(Pose::new(2.0, 4.0, -3.0)), true);
+    assert!(pose_close(&r1.ground_truth_at(11.0).unwrap(), &Pose::new(2.0, 4.0, -3.0)));
     assert!(r1.ground_truth_at(8.999).is_none() && r1.ground_truth_at(11.001).is_none());
     assert_eq!(r1.ground_truth_span(), Some((9.0, 11.0)));
     let no_gt = load_mrclam(&fixture("nogt", &[], false)).unwrap();
     assert!(no_gt.robot(1).unwrap().ground_truth_at(10.0).is_none());
 }
 
-trait PoseEq {
-    fn pose_eq(&self, other: Pose) -> bool;
-}
-impl PoseEq for Pose {
-    fn pose_eq(&self, o: Pose) -> bool {
-        (self.x - o.x).abs() < 1e-12 && (self.y - o.y).abs() < 1e-12 && wrap_angle(self.theta - o.theta).abs() < 1e-12
-    }
+fn pose_close(p: &Pose, o: &Pose) -> bool {
+    (p.x - o.x).abs() < 1e-12 && (p.y - o.y).abs() < 1e-12 && wrap_angle(p.theta - o.theta).abs() < 1e-12
 }
 
 fn load_err(name: &str, file: &str, text: &str) -> DatasetError {

@@ -112,7 +112,13 @@ pub fn parse_table<const N: usize>(path: &Path, bytes: &[u8], schema: &Schema<N>
                 text: (*field).chars().take(40).collect(),
             })?;
             if !parsed.is_finite() {
-                return Err(DatasetError::NonFinite { path: path.to_path_buf(), line, column: column + 1, name, value: parsed });
+                return Err(DatasetError::NonFinite {
+                    path: path.to_path_buf(),
+                    line,
+                    column: column + 1,
+                    name,
+                    value: parsed,
+                });
             }
             *value = parsed;
         }

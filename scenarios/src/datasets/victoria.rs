@@ -142,7 +142,12 @@ pub fn load_victoria_park(dir: &Path) -> Result<VictoriaPark, DatasetError> {
         let [t, range, bearing_laser, diameter] = row.values;
         for (column, value, ok, reason) in [
             (1, range, range >= 0.0, "a range cannot be negative"),
-            (2, bearing_laser, (0.0..=std::f64::consts::PI).contains(&bearing_laser), "laser bearing must be in [0, π]"),
+            (
+                2,
+                bearing_laser,
+                (0.0..=std::f64::consts::PI).contains(&bearing_laser),
+                "laser bearing must be in [0, π]",
+            ),
             (3, diameter, diameter >= 0.0, "a diameter cannot be negative"),
         ] {
             if !ok {
@@ -203,6 +208,22 @@ impl VictoriaPark {
             (b, a) => b.or(a),
         }?;
         ((best.t - t).abs() <= tolerance).then_some(*best)
+    }
+
+    /// The direction of travel at `t` from GPS alone: the bearing from the fix nearest `t` (within
+    /// [`GPS_TOLERANCE`]) to the first later fix at least `baseline` metres away, if that fix comes
+    /// within `max_span` seconds. `None` when the vehicle is (nearly) still or GPS is missing.
+    /// A rough initial heading for a virtual vehicle (the paper combines GPS with an SV-SLAM run);
+    /// it is the heading of the GPS track, which equals the laser's heading when driving forwards.
+    #[must_use]
+    pub fn gps_heading(&self, t: f64, baseline: f64, max_span: f64) -> Option<f64> {
+        let from = self.gps_near(t, GPS_TOLERANCE)?;
+        let i = self.gps.partition_point(|g| g.t <= from.t);
+        self.gps[i..]
+            .iter()
+            .take_while(|g| g.t - from.t <= max_span)
+            .find(|g| (g.x - from.x).hypot(g.y - from.y) >= baseline)
+            .map(|g| (g.y - from.y).atan2(g.x - from.x))
     }
 
     /// The inputs of `vehicle`.

@@ -42,6 +42,19 @@ fn gps_lookup_is_nearest_within_tolerance_and_none_in_gaps() {
 }
 
 #[test]
+fn gps_heading_points_along_the_track() {
+    let gps = "0 0 0\n0.2 0.1 0.1\n0.4 1 1\n0.6 2 2\n5 2 2\n5.2 2 2\n";
+    let vp = load_victoria_park(&fixture("heading", "0 0 0\n", MEAS, gps)).unwrap();
+    // From (0, 0) the first fix ≥ 1 m away is (1, 1): 45°.
+    assert!((vp.gps_heading(0.0, 1.0, 2.0).unwrap() - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+    // Standing still at (2, 2) from 5 s: no heading.
+    assert!(vp.gps_heading(5.0, 1.0, 2.0).is_none());
+    // The 1.4 m baseline to (1, 1) needs 0.4 s; a 0.3 s span is too short for a 2 m baseline.
+    assert!(vp.gps_heading(0.0, 2.0, 0.3).is_none());
+    assert!(vp.gps_heading(3.0, 1.0, 2.0).is_none(), "inside a GPS gap");
+}
+
+#[test]
 fn malformed_files_name_file_line_and_column() {
     let ok_in = "0.0 1 0\n";
     let e = load_victoria_park(&fixture("vbad1", "0.0 1 0\n0.025 x 0\n", MEAS, GPS)).unwrap_err();
@@ -141,9 +154,11 @@ fn real_victoria_park_facts_and_cut() {
         );
     }
     eprintln!("smallest distance between start points: {min_d:.2} m");
+    for v in &cut {
+        eprintln!("vehicle {} GPS start heading: {:?} rad", v.vehicle, vp.gps_heading(v.t_start, 2.0, 10.0));
+    }
     // A sequential cut (0, 13 000, 26 000, 39 000) spreads less than the chosen one.
-    let seq: Vec<GpsFix> =
-        (0..4).filter_map(|k| vp.gps_near(vp.inputs[k * 13_000].t, CUT_GPS_TOLERANCE)).collect();
+    let seq: Vec<GpsFix> = (0..4).filter_map(|k| vp.gps_near(vp.inputs[k * 13_000].t, CUT_GPS_TOLERANCE)).collect();
     if seq.len() == 4 {
         let mut seq_min = f64::INFINITY;
         for i in 0..4 {
