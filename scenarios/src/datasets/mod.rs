@@ -26,11 +26,30 @@ pub(crate) fn real_data(sub: &str) -> Option<std::path::PathBuf> {
     }
 }
 
-/// A fresh, empty temporary directory for one test (removed first if left over).
+/// A fresh, empty temporary directory for one test, removed again when dropped.
 #[cfg(test)]
-pub(crate) fn temp_dir(name: &str) -> std::path::PathBuf {
+pub(crate) struct TempDir(std::path::PathBuf);
+
+#[cfg(test)]
+impl std::ops::Deref for TempDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+#[cfg(test)]
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A fresh [`TempDir`] named after the test (removed first if left over).
+#[cfg(test)]
+pub(crate) fn temp_dir(name: &str) -> TempDir {
     let dir = std::env::temp_dir().join(format!("dmv-datasets-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("create temp dir");
-    dir
+    TempDir(dir)
 }

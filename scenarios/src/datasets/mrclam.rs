@@ -407,7 +407,8 @@ impl RobotLog {
             return Vec::new();
         }
         let meas = &self.landmark_measurements;
-        let mut out = Vec::with_capacity(n);
+        // Cap the reservation: `n` is caller input and must not abort on a huge value.
+        let mut out = Vec::with_capacity(n.min(1 << 16));
         let mut start_integral = self.integrated_odometry(t0);
         let mut lo = meas.partition_point(|m| m.t < t0);
         for k in 0..n {

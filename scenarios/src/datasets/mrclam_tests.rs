@@ -1,12 +1,12 @@
 use super::*;
-use crate::datasets::{real_data, temp_dir};
+use crate::datasets::{real_data, temp_dir, TempDir};
+use proptest::prelude::*;
 use std::f64::consts::PI;
-use std::path::PathBuf;
 
 const HEADER: &str = "# UTIAS Multi-Robot Cooperative Localization and Mapping Dataset\n# test fixture\n";
 
 /// Five robots; robot 1 has the interesting streams, robots 2-5 one odometry row each.
-fn fixture(name: &str, overrides: &[(&str, &str)], with_gt: bool) -> PathBuf {
+fn fixture(name: &str, overrides: &[(&str, &str)], with_gt: bool) -> TempDir {
     let dir = temp_dir(name);
     let mut files: BTreeMap<String, String> = BTreeMap::new();
     // Subjects 1-5 robots (barcodes 5, 14, 41, 32, 23), 6-7 landmarks (barcodes 72, 27); subject 8
@@ -249,4 +249,21 @@ fn real_dataset1_facts() {
         d.stats.stray(),
         d.end_time - d.start_time
     );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// Any measurement or landmark file content either loads or is a located error; never a panic.
+    #[test]
+    fn loader_never_panics_on_arbitrary_files(
+        meas in "([0-9.\\- \t#]{0,16}\n?){0,8}",
+        lm in "([0-9.\\- \t#]{0,16}\n?){0,6}",
+    ) {
+        let dir = fixture("fuzz", &[("Robot1_Measurement.dat", &meas), ("Landmark_Groundtruth.dat", &lm)], true);
+        if let Ok(d) = load_mrclam(&dir) {
+            let steps = d.steps(1, 10.0, 0.5, 8).unwrap();
+            prop_assert_eq!(steps.len(), 8);
+        }
+    }
 }

@@ -1,9 +1,9 @@
 use super::*;
-use crate::datasets::{real_data, temp_dir};
+use crate::datasets::{real_data, temp_dir, TempDir};
+use proptest::prelude::*;
 use std::f64::consts::FRAC_PI_2;
-use std::path::PathBuf;
 
-fn fixture(name: &str, inputs: &str, measurements: &str, gps: &str) -> PathBuf {
+fn fixture(name: &str, inputs: &str, measurements: &str, gps: &str) -> TempDir {
     let dir = temp_dir(name);
     std::fs::write(dir.join("inputs.dat"), inputs).unwrap();
     std::fs::write(dir.join("measurements.dat"), measurements).unwrap();
@@ -182,4 +182,22 @@ fn vehicle_model_runs_over_a_real_window() {
         pose = model.propagate(&pose, u.speed_encoder, u.steering, [0.0; 3]);
     }
     assert!(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// Any file content either loads or is a located error; cutting and lookups never panic.
+    #[test]
+    fn loader_never_panics_on_arbitrary_files(
+        inputs in "([0-9.\\- \t#e]{0,16}\n?){0,8}",
+        meas in "([0-9.\\- \t#]{0,16}\n?){0,8}",
+    ) {
+        let dir = fixture("vfuzz", &inputs, &meas, GPS);
+        if let Ok(vp) = load_victoria_park(&dir) {
+            let _ = vp.spread_cut(2, 1, 1);
+            let _ = vp.gps_heading(0.1, 0.5, 1.0);
+            prop_assert!(vp.scans.iter().all(|s| vp.scan_detections(s).len() == s.end - s.start));
+        }
+    }
 }
