@@ -80,6 +80,24 @@ struct Chart {
     /// The y axis starts at 0 (non-negative quantities); the x axis too for bar charts.
     y_from_zero: bool,
     x_range: Option<(f64, f64)>,
+    /// Label only the integers of the axis (vehicle ids, link counts).
+    x_integer: bool,
+    y_integer: bool,
+}
+
+/// Tick label of `v` on an axis spanning `span`: integers only when `integer`, otherwise as
+/// many decimals as the span needs.
+fn tick(v: f64, span: f64, integer: bool) -> String {
+    if integer {
+        return if (v - v.round()).abs() < 1e-9 { format!("{}", v.round()) } else { String::new() };
+    }
+    let decimals = match span {
+        s if s >= 50.0 => 0,
+        s if s >= 5.0 => 1,
+        s if s >= 0.5 => 2,
+        _ => 4,
+    };
+    format!("{v:.decimals$}")
 }
 
 fn color(i: usize) -> RGBColor {
@@ -155,8 +173,12 @@ fn draw<DB: DrawingBackend>(
         .y_label_area_size(72)
         .build_cartesian_2d(x.0..x.1, y.0..y.1)
         .map_err(e)?;
+    let x_fmt = |v: &f64| tick(*v, x.1 - x.0, c.x_integer);
+    let y_fmt = |v: &f64| tick(*v, y.1 - y.0, c.y_integer);
     chart
         .configure_mesh()
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
         .x_desc(c.x_desc)
         .y_desc(c.y_desc)
         .label_style(("sans-serif", 15))
@@ -256,13 +278,14 @@ fn trajectories(log: &RunLog, n: usize) -> Chart {
             .map(|e| e.components.iter().filter(|c| c.w > LANDMARK_WEIGHT).map(|c| (c.mx, c.my)).collect())
             .unwrap_or_default();
         let c = color(v);
+        // One legend entry per vehicle (its estimate); truth is dashed, landmarks are dots.
         for (label, mark, points) in [
-            (format!("vehicle {v} true"), Mark::Dashed, truth),
-            (format!("vehicle {v} estimate"), Mark::Line, est),
-            (format!("vehicle {v} map"), Mark::Dots, landmarks),
+            (None, Mark::Dashed, truth),
+            (Some(format!("vehicle {v}")), Mark::Line, est),
+            (None, Mark::Dots, landmarks),
         ] {
             if !points.is_empty() {
-                series.push(Series { label: Some(label), color: c, mark, points, base: vec![] });
+                series.push(Series { label, color: c, mark, points, base: vec![] });
             }
         }
     }
@@ -280,12 +303,14 @@ fn trajectories(log: &RunLog, n: usize) -> Chart {
     }
     Chart {
         name: "trajectories",
-        title: "Trajectories and maps".into(),
+        title: "Trajectories (dashed: true) and maps (dots: estimated)".into(),
         x_desc: "x [m]",
         y_desc: "y [m]",
         series,
         y_from_zero: false,
         x_range: None,
+        x_integer: false,
+        y_integer: false,
     }
 }
 
@@ -312,12 +337,30 @@ fn per_vehicle_metric(
         })
         .filter(|s| !s.points.is_empty())
         .collect();
-    Chart { name, title: title.into(), x_desc: "time [s]", y_desc, series, y_from_zero: true, x_range: None }
+    Chart {
+        name,
+        title: title.into(),
+        x_desc: "time [s]",
+        y_desc,
+        series,
+        y_from_zero: true,
+        x_range: None,
+        x_integer: false,
+        y_integer: false,
+    }
 }
 
 fn links(log: &RunLog) -> Chart {
     let dt = log.dt();
-    let points: Vec<(f64, f64)> = log.steps.iter().map(|s| (s.t as f64 * dt, s.adjacency.edges.len() as f64)).collect();
+    // A staircase: the links of step t hold until the next logged step.
+    let mut points: Vec<(f64, f64)> = Vec::new();
+    for (i, s) in log.steps.iter().enumerate() {
+        let n = s.adjacency.edges.len() as f64;
+        points.push((s.t as f64 * dt, n));
+        if let Some(next) = log.steps.get(i + 1) {
+            points.push((next.t as f64 * dt, n));
+        }
+    }
     let series = if points.is_empty() {
         vec![]
     } else {
@@ -331,6 +374,8 @@ fn links(log: &RunLog) -> Chart {
         series,
         y_from_zero: true,
         x_range: None,
+        x_integer: false,
+        y_integer: true,
     }
 }
 
@@ -375,6 +420,8 @@ fn bar_charts(log: &RunLog, n: usize) -> [Chart; 2] {
             series: nonempty(vec![bar("bytes", color(0), bytes, vec![])]),
             y_from_zero: true,
             x_range,
+            x_integer: true,
+            y_integer: false,
         },
         Chart {
             name: "computation",
@@ -387,6 +434,8 @@ fn bar_charts(log: &RunLog, n: usize) -> [Chart; 2] {
             ]),
             y_from_zero: true,
             x_range,
+            x_integer: true,
+            y_integer: false,
         },
     ]
 }

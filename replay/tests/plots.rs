@@ -29,7 +29,8 @@ fn check_axis(name: &str, axis: &str, range: (f64, f64), vals: &[f64], from_zero
 #[test]
 fn every_plot_is_rendered_with_ranges_that_fit_the_data() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("plots");
+    // DMV_REPLAY_PLOT_DIR keeps the plots for a look.
+    let out = std::env::var_os("DMV_REPLAY_PLOT_DIR").map_or_else(|| dir.path().join("plots"), Into::into);
     let log = common::run_log(4, 12, 20, 1);
     let infos = render_all(&log, &out).unwrap();
     let by_name: BTreeMap<&str, &PlotInfo> = infos.iter().map(|i| (i.name.as_str(), i)).collect();
@@ -79,6 +80,7 @@ fn every_plot_is_rendered_with_ranges_that_fit_the_data() {
         assert_eq!(info.points, log.steps.len() * 4);
     }
     let links: Vec<f64> = log.steps.iter().map(|s| s.adjacency.edges.len() as f64).collect();
+    assert_eq!(by_name["links"].points, 2 * log.steps.len() - 1, "a staircase");
     check_axis("links", "x", by_name["links"].x_range, &times, false);
     check_axis("links", "y", by_name["links"].y_range, &links, true);
     assert_eq!(extent(&links), (0.0, 3.0));

@@ -64,7 +64,7 @@ fn serde_json_round_trips_the_extremes() {
         0.1 + 0.2,
         std::f64::consts::PI,
         1e308,
-        2.2250738585072011e-308,
+        2.225_073_858_507_201e-308,
     ] {
         let s = serde_json::to_string(&v).unwrap();
         let back: f64 = serde_json::from_str(&s).unwrap();
