@@ -179,24 +179,51 @@ fn steps_may_skip_indices_but_keep_their_own() {
     assert_eq!(back, log);
 }
 
-/// Size of one 4-vehicle step with 100-component maps and L = 1 (printed; run with
-/// `--nocapture` to see it).
+/// Gives every f64 of the maps and estimates full-precision mantissa noise (a SplitMix64
+/// stream), as real estimator output has; the synthetic values alone compress unrealistically.
+fn full_precision(log: &mut RunLog) {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut noise = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        1.0 + ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 * 1e-3
+    };
+    for s in &mut log.steps {
+        let comps = s
+            .maps
+            .iter_mut()
+            .flat_map(|m| m.components.iter_mut())
+            .chain(s.estimates.iter_mut().flat_map(|e| e.components.iter_mut()));
+        for c in comps {
+            for v in [&mut c.w, &mut c.mx, &mut c.my, &mut c.pxx, &mut c.pxy, &mut c.pyy] {
+                *v *= noise();
+            }
+        }
+    }
+}
+
+/// Size of one 4-vehicle step with 100-component maps and L = 1: 4 maps and 4 estimates of 100
+/// components (printed; run with `--nocapture` to see it).
 #[test]
 fn log_size_per_step() {
     let dir = tempfile::tempdir().unwrap();
     let steps = 10;
-    let log = common::run_log(4, steps, 100, 1);
+    let mut log = common::run_log(4, steps, 100, 1);
+    full_precision(&mut log);
     let mut sizes = Vec::new();
     for (name, compression) in [("uncompressed", LogCompression::None), ("zstd", LogCompression::Zstd)] {
         let path = dir.path().join(format!("{name}.mcap"));
         let empty =
             common::write(&path, &RunLog { steps: vec![], ..log.clone() }, RecordOptions { compression, fsync: false });
         let full = common::write(&path, &log, RecordOptions { compression, fsync: false });
+        assert_eq!(read_log(&path).unwrap(), log);
         let per_step = (full.bytes - empty.bytes) / steps;
         println!("{name}: {per_step} bytes per 4-vehicle step (100 components, 4 maps + 4 estimates)");
         sizes.push(per_step);
     }
-    // Each step holds 8 maps of 100 components of 6 numbers: at least ~10 bytes per number.
-    assert!(sizes[0] > 8 * 100 * 6 * 10, "{sizes:?}");
+    // 8 maps of 100 components of 6 full-precision numbers: at least ~15 bytes per number.
+    assert!(sizes[0] > 8 * 100 * 6 * 15, "{sizes:?}");
     assert!(sizes[1] < sizes[0], "{sizes:?}");
 }
