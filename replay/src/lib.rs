@@ -6,6 +6,7 @@
 //! complete step of a truncated or damaged file and says where it stops ([`reader`]). [`plots`]
 //! draws the figures of Section VII of the paper from a log.
 
+pub mod compare;
 mod container;
 pub mod plots;
 pub mod reader;
@@ -13,6 +14,7 @@ pub mod record;
 pub mod schema;
 pub mod writer;
 
+pub use compare::{compare_steps, Mismatch};
 pub use plots::{render_all, PlotError, PlotInfo};
 pub use reader::{read_log, read_log_bytes_lenient, read_log_lenient, LogError};
 pub use record::*;
