@@ -77,3 +77,44 @@ fn the_standard_reader_sees_channels_schemas_and_counts() {
         }
     }
 }
+
+/// The Python `mcap` reader (when installed: `pip install mcap zstandard`) reads the summary,
+/// the JSON schemas and the messages of a zstd log. Skipped, saying so, without it.
+#[test]
+fn the_python_mcap_reader_reads_the_log_when_installed() {
+    let has_mcap = std::process::Command::new("python3")
+        .args(["-c", "import mcap.reader, zstandard"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_mcap {
+        eprintln!("SKIPPED: python3 with the `mcap` and `zstandard` packages is not installed");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("py.mcap");
+    let log = common::run_log(2, 3, 4, 1);
+    common::write(&path, &log, RecordOptions::default());
+    let script = r#"
+import json, sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    r = make_reader(f)
+    s = r.get_summary()
+    assert all(sc.encoding == "jsonschema" for sc in s.schemas.values())
+    counts = {}
+    for schema, channel, message in r.iter_messages():
+        assert channel.message_encoding == "json"
+        json.loads(schema.data)
+        rec = json.loads(message.data)
+        if channel.topic == "/maps":
+            assert "pxx" in rec["components"][0], rec
+        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    print(json.dumps(counts, sort_keys=True))
+"#;
+    let out = std::process::Command::new("python3").arg("-c").arg(script).arg(&path).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let counts: BTreeMap<String, u64> = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(counts["/maps"], 3 * 2);
+    assert_eq!(counts["/step_end"], 3);
+    assert_eq!(counts["/header"], 1);
+}
