@@ -176,6 +176,14 @@ pub struct Estimate {
     pub components: Vec<ComponentRecord>,
 }
 
+impl Estimate {
+    /// The estimated map PHD `Σ w N(·) + Δ` of this record.
+    #[must_use]
+    pub fn to_map(&self) -> GmMap {
+        GmMap { components: self.components.iter().map(ComponentRecord::to_component).collect(), delta: self.delta }
+    }
+}
+
 /// `/metrics`: performance of `vehicle` in step `t`. The `*_ms` fields are wall-clock and are
 /// never compared by replay; everything else is deterministic.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -215,6 +223,14 @@ pub struct Point {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthMap {
     pub landmarks: Vec<Point>,
+}
+
+impl TruthMap {
+    /// The landmark positions as vectors (for OSPA against an estimate).
+    #[must_use]
+    pub fn positions(&self) -> Vec<Vector2<f64>> {
+        self.landmarks.iter().map(|p| Vector2::new(p.x, p.y)).collect()
+    }
 }
 
 /// `/step_end`: the end-of-step marker, written by [`crate::writer::LogWriter::end_step`] with
@@ -385,6 +401,28 @@ mod tests {
         // -0.0 and 0.0 differ in bits: refused, since the log must be bit-exact.
         let signed = Component { cov: Matrix2::new(2.0, 0.0, -0.0, 3.0), ..c };
         assert!(ComponentRecord::from_component(&signed).is_err());
+    }
+
+    #[test]
+    fn maps_convert_both_ways() {
+        let c = Component { weight: 0.25, mean: Vector2::new(3.0, 4.0), cov: Matrix2::new(1.0, -0.5, -0.5, 2.0) };
+        let map = GmMap { components: vec![c, c], delta: 1e-7 };
+        let m = MapMessage::from_map(2, 1, 3, &map).unwrap();
+        assert_eq!((m.t, m.round, m.vehicle, m.components.len()), (2, 1, 3, 2));
+        assert_eq!(m.to_map(), map);
+        let e = Estimate {
+            t: 2,
+            vehicle: 3,
+            pose: Pose::default(),
+            ess: 1.0,
+            max_weight: 1.0,
+            resampled: false,
+            delta: map.delta,
+            components: component_records(&map.components).unwrap(),
+        };
+        assert_eq!(e.to_map(), map);
+        let tm = TruthMap { landmarks: vec![Point { x: 1.0, y: -2.0 }] };
+        assert_eq!(tm.positions(), vec![Vector2::new(1.0, -2.0)]);
     }
 
     #[test]
