@@ -73,8 +73,6 @@ impl From<&FilterConfig> for FusionConfig {
 /// scan.
 #[derive(Clone, Debug)]
 struct PoweredMap {
-    /// The exponent the components were raised to.
-    exponent: f64,
     /// Powered components, in the original order.
     powered: Vec<Component>,
     /// The unmatched form of each component, (41) or its low-density limit: see [`unmatched`].
@@ -96,7 +94,7 @@ impl PoweredMap {
         let max_pxx = powered.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
         let unmatched =
             map.components.iter().zip(&powered).map(|(c, p)| unmatched(c, p, exponent, map.delta)).collect();
-        Self { exponent, powered, unmatched, order, xs, max_pxx }
+        Self { powered, unmatched, order, xs, max_pxx }
     }
 }
 
@@ -381,10 +379,10 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
         }
     }
     let mut pairs = Vec::new();
-    for k in 0..a.len() {
-        for n in 0..b.len() {
-            if t[k][n] <= cfg.gate {
-                pairs.push(GatedPair { k, n, t: t[k][n], consensus: copy_of[k] == Some(n) });
+    for (k, row) in t.iter().enumerate() {
+        for (n, &tkn) in row.iter().enumerate() {
+            if tkn <= cfg.gate {
+                pairs.push(GatedPair { k, n, t: tkn, consensus: copy_of[k] == Some(n) });
             }
         }
     }

@@ -185,14 +185,22 @@ impl Vehicle {
         if neighbours.is_empty() {
             return;
         }
-        let nb = Neighbourhood::new(own_weight, neighbours, FusionConfig::from(&self.cfg));
+        let delta = self.cfg.fusion_delta.unwrap_or(self.cfg.delta);
+        let relabelled: Vec<GmMap>;
+        let neighbours: Vec<(f64, &GmMap)> = if self.cfg.fusion_delta.is_some() {
+            relabelled = neighbours.iter().map(|(_, m)| GmMap { components: m.components.clone(), delta }).collect();
+            neighbours.iter().zip(&relabelled).map(|((w, _), m)| (*w, m)).collect()
+        } else {
+            neighbours.to_vec()
+        };
+        let nb = Neighbourhood::new(own_weight, &neighbours, FusionConfig::from(&self.cfg));
         if self.cfg.remark3 {
-            let fused = nb.fuse(&self.map_estimate()).components;
+            let own = GmMap { components: self.map_estimate().components, delta };
+            let fused = nb.fuse(&own).components;
             for p in &mut self.particles {
                 p.map.clone_from(&fused);
             }
         } else {
-            let delta = self.cfg.delta;
             self.particles.par_iter_mut().for_each(|p| {
                 let own = GmMap { components: std::mem::take(&mut p.map), delta };
                 p.map = nb.fuse(&own).components;

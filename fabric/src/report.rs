@@ -105,9 +105,11 @@ pub struct Report {
     pub notes: Vec<String>,
 }
 
-/// The paper's Table I figures for DMV-PHD-SLAM, indexed by L = 0, 1, 2:
-/// (local s, fusion s, localization m, OSPA m, comm bytes).
-pub const PAPER_TABLE_I: [(f64, Option<f64>, f64, f64, Option<f64>); 3] = [
+/// One column of the paper's Table I: (local s, fusion s, localization m, OSPA m, comm bytes).
+pub type PaperColumn = (f64, Option<f64>, f64, f64, Option<f64>);
+
+/// The paper's Table I figures for DMV-PHD-SLAM, indexed by L = 0, 1, 2.
+pub const PAPER_TABLE_I: [PaperColumn; 3] = [
     (0.59, None, 3.97, 17.39, None),
     (0.71, Some(0.35), 2.61, 12.31, Some(1587.9)),
     (0.78, Some(0.68), 2.56, 12.19, Some(3121.5)),
