@@ -1,1 +1,126 @@
-fn main() {}
+//! The `dmvslam` command line. Thin: every subcommand calls into the library.
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use dmv_fabric::launch::{launch, LaunchOptions};
+use dmv_fabric::plan::{Deadlines, Limits};
+use dmv_fabric::topology::TopologySpec;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "dmvslam", about = "Distributed multi-vehicle PHD-SLAM")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a team: the supervisor here and one process per vehicle.
+    Launch(LaunchArgs),
+    /// One vehicle's process (started by `launch`).
+    #[command(hide = true)]
+    Agent(AgentArgs),
+}
+
+#[derive(Args)]
+struct LaunchArgs {
+    /// Scenario name or path (`standin`: the built-in stand-in estimator).
+    #[arg(long, default_value = "standin")]
+    scenario: String,
+    /// Number of vehicles (2..=32).
+    #[arg(long, default_value_t = 4)]
+    vehicles: usize,
+    /// Number of time steps.
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// Consensus iterations L per time step.
+    #[arg(long, default_value_t = 3)]
+    consensus_steps: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Components per stand-in map.
+    #[arg(long, default_value_t = 16)]
+    components: usize,
+    /// `complete`, `ring`, `switching`, or a topology script file (JSON).
+    #[arg(long, default_value = "ring")]
+    topology: String,
+    /// Write the JSON report here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Run id (hex); fresh when absent.
+    #[arg(long, value_parser = parse_hex)]
+    run_id: Option<u64>,
+    /// Largest map a vehicle may send.
+    #[arg(long, default_value_t = Limits::default().max_components)]
+    max_components: usize,
+    /// Room for this many components per map publisher at start (grows by powers of two).
+    #[arg(long, default_value_t = Limits::default().initial_slice_len)]
+    initial_slice_len: usize,
+    /// Deadline of each phase, in ms.
+    #[arg(long, default_value_t = Deadlines::default().phase_ms)]
+    phase_deadline_ms: u64,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct AgentArgs {
+    #[arg(long)]
+    plan: PathBuf,
+    #[arg(long)]
+    id: usize,
+}
+
+fn parse_hex(s: &str) -> Result<u64, String> {
+    u64::from_str_radix(s.trim_start_matches("0x"), 16).map_err(|e| format!("run id {s:?}: {e}"))
+}
+
+fn topology(s: &str) -> Result<TopologySpec> {
+    Ok(match s {
+        "complete" => TopologySpec::Complete,
+        "ring" => TopologySpec::Ring,
+        "switching" => TopologySpec::Switching,
+        path => {
+            TopologySpec::read_script(std::path::Path::new(path)).map_err(anyhow::Error::msg)?
+        }
+    })
+}
+
+fn main() -> Result<()> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    match Cli::parse().command {
+        Cmd::Launch(a) => {
+            let opts = LaunchOptions {
+                scenario: a.scenario,
+                vehicles: a.vehicles,
+                steps: a.steps,
+                consensus_steps: a.consensus_steps,
+                seed: a.seed,
+                components: a.components,
+                topology: topology(&a.topology)?,
+                report: a.report,
+                run_id: a.run_id,
+                limits: Limits {
+                    max_components: a.max_components,
+                    initial_slice_len: a.initial_slice_len,
+                    ..Limits::default()
+                },
+                deadlines: Deadlines {
+                    phase_ms: a.phase_deadline_ms,
+                    ..Deadlines::default()
+                },
+                exe: None,
+                quiet: a.quiet,
+            };
+            let out = launch(&opts)?;
+            print!("{}", out.report.summary());
+            if let Some(p) = out.report_path {
+                println!("report: {}", p.display());
+            }
+            Ok(())
+        }
+        Cmd::Agent(a) => Ok(dmv_fabric::agent::run_agent(&a.plan, a.id)?),
+    }
+}

@@ -1,0 +1,402 @@
+//! The process of one vehicle (`dmvslam agent --plan FILE --id I`): opens its services,
+//! announces itself, then follows the supervisor's commands. Every wait blocks on an iceoryx2
+//! listener or WaitSet with a deadline; whenever nothing arrives for `liveness_ms` it checks
+//! (Node::list) that the supervisor, and in a round the neighbours still awaited, are alive.
+//!
+//! The estimator calls are exactly those of [`crate::estimator::run_reference`], in its order:
+//! Round ⇒ `publish`, then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`.
+
+use crate::estimator::{build, AgentEstimator};
+use crate::plan::{Plan, PlanError};
+use crate::services::*;
+use crate::wire::{self, Expectation, RejectReason};
+use dmv_agent::GmMap;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// Why an agent process stopped before the end of the run.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// The plan file is missing or invalid.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The vehicle id is not in the team.
+    #[error("vehicle id {id} is not in the team of {vehicles}")]
+    BadId { id: usize, vehicles: usize },
+    /// An iceoryx2 service or port failed.
+    #[error(transparent)]
+    Service(#[from] ServiceError),
+    /// The supervisor node is dead or gone.
+    #[error("the supervisor is gone (vehicle {id}, last step {step})")]
+    SupervisorGone { id: usize, step: u64 },
+    /// No command came within the command deadline.
+    #[error("no command from the supervisor within {ms} ms (vehicle {id})")]
+    CommandTimeout { id: usize, ms: u64 },
+    /// The estimator produced a map that cannot be sent.
+    #[error("vehicle {id}: {source}")]
+    Encode {
+        id: usize,
+        source: wire::EncodeError,
+    },
+    /// A termination signal arrived.
+    #[error("terminated by a signal")]
+    Terminated,
+}
+
+/// The subscription to one neighbour's map.
+struct Link {
+    name: String,
+    _factory: MapFactory,
+    subscriber: MapSubscriber,
+    listener: Listener<Svc>,
+}
+
+struct Agent<'a> {
+    id: usize,
+    plan: &'a Plan,
+    node: Node<Svc>,
+    cfg: iceoryx2::config::Config,
+    map_name: String,
+    map_pub: MapPublisher,
+    map_notifier: iceoryx2::port::notifier::Notifier<Svc>,
+    cmds: Receiver<Command>,
+    status: Sender<Status>,
+    links: BTreeMap<usize, Link>,
+    est: Box<dyn AgentEstimator>,
+    rejects: [u64; RejectReason::COUNT],
+    step: u64,
+}
+
+/// Entry point of `dmvslam agent`.
+pub fn run_agent(plan_path: &Path, id: usize) -> Result<(), AgentError> {
+    let plan = Plan::read(plan_path)?;
+    if id >= plan.vehicles {
+        return Err(AgentError::BadId {
+            id,
+            vehicles: plan.vehicles,
+        });
+    }
+    let r = {
+        let mut agent = Agent::open(&plan, id)?;
+        let r = agent.run();
+        if r.is_err() {
+            // remove what a dead supervisor (or peer) left behind before we go
+            agent.node.try_cleanup_dead_nodes();
+        }
+        r
+    };
+    if r.is_err() {
+        // without a supervisor the last process out removes the run's management segment
+        crate::preflight::remove_run_leftovers(plan.run_id);
+    }
+    r
+}
+
+impl<'a> Agent<'a> {
+    fn open(plan: &'a Plan, id: usize) -> Result<Self, AgentError> {
+        let cfg = plan.iceoryx_config();
+        let node = create_node(&agent_node_name(id), &cfg)?;
+        let (map_name, mf, mev) = map_service(&node, plan, id)?;
+        let map_pub = map_publisher(&map_name, &mf, plan)?;
+        let map_notifier = port(&map_name, mev.notifier_builder().create())?;
+        let (cn, cf, cev) = cmd_service(&node, plan, id)?;
+        let cmds = Receiver {
+            subscriber: port(&cn, cf.subscriber_builder().create())?,
+            listener: port(&cn, cev.listener_builder().create())?,
+            name: cn,
+        };
+        let (sn, sf, sev) = status_service(&node, plan)?;
+        let status = Sender {
+            publisher: port(&sn, sf.publisher_builder().create())?,
+            notifier: port(&sn, sev.notifier_builder().create())?,
+            name: sn,
+        };
+        Ok(Self {
+            id,
+            plan,
+            node,
+            cfg,
+            map_name,
+            map_pub,
+            map_notifier,
+            cmds,
+            status,
+            links: BTreeMap::new(),
+            est: build(plan, id),
+            rejects: [0; RejectReason::COUNT],
+            step: 0,
+        })
+    }
+
+    fn run(&mut self) -> Result<(), AgentError> {
+        self.report(Phase::Ready, 0, 0, CODE_OK, 0)?;
+        loop {
+            let cmd = self.next_command()?;
+            self.step = cmd.step;
+            let Some(phase) = Phase::from_u32(cmd.phase) else {
+                continue;
+            };
+            match phase {
+                Phase::Ready => {}
+                Phase::Topology => {
+                    self.relink(&cmd)?;
+                    self.report(Phase::Topology, cmd.step, 0, CODE_OK, 0)?;
+                }
+                Phase::Round => {
+                    let missing = match self.round(&cmd) {
+                        Ok(m) => m,
+                        Err(AgentError::Encode { .. }) => {
+                            self.report(Phase::Round, cmd.step, cmd.iteration, CODE_ENCODE, 0)?;
+                            continue;
+                        }
+                        Err(e) => return Err(e),
+                    };
+                    self.report(Phase::Round, cmd.step, cmd.iteration, CODE_OK, missing)?;
+                }
+                Phase::Correct => {
+                    self.est.local_step(cmd.step as usize);
+                    self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0)?;
+                }
+                Phase::Finish => {
+                    let map = self.est.publish();
+                    let code = match self.publish(&map, cmd.step, 0, wire::FLAG_FINAL) {
+                        Ok(()) => CODE_OK,
+                        Err(AgentError::Encode { .. }) => CODE_ENCODE,
+                        Err(e) => return Err(e),
+                    };
+                    self.report(Phase::Finish, cmd.step, 0, code, 0)?;
+                }
+                Phase::Exit => return Ok(()),
+            }
+        }
+    }
+
+    /// Waits for the next valid command, checking the supervisor's liveness when idle.
+    fn next_command(&mut self) -> Result<Command, AgentError> {
+        let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.command_ms);
+        loop {
+            while let Some(c) = self.cmds.try_next()? {
+                if c.version == PROTOCOL_VERSION && c.run_id == self.plan.run_id {
+                    return Ok(c);
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(AgentError::CommandTimeout {
+                    id: self.id,
+                    ms: self.plan.deadlines.command_ms,
+                });
+            }
+            let slice = self.plan.deadlines.liveness().min(deadline - now);
+            if !self.cmds.wait(slice)? {
+                self.check_supervisor()?;
+            }
+        }
+    }
+
+    fn check_supervisor(&self) -> Result<(), AgentError> {
+        let live = node_liveness(&self.cfg, &[SUPERVISOR_NODE.to_string()])?;
+        if live[0] != Some(true) {
+            return Err(AgentError::SupervisorGone {
+                id: self.id,
+                step: self.step,
+            });
+        }
+        Ok(())
+    }
+
+    /// Subscribes to exactly the neighbours named in a topology command.
+    fn relink(&mut self, cmd: &Command) -> Result<(), AgentError> {
+        let want: Vec<usize> = cmd
+            .neighbour_weights()
+            .unwrap_or_default()
+            .iter()
+            .map(|&(j, _)| j as usize)
+            .filter(|&j| j < self.plan.vehicles && j != self.id)
+            .collect();
+        self.links.retain(|j, _| want.contains(j));
+        for j in want {
+            if self.links.contains_key(&j) {
+                continue;
+            }
+            let (name, f, ev) = map_service(&self.node, self.plan, j)?;
+            let subscriber = port(
+                &name,
+                f.subscriber_builder()
+                    .buffer_size(self.plan.limits.subscriber_buffer)
+                    .create(),
+            )?;
+            let listener = port(&name, ev.listener_builder().create())?;
+            self.links.insert(
+                j,
+                Link {
+                    name,
+                    _factory: f,
+                    subscriber,
+                    listener,
+                },
+            );
+        }
+        Ok(())
+    }
+
+    fn publish(
+        &mut self,
+        map: &GmMap,
+        step: u64,
+        iteration: u32,
+        flags: u32,
+    ) -> Result<(), AgentError> {
+        wire::check_encodable(map, self.plan.limits.max_components).map_err(|source| {
+            AgentError::Encode {
+                id: self.id,
+                source,
+            }
+        })?;
+        let n = &self.map_name;
+        let mut sample = port(n, self.map_pub.loan_slice_uninit(map.components.len()))?;
+        *sample.user_header_mut() = wire::header_for(
+            map,
+            self.plan.run_id,
+            self.id as u32,
+            step,
+            iteration,
+            flags,
+        );
+        let sample = sample.write_from_fn(|k| wire::encode_component(&map.components[k]));
+        port(n, sample.send())?;
+        port(n, self.map_notifier.notify())?;
+        Ok(())
+    }
+
+    /// One consensus round; returns the number of neighbour maps that did not arrive.
+    fn round(&mut self, cmd: &Command) -> Result<u32, AgentError> {
+        let map = self.est.publish();
+        self.publish(&map, cmd.step, cmd.iteration, 0)?;
+        let nw = cmd.neighbour_weights().unwrap_or_default();
+        let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
+        let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
+        let mut given_up: Vec<u32> = nw
+            .iter()
+            .map(|x| x.0)
+            .filter(|j| !self.links.contains_key(&(*j as usize)))
+            .collect();
+        let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.phase_ms);
+        let waitset = port("waitset", WaitSetBuilder::new().create::<Svc>())?;
+        let mut guards = Vec::with_capacity(self.links.len());
+        for l in self.links.values() {
+            guards.push(port(&l.name, waitset.attach_notification(&l.listener))?);
+        }
+        loop {
+            for (&j, l) in &self.links {
+                port(&l.name, l.listener.try_wait(|_| {}))?;
+                while let Some(s) = port(&l.name, l.subscriber.receive())? {
+                    let exp = Expectation {
+                        run_id: self.plan.run_id,
+                        step: cmd.step,
+                        iteration: cmd.iteration,
+                        owner: j as u32,
+                        neighbours: &nb_ids,
+                        capacity: self.plan.limits.max_components,
+                    };
+                    let verdict =
+                        wire::validate(s.user_header(), s.payload(), &exp).and_then(|()| {
+                            if got.contains_key(&(j as u32)) {
+                                Err(RejectReason::Duplicate)
+                            } else {
+                                Ok(())
+                            }
+                        });
+                    match verdict {
+                        Ok(()) => {
+                            got.insert(j as u32, wire::decode_map(s.user_header(), s.payload()));
+                        }
+                        Err(r) => self.rejects[r.index()] += 1,
+                    }
+                }
+            }
+            let outstanding: Vec<u32> = nb_ids
+                .iter()
+                .copied()
+                .filter(|j| !got.contains_key(j) && !given_up.contains(j))
+                .collect();
+            if outstanding.is_empty() {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                given_up.extend(outstanding);
+                break;
+            }
+            let slice = self.plan.deadlines.liveness().min(deadline - now);
+            let mut woke = false;
+            let r = waitset.wait_and_process_once_with_timeout(
+                |_| {
+                    woke = true;
+                    CallbackProgression::Continue
+                },
+                slice,
+            );
+            match port("waitset", r)? {
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
+                    return Err(AgentError::Terminated)
+                }
+                _ => {}
+            }
+            if !woke {
+                self.check_supervisor()?;
+                let names: Vec<String> = outstanding
+                    .iter()
+                    .map(|&j| agent_node_name(j as usize))
+                    .collect();
+                for (k, live) in node_liveness(&self.cfg, &names)?.into_iter().enumerate() {
+                    if live != Some(true) {
+                        given_up.push(outstanding[k]);
+                    }
+                }
+            }
+        }
+        drop(guards);
+        // A missing neighbour's weight stays with the vehicle, so the weights still sum to one.
+        let mut own = cmd.own_weight;
+        let mut fused: Vec<(f64, &GmMap)> = Vec::with_capacity(nw.len());
+        for &(j, w) in &nw {
+            match got.get(&j) {
+                Some(m) => fused.push((w, m)),
+                None => own += w,
+            }
+        }
+        self.est.fuse(own, &fused);
+        Ok((nw.len() - fused.len()) as u32)
+    }
+
+    fn report(
+        &self,
+        phase: Phase,
+        step: u64,
+        iteration: u32,
+        code: u32,
+        missing: u32,
+    ) -> Result<(), AgentError> {
+        let map = self.est.publish();
+        self.status.send(Status {
+            version: PROTOCOL_VERSION,
+            agent: self.id as u32,
+            run_id: self.plan.run_id,
+            step,
+            phase: phase as u32,
+            iteration,
+            code,
+            missing,
+            rejects: self.rejects,
+            pose: self.est.pose(),
+            map_len: map.components.len() as u64,
+            digest: wire::map_digest(&map),
+        })?;
+        Ok(())
+    }
+}

@@ -1,0 +1,198 @@
+//! The seam between the process fabric and a vehicle's estimator, and the in-process reference
+//! loop the multi-process run must reproduce bit for bit.
+//!
+//! The agent process calls exactly [`AgentEstimator::publish`], [`AgentEstimator::fuse`] and
+//! [`AgentEstimator::local_step`] in the order of [`run_reference`]: per time step, L rounds of
+//! {every vehicle publishes, every vehicle fuses with its named neighbours sorted by id}, then
+//! every vehicle's local step. `dmv_agent::slam::Vehicle` plugs in here when it lands; until
+//! then [`StandIn`] is a small deterministic estimator that makes the plumbing testable.
+
+use crate::plan::{EstimatorSpec, Plan};
+use crate::topology::{metropolis_weights, restrict};
+use dmv_agent::{Component, GmMap};
+use nalgebra::{Matrix2, Vector2};
+
+/// What the fabric needs of a vehicle's estimator.
+pub trait AgentEstimator {
+    /// The map estimate D̂ to publish this round.
+    fn publish(&self) -> GmMap;
+    /// One consensus iteration with the neighbours' maps (sorted by vehicle id).
+    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]);
+    /// The local correction of time step `t`.
+    fn local_step(&mut self, t: usize);
+    /// The pose estimate `(x, y, θ)`.
+    fn pose(&self) -> [f64; 3];
+}
+
+/// A deterministic stand-in: `k` components per vehicle, consensus is the index-wise convex
+/// combination of weights, means and covariances (so SPD stays SPD), the local step scales the
+/// weights and shifts the means by amounts that depend on `(id, t)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StandIn {
+    id: usize,
+    map: GmMap,
+    pose: [f64; 3],
+}
+
+impl StandIn {
+    #[must_use]
+    pub fn new(id: usize, components: usize, seed: u64) -> Self {
+        let s = (seed % 97) as f64;
+        let comps = (0..components)
+            .map(|k| {
+                let w = 0.5 + 0.1 * ((id * 7 + k * 3) % 5) as f64;
+                let mean = Vector2::new(
+                    10.0 * k as f64 + id as f64 + 0.01 * s,
+                    2.0 * id as f64 - k as f64,
+                );
+                let c = 1.0 + 0.1 * id as f64;
+                Component::new(w, mean, Matrix2::new(c, 0.1, 0.1, 2.0 + 0.01 * k as f64))
+            })
+            .collect();
+        Self {
+            id,
+            map: GmMap {
+                components: comps,
+                delta: 1e-4 * (1 + id) as f64,
+            },
+            pose: [id as f64, 0.0, 0.0],
+        }
+    }
+}
+
+impl AgentEstimator for StandIn {
+    fn publish(&self) -> GmMap {
+        self.map.clone()
+    }
+
+    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {
+        let mut out = self.map.clone();
+        out.delta =
+            own_weight * self.map.delta + neighbours.iter().map(|(w, m)| w * m.delta).sum::<f64>();
+        for (k, c) in out.components.iter_mut().enumerate() {
+            let own = self.map.components[k];
+            let (mut w, mut mean, mut cov) = (
+                own_weight * own.weight,
+                own.mean * own_weight,
+                own.cov * own_weight,
+            );
+            for (wj, m) in neighbours {
+                let o = m.components.get(k).unwrap_or(&own);
+                w += wj * o.weight;
+                mean += o.mean * *wj;
+                cov += o.cov * *wj;
+            }
+            let off = cov[(0, 1)];
+            *c = Component::new(w, mean, Matrix2::new(cov[(0, 0)], off, off, cov[(1, 1)]));
+        }
+        self.map = out;
+    }
+
+    fn local_step(&mut self, t: usize) {
+        let f = 1.0 + 0.01 * ((t + self.id) % 3) as f64;
+        let shift = Vector2::new(0.1 * (t % 4) as f64, -0.05 * self.id as f64);
+        for c in &mut self.map.components {
+            c.weight *= f;
+            c.mean += shift;
+        }
+        self.pose[0] += 1.0;
+        self.pose[1] += 0.5 * self.id as f64;
+        self.pose[2] = (t as f64 * 0.1).sin();
+    }
+
+    fn pose(&self) -> [f64; 3] {
+        self.pose
+    }
+}
+
+/// The estimator of vehicle `id` under `plan`.
+#[must_use]
+pub fn build(plan: &Plan, id: usize) -> Box<dyn AgentEstimator> {
+    match plan.estimator {
+        EstimatorSpec::StandIn { components } => Box::new(StandIn::new(id, components, plan.seed)),
+    }
+}
+
+/// Final state of one vehicle.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FinalState {
+    pub map: GmMap,
+    pub pose: [f64; 3],
+}
+
+/// The in-process team: the loop the processes reproduce (no faults).
+#[must_use]
+pub fn run_reference(plan: &Plan) -> Vec<FinalState> {
+    let n = plan.vehicles;
+    let mut est: Vec<Box<dyn AgentEstimator>> = (0..n).map(|i| build(plan, i)).collect();
+    let alive = vec![true; n];
+    for t in 0..plan.steps {
+        let edges = restrict(&plan.topology.edges(t, n), &alive);
+        let w = metropolis_weights(n, &edges);
+        for _ in 0..plan.consensus_steps {
+            let maps: Vec<GmMap> = est.iter().map(|e| e.publish()).collect();
+            for (i, e) in est.iter_mut().enumerate() {
+                let nb: Vec<(f64, &GmMap)> =
+                    w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
+                e.fuse(w[i].0, &nb);
+            }
+        }
+        for e in &mut est {
+            e.local_step(t);
+        }
+    }
+    est.iter()
+        .map(|e| FinalState {
+            map: e.publish(),
+            pose: e.pose(),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::check_encodable;
+
+    #[test]
+    fn fuse_with_self_is_identity_and_covs_stay_valid() {
+        let mut a = StandIn::new(1, 4, 3);
+        let m = a.publish();
+        a.fuse(0.5, &[(0.5, &m)]);
+        for (x, y) in a.publish().components.iter().zip(&m.components) {
+            assert!((x.weight - y.weight).abs() < 1e-15);
+            assert!((x.mean - y.mean).norm() < 1e-12);
+        }
+        let b = StandIn::new(2, 4, 3).publish();
+        a.fuse(0.25, &[(0.75, &b)]);
+        for c in &a.publish().components {
+            assert!(dmv_agent::gaussian::is_valid_cov(&c.cov));
+        }
+        check_encodable(&a.publish(), 4).unwrap();
+    }
+
+    #[test]
+    fn reference_is_deterministic_and_reaches_consensus() {
+        let plan = crate::plan::tests::plan();
+        assert_eq!(run_reference(&plan), run_reference(&plan));
+        // many rounds on a connected graph without local steps drive the weights together
+        let mut p = plan.clone();
+        p.steps = 1;
+        p.consensus_steps = 200;
+        let mut est: Vec<StandIn> = (0..4).map(|i| StandIn::new(i, 3, 1)).collect();
+        let edges = p.topology.edges(0, 4);
+        let w = metropolis_weights(4, &edges);
+        for _ in 0..200 {
+            let maps: Vec<GmMap> = est.iter().map(|e| e.publish()).collect();
+            for (i, e) in est.iter_mut().enumerate() {
+                let nb: Vec<(f64, &GmMap)> =
+                    w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
+                e.fuse(w[i].0, &nb);
+            }
+        }
+        let w0 = est[0].publish().components[0].weight;
+        for e in &est {
+            assert!((e.publish().components[0].weight - w0).abs() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,237 @@
+//! `dmvslam launch`: the supervisor in this process and one `dmvslam agent` process per vehicle
+//! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
+//! report, and leaves no process and no shared memory behind.
+
+use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
+use crate::preflight::{clean_stale_runs, preflight, run_files, PreflightError};
+use crate::report::Report;
+use crate::supervisor::{Progress, Supervisor, SupervisorError};
+use crate::topology::TopologySpec;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+/// Options of `dmvslam launch`.
+#[derive(Clone, Debug)]
+pub struct LaunchOptions {
+    /// Scenario name or path; until `dmv_scenarios` lands only `standin` is known.
+    pub scenario: String,
+    pub vehicles: usize,
+    pub steps: usize,
+    pub consensus_steps: usize,
+    pub seed: u64,
+    /// Components per stand-in map.
+    pub components: usize,
+    pub topology: TopologySpec,
+    pub report: Option<PathBuf>,
+    /// Run id; derived from the process id and the clock when absent.
+    pub run_id: Option<u64>,
+    pub limits: Limits,
+    pub deadlines: Deadlines,
+    /// The executable that runs `agent`; the current one when absent.
+    pub exe: Option<PathBuf>,
+    /// Print progress lines (`step t/T`) on stdout, also when not on a terminal.
+    pub quiet: bool,
+}
+
+impl Default for LaunchOptions {
+    fn default() -> Self {
+        Self {
+            scenario: "standin".into(),
+            vehicles: 4,
+            steps: 10,
+            consensus_steps: 3,
+            seed: 1,
+            components: 16,
+            topology: TopologySpec::Ring,
+            report: None,
+            run_id: None,
+            limits: Limits::default(),
+            deadlines: Deadlines::default(),
+            exe: None,
+            quiet: false,
+        }
+    }
+}
+
+/// The result of a launch.
+#[derive(Debug)]
+pub struct LaunchOutcome {
+    pub report: Report,
+    pub report_path: Option<PathBuf>,
+}
+
+/// Why a launch failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The options do not make a valid plan.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The scenario is unknown.
+    #[error("scenario {0:?}: only the built-in `standin` is available until dmv_scenarios lands")]
+    Scenario(String),
+    /// The preflight check failed.
+    #[error(transparent)]
+    Preflight(#[from] PreflightError),
+    /// The supervisor failed.
+    #[error(transparent)]
+    Supervisor(#[from] SupervisorError),
+    /// An agent process could not be started.
+    #[error("cannot start agent {id} ({exe}): {source}")]
+    Spawn {
+        id: usize,
+        exe: String,
+        source: std::io::Error,
+    },
+    /// A file (plan, report) could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+/// A run id from the process id and the clock (unique enough per host).
+#[must_use]
+pub fn fresh_run_id() -> u64 {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    (t ^ (u64::from(std::process::id()) << 40)).wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1
+}
+
+/// The plan of a launch.
+pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
+    if opts.scenario != "standin" {
+        return Err(LaunchError::Scenario(opts.scenario.clone()));
+    }
+    let plan = Plan {
+        run_id: opts.run_id.unwrap_or_else(fresh_run_id),
+        vehicles: opts.vehicles,
+        steps: opts.steps,
+        consensus_steps: opts.consensus_steps,
+        seed: opts.seed,
+        estimator: EstimatorSpec::StandIn {
+            components: opts.components,
+        },
+        topology: opts.topology.clone(),
+        limits: opts.limits.clone(),
+        deadlines: opts.deadlines.clone(),
+    };
+    plan.validate()?;
+    Ok(plan)
+}
+
+/// Agent processes of a run; killed (by pid) if still running when dropped.
+struct Children(Vec<(usize, Child)>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            if let Ok(None) = c.try_wait() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+/// Runs a team: see the module doc.
+pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
+    let plan = plan_of(opts)?;
+    let stale = clean_stale_runs();
+    if stale.removed > 0 && !opts.quiet {
+        eprintln!(
+            "removed {} dead node(s) of {} crashed run(s)",
+            stale.removed,
+            stale.runs.len()
+        );
+    }
+    preflight(&plan)?;
+    let dir = std::env::temp_dir().join(format!("dmvslam-{}", plan.prefix()));
+    let io = |p: &Path| {
+        let path = p.display().to_string();
+        move |source| LaunchError::Io { path, source }
+    };
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let plan_path = dir.join("plan.json");
+    plan.write(&plan_path)?;
+    let result = run_team(opts, &plan, &plan_path);
+    let _ = std::fs::remove_dir_all(&dir);
+    crate::preflight::remove_run_leftovers(plan.run_id);
+    let mut report = result?;
+    report.leftover_files = run_files(plan.run_id);
+    let report_path = opts.report.clone();
+    if let Some(p) = &report_path {
+        let text = serde_json::to_string_pretty(&report).expect("report serialises");
+        std::fs::write(p, text).map_err(io(p))?;
+    }
+    Ok(LaunchOutcome {
+        report,
+        report_path,
+    })
+}
+
+fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Report, LaunchError> {
+    let mut sup = Supervisor::open(plan)?;
+    let exe = match &opts.exe {
+        Some(e) => e.clone(),
+        None => std::env::current_exe().map_err(|source| LaunchError::Io {
+            path: "current_exe".into(),
+            source,
+        })?,
+    };
+    let mut children = Children(Vec::new());
+    for id in 0..plan.vehicles {
+        let child = Command::new(&exe)
+            .arg("agent")
+            .arg("--plan")
+            .arg(plan_path)
+            .arg("--id")
+            .arg(id.to_string())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|source| LaunchError::Spawn {
+                id,
+                exe: exe.display().to_string(),
+                source,
+            })?;
+        if !opts.quiet {
+            println!("agent {id} pid {}", child.id());
+        }
+        children.0.push((id, child));
+    }
+    let bar = (!opts.quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(plan.steps as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps {msg} [{elapsed}]")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let lines = !opts.quiet && bar.is_none();
+    let mut progress = |p: Progress| {
+        if let Some(b) = &bar {
+            b.set_position(p.step as u64);
+            b.set_message(format!("{} alive", p.alive));
+        } else if lines {
+            println!("step {}/{} alive {}", p.step, p.steps, p.alive);
+        }
+    };
+    let result = sup.run(&mut progress);
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if result.is_ok() {
+        // agents exit after answering Finish
+        for (_, c) in &mut children.0 {
+            let _ = c.wait();
+        }
+    }
+    drop(children);
+    sup.cleanup_dead();
+    drop(sup);
+    Ok(result?)
+}

@@ -1,0 +1,289 @@
+//! The run plan: everything the supervisor and every agent process of one run agree on. The
+//! supervisor writes it as JSON and passes the path to each `dmvslam agent`; the iceoryx2
+//! configuration (prefix, limits) is derived from it, so all processes size services alike.
+
+use crate::topology::TopologySpec;
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Duration;
+
+/// Largest team the fixed-size command layout carries.
+pub const MAX_VEHICLES: usize = 32;
+
+/// Sizes of the buffers and services.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// The largest map (components) a publisher may send; maps beyond it are refused by the
+    /// sender and rejected by the receiver.
+    pub max_components: usize,
+    /// Components a map publisher has room for at start; it grows by powers of two.
+    pub initial_slice_len: usize,
+    /// Samples a map subscriber buffers (room for a neighbour's map plus stray samples).
+    pub subscriber_buffer: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_components: 4096,
+            initial_slice_len: 256,
+            subscriber_buffer: 4,
+        }
+    }
+}
+
+/// Deadlines of the protocol, in milliseconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deadlines {
+    /// All agents must report ready within this after the launch.
+    pub startup_ms: u64,
+    /// Each phase (topology, one consensus round, correction, finish) closes within this.
+    pub phase_ms: u64,
+    /// While waiting, peers' liveness (Node::list) is checked whenever no event came for this long.
+    pub liveness_ms: u64,
+    /// An agent without a command from the supervisor for this long gives up.
+    pub command_ms: u64,
+}
+
+impl Default for Deadlines {
+    fn default() -> Self {
+        Self {
+            startup_ms: 30_000,
+            phase_ms: 10_000,
+            liveness_ms: 100,
+            command_ms: 30_000,
+        }
+    }
+}
+
+impl Deadlines {
+    #[must_use]
+    pub fn liveness(&self) -> Duration {
+        Duration::from_millis(self.liveness_ms.max(1))
+    }
+}
+
+/// Which estimator each agent runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum EstimatorSpec {
+    /// The deterministic stand-in of [`crate::estimator::StandIn`] with this many components.
+    StandIn { components: usize },
+}
+
+/// One run of a team.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    pub run_id: u64,
+    pub vehicles: usize,
+    pub steps: usize,
+    /// Consensus iterations L per time step.
+    pub consensus_steps: usize,
+    pub seed: u64,
+    pub estimator: EstimatorSpec,
+    pub topology: TopologySpec,
+    pub limits: Limits,
+    pub deadlines: Deadlines,
+}
+
+/// A plan that cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// The team size is outside 2..=MAX_VEHICLES.
+    #[error("team of {0} vehicles: supported are 2..={MAX_VEHICLES}")]
+    TeamSize(usize),
+    /// Limits are inconsistent (e.g. initial slice larger than the maximum).
+    #[error("limits: {0}")]
+    Limits(String),
+    /// The plan file could not be read or written.
+    #[error("plan file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    /// The plan file is not a valid plan.
+    #[error("plan file {path}: {source}")]
+    Parse {
+        path: String,
+        source: serde_json::Error,
+    },
+    /// The topology is invalid for this team.
+    #[error("topology: {0}")]
+    Topology(String),
+}
+
+impl Plan {
+    /// Checks team size, limits and topology.
+    pub fn validate(&self) -> Result<(), PlanError> {
+        if !(2..=MAX_VEHICLES).contains(&self.vehicles) {
+            return Err(PlanError::TeamSize(self.vehicles));
+        }
+        let l = &self.limits;
+        if l.initial_slice_len == 0 || l.initial_slice_len > l.max_components {
+            return Err(PlanError::Limits(format!(
+                "initial_slice_len {} must be in 1..=max_components {}",
+                l.initial_slice_len, l.max_components
+            )));
+        }
+        if l.subscriber_buffer == 0 {
+            return Err(PlanError::Limits(
+                "subscriber_buffer must be at least 1".into(),
+            ));
+        }
+        let EstimatorSpec::StandIn { components } = self.estimator;
+        if components > l.max_components {
+            return Err(PlanError::Limits(format!(
+                "stand-in maps of {components} exceed max_components"
+            )));
+        }
+        self.topology
+            .validate(self.vehicles)
+            .map_err(PlanError::Topology)
+    }
+
+    /// File prefix of all iceoryx2 resources of this run (isolates concurrent runs).
+    #[must_use]
+    pub fn prefix(&self) -> String {
+        prefix_for(self.run_id)
+    }
+
+    /// The iceoryx2 configuration of this run: its own prefix and limits sized to the team.
+    #[must_use]
+    pub fn iceoryx_config(&self) -> Config {
+        iceoryx_config(self.run_id, self.vehicles)
+    }
+
+    pub fn write(&self, path: &Path) -> Result<(), PlanError> {
+        let io = |source| PlanError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let text = serde_json::to_string_pretty(self).map_err(|source| PlanError::Parse {
+            path: path.display().to_string(),
+            source,
+        })?;
+        std::fs::write(path, text).map_err(io)
+    }
+
+    pub fn read(path: &Path) -> Result<Self, PlanError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PlanError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let plan: Plan = serde_json::from_str(&text).map_err(|source| PlanError::Parse {
+            path: path.display().to_string(),
+            source,
+        })?;
+        plan.validate()?;
+        Ok(plan)
+    }
+}
+
+/// Length of every prefix made by [`prefix_for`].
+pub const PREFIX_LEN: usize = 20;
+
+/// `dmv` + 16 hex digits of the run id + `_`.
+#[must_use]
+pub fn prefix_for(run_id: u64) -> String {
+    format!("dmv{run_id:016x}_")
+}
+
+/// The run id of a prefix made by [`prefix_for`].
+#[must_use]
+pub fn run_id_of_prefix(name: &str) -> Option<u64> {
+    let p = name.get(..PREFIX_LEN)?;
+    if !p.starts_with("dmv") || !p.ends_with('_') {
+        return None;
+    }
+    u64::from_str_radix(&p[3..19], 16).ok()
+}
+
+/// The iceoryx2 configuration for a run of `vehicles` (see [`Plan::iceoryx_config`]). Every
+/// service builder also sets its own limits explicitly; these defaults cover anything else.
+#[must_use]
+pub fn iceoryx_config(run_id: u64, vehicles: usize) -> Config {
+    let mut cfg = Config::default();
+    cfg.global.prefix =
+        FileName::new(prefix_for(run_id).as_bytes()).expect("prefix is a valid file name");
+    let ps = &mut cfg.defaults.publish_subscribe;
+    ps.max_nodes = vehicles + 4;
+    ps.max_subscribers = vehicles + 2;
+    ps.max_publishers = vehicles + 1;
+    let ev = &mut cfg.defaults.event;
+    ev.max_nodes = vehicles + 4;
+    ev.max_listeners = vehicles + 2;
+    ev.max_notifiers = vehicles + 1;
+    cfg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn plan() -> Plan {
+        Plan {
+            run_id: 0xabc,
+            vehicles: 4,
+            steps: 3,
+            consensus_steps: 2,
+            seed: 1,
+            estimator: EstimatorSpec::StandIn { components: 5 },
+            topology: TopologySpec::Ring,
+            limits: Limits::default(),
+            deadlines: Deadlines::default(),
+        }
+    }
+
+    #[test]
+    fn prefix_round_trips() {
+        let p = prefix_for(0xdead_beef_0000_0001);
+        assert_eq!(p.len(), PREFIX_LEN);
+        assert_eq!(
+            run_id_of_prefix(&format!("{p}1234.node")),
+            Some(0xdead_beef_0000_0001)
+        );
+        assert_eq!(run_id_of_prefix("iox2_1234"), None);
+    }
+
+    #[test]
+    fn plans_are_checked() {
+        assert!(plan().validate().is_ok());
+        assert!(matches!(
+            Plan {
+                vehicles: 1,
+                ..plan()
+            }
+            .validate(),
+            Err(PlanError::TeamSize(1))
+        ));
+        assert!(matches!(
+            Plan {
+                vehicles: 33,
+                ..plan()
+            }
+            .validate(),
+            Err(PlanError::TeamSize(33))
+        ));
+        let mut p = plan();
+        p.limits.initial_slice_len = p.limits.max_components + 1;
+        assert!(matches!(p.validate(), Err(PlanError::Limits(_))));
+    }
+
+    #[test]
+    fn plan_file_round_trips() {
+        let dir = std::env::temp_dir().join(format!("dmv-plan-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("plan.json");
+        plan().write(&f).unwrap();
+        assert_eq!(Plan::read(&f).unwrap(), plan());
+        std::fs::write(&f, "{\"run_id\": 1}").unwrap();
+        let e = Plan::read(&f).unwrap_err().to_string();
+        assert!(e.contains("plan.json"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,405 @@
+//! The iceoryx2 services of a run and the protocol messages on them. Every pub/sub service is
+//! paired with an event service of the same name: senders `send()` then `notify()`, receivers
+//! drain `receive()` and otherwise block on the listener (in 0.10 only listeners attach to a
+//! WaitSet). Names are `dmv/<run id>/…`; the run's own file prefix isolates runs as well.
+//!
+//! | service | payload | publishers | subscribers |
+//! |---|---|---|---|
+//! | `map/<i>` | `[WireComponent]` + `MapHeader` | vehicle i (+1 spare) | its neighbours, the supervisor |
+//! | `cmd/<i>` | [`Command`] | the supervisor | vehicle i |
+//! | `status` | [`Status`] | every vehicle | the supervisor |
+
+use crate::plan::{Plan, MAX_VEHICLES};
+use crate::wire::{MapHeader, RejectReason, WireComponent};
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+/// The iceoryx2 service flavour of all runs: inter-process, single-threaded ports.
+pub type Svc = ipc::Service;
+pub type MapPublisher = Publisher<Svc, [WireComponent], MapHeader>;
+pub type MapSubscriber = Subscriber<Svc, [WireComponent], MapHeader>;
+pub type MapFactory = publish_subscribe::PortFactory<Svc, [WireComponent], MapHeader>;
+pub type CmdFactory = publish_subscribe::PortFactory<Svc, Command, ()>;
+pub type StatusFactory = publish_subscribe::PortFactory<Svc, Status, ()>;
+pub type EventFactory = event::PortFactory<Svc>;
+
+/// Version of the command and status layouts.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// What a command asks for, and which phase a status reports on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Phase {
+    /// (status only) the agent has opened its services and waits for commands.
+    Ready = 0,
+    /// Subscribe to exactly the neighbours named for this time step.
+    Topology = 1,
+    /// One consensus iteration: publish D̂, read the named neighbours' maps, fuse.
+    Round = 2,
+    /// The local correction of the time step.
+    Correct = 3,
+    /// Publish the final map and report.
+    Finish = 4,
+    /// (command only) the supervisor has what it needs: exit.
+    Exit = 5,
+}
+
+impl Phase {
+    #[must_use]
+    pub fn from_u32(v: u32) -> Option<Self> {
+        [
+            Self::Ready,
+            Self::Topology,
+            Self::Round,
+            Self::Correct,
+            Self::Finish,
+            Self::Exit,
+        ]
+        .into_iter()
+        .find(|p| *p as u32 == v)
+    }
+}
+
+/// A command from the supervisor to one vehicle.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("dmvslam.Command.v1")]
+pub struct Command {
+    pub version: u32,
+    /// A [`Phase`] (not `Ready`).
+    pub phase: u32,
+    pub run_id: u64,
+    pub step: u64,
+    pub iteration: u32,
+    /// Number of valid entries in `neighbours` and `weights`.
+    pub neighbour_count: u32,
+    /// The Metropolis self-weight `w_ii`.
+    pub own_weight: f64,
+    /// Neighbour ids, sorted.
+    pub neighbours: [u32; MAX_VEHICLES],
+    /// `w_ij` for each neighbour, in the order of `neighbours`.
+    pub weights: [f64; MAX_VEHICLES],
+}
+
+impl Command {
+    #[must_use]
+    pub fn new(
+        phase: Phase,
+        run_id: u64,
+        step: u64,
+        iteration: u32,
+        own_weight: f64,
+        nb: &[(usize, f64)],
+    ) -> Self {
+        let mut c = Self {
+            version: PROTOCOL_VERSION,
+            phase: phase as u32,
+            run_id,
+            step,
+            iteration,
+            neighbour_count: nb.len().min(MAX_VEHICLES) as u32,
+            own_weight,
+            neighbours: [0; MAX_VEHICLES],
+            weights: [0.0; MAX_VEHICLES],
+        };
+        for (k, &(j, w)) in nb.iter().take(MAX_VEHICLES).enumerate() {
+            c.neighbours[k] = j as u32;
+            c.weights[k] = w;
+        }
+        c
+    }
+
+    /// `(neighbour, weight)` pairs; `None` if the count is over the array size.
+    #[must_use]
+    pub fn neighbour_weights(&self) -> Option<Vec<(u32, f64)>> {
+        let n = self.neighbour_count as usize;
+        (n <= MAX_VEHICLES).then(|| {
+            (0..n)
+                .map(|k| (self.neighbours[k], self.weights[k]))
+                .collect()
+        })
+    }
+}
+
+/// Status code of a healthy agent.
+pub const CODE_OK: u32 = 0;
+/// The agent's estimator produced a map it cannot put on the wire.
+pub const CODE_ENCODE: u32 = 1;
+/// The agent hit an iceoryx2 failure.
+pub const CODE_IPC: u32 = 2;
+
+/// A vehicle's answer to a command (also its `Ready` announcement).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("dmvslam.Status.v1")]
+pub struct Status {
+    pub version: u32,
+    pub agent: u32,
+    pub run_id: u64,
+    pub step: u64,
+    /// The [`Phase`] answered.
+    pub phase: u32,
+    pub iteration: u32,
+    /// `CODE_*`.
+    pub code: u32,
+    /// Neighbour maps that did not arrive (dead or late neighbour) in this round.
+    pub missing: u32,
+    /// Rejected buffers so far, per [`RejectReason::index`].
+    pub rejects: [u64; RejectReason::COUNT],
+    pub pose: [f64; 3],
+    pub map_len: u64,
+    /// [`crate::wire::map_digest`] of the current map.
+    pub digest: u64,
+}
+
+/// A failure to create or open a service or port.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The service name is not valid for iceoryx2.
+    #[error("service name {0:?} is invalid")]
+    Name(String),
+    /// The node could not be created.
+    #[error("node {name}: {detail}")]
+    Node { name: String, detail: String },
+    /// Opening or creating the service failed (e.g. incompatible settings of another version).
+    #[error("service {name}: {detail}")]
+    Open { name: String, detail: String },
+    /// Creating a port (publisher, subscriber, notifier, listener) failed, e.g. limits reached.
+    #[error("port on {name}: {detail}")]
+    Port { name: String, detail: String },
+}
+
+/// Wraps an iceoryx2 port-creation result.
+pub fn port<T, E: core::fmt::Debug>(name: &str, r: Result<T, E>) -> Result<T, ServiceError> {
+    r.map_err(|e| ServiceError::Port {
+        name: name.to_string(),
+        detail: format!("{e:?}"),
+    })
+}
+
+fn service_name(plan: &Plan, tail: &str) -> Result<(String, ServiceName), ServiceError> {
+    let s = format!("dmv/{:016x}/{tail}", plan.run_id);
+    let n = ServiceName::new(&s).map_err(|_| ServiceError::Name(s.clone()))?;
+    Ok((s, n))
+}
+
+/// The name of the map service of vehicle `i`.
+#[must_use]
+pub fn map_service_name(run_id: u64, i: usize) -> String {
+    format!("dmv/{run_id:016x}/map/{i}")
+}
+
+/// Creates the node `name` of a run.
+pub fn create_node(name: &str, cfg: &Config) -> Result<Node<Svc>, ServiceError> {
+    let err = |detail: String| ServiceError::Node {
+        name: name.to_string(),
+        detail,
+    };
+    let nn = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&nn)
+        .config(cfg)
+        .create::<Svc>()
+        .map_err(|e| err(format!("{e:?}")))
+}
+
+fn event_service(
+    node: &Node<Svc>,
+    name: &ServiceName,
+    s: &str,
+    notifiers: usize,
+    listeners: usize,
+    nodes: usize,
+) -> Result<EventFactory, ServiceError> {
+    node.service_builder(name)
+        .event()
+        .max_notifiers(notifiers)
+        .max_listeners(listeners)
+        .max_nodes(nodes)
+        .open_or_create()
+        .map_err(|e| ServiceError::Open {
+            name: format!("{s} (event)"),
+            detail: format!("{e:?}"),
+        })
+}
+
+/// Map service of vehicle `owner`: one owner plus one spare publisher (diagnostics, and the
+/// hostile publisher of the tests), the other vehicles and the supervisor as subscribers.
+pub fn map_service(
+    node: &Node<Svc>,
+    plan: &Plan,
+    owner: usize,
+) -> Result<(String, MapFactory, EventFactory), ServiceError> {
+    let (s, name) = service_name(plan, &format!("map/{owner}"))?;
+    let n = plan.vehicles;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<[WireComponent]>()
+        .user_header::<MapHeader>()
+        .max_publishers(MAP_PUBLISHERS)
+        .max_subscribers(n + 2)
+        .max_nodes(n + 4)
+        .subscriber_max_buffer_size(plan.limits.subscriber_buffer)
+        .subscriber_max_borrowed_samples(MAP_BORROWED)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| ServiceError::Open {
+            name: s.clone(),
+            detail: format!("{e:?}"),
+        })?;
+    let ev = event_service(node, &name, &s, MAP_PUBLISHERS, n + 2, n + 4)?;
+    Ok((s, ps, ev))
+}
+
+/// Publishers per map service.
+pub const MAP_PUBLISHERS: usize = 2;
+/// Samples a map subscriber holds at once.
+pub const MAP_BORROWED: usize = 1;
+/// Samples a map publisher loans at once.
+pub const MAP_LOANED: usize = 1;
+
+/// Creates the map publisher of a service, sized and grown as documented in [`crate::wire`].
+pub fn map_publisher(s: &str, f: &MapFactory, plan: &Plan) -> Result<MapPublisher, ServiceError> {
+    port(
+        s,
+        f.publisher_builder()
+            .initial_max_slice_len(plan.limits.initial_slice_len)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(MAP_LOANED)
+            .create(),
+    )
+}
+
+/// Command service of vehicle `i`.
+pub fn cmd_service(
+    node: &Node<Svc>,
+    plan: &Plan,
+    i: usize,
+) -> Result<(String, CmdFactory, EventFactory), ServiceError> {
+    let (s, name) = service_name(plan, &format!("cmd/{i}"))?;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<Command>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(3)
+        .subscriber_max_buffer_size(4)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .open_or_create()
+        .map_err(|e| ServiceError::Open {
+            name: s.clone(),
+            detail: format!("{e:?}"),
+        })?;
+    let ev = event_service(node, &name, &s, 1, 1, 3)?;
+    Ok((s, ps, ev))
+}
+
+/// Buffer of the supervisor's status subscriber: a round's answers of the whole team fit.
+#[must_use]
+pub fn status_buffer(plan: &Plan) -> usize {
+    2 * plan.vehicles + 4
+}
+
+/// The status service of the run.
+pub fn status_service(
+    node: &Node<Svc>,
+    plan: &Plan,
+) -> Result<(String, StatusFactory, EventFactory), ServiceError> {
+    let (s, name) = service_name(plan, "status")?;
+    let n = plan.vehicles;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<Status>()
+        .max_publishers(n + 1)
+        .max_subscribers(1)
+        .max_nodes(n + 2)
+        .subscriber_max_buffer_size(status_buffer(plan))
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .open_or_create()
+        .map_err(|e| ServiceError::Open {
+            name: s.clone(),
+            detail: format!("{e:?}"),
+        })?;
+    let ev = event_service(node, &name, &s, n + 1, 1, n + 2)?;
+    Ok((s, ps, ev))
+}
+
+/// A pub/sub sender paired with its notifier.
+pub struct Sender<P: core::fmt::Debug + ZeroCopySend + 'static> {
+    pub name: String,
+    pub publisher: Publisher<Svc, P, ()>,
+    pub notifier: Notifier<Svc>,
+}
+
+impl<P: core::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<P> {
+    /// `send()` then `notify()`.
+    pub fn send(&self, v: P) -> Result<(), ServiceError> {
+        port(&self.name, self.publisher.send_copy(v))?;
+        port(&self.name, self.notifier.notify())?;
+        Ok(())
+    }
+}
+
+/// A pub/sub receiver paired with its listener.
+pub struct Receiver<P: core::fmt::Debug + ZeroCopySend + 'static> {
+    pub name: String,
+    pub subscriber: Subscriber<Svc, P, ()>,
+    pub listener: Listener<Svc>,
+}
+
+impl<P: core::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<P> {
+    /// The next sample, if any (copied: these are small fixed-size messages).
+    pub fn try_next(&self) -> Result<Option<P>, ServiceError> {
+        Ok(port(&self.name, self.subscriber.receive())?.map(|s| *s.payload()))
+    }
+
+    /// Blocks on the listener for at most `timeout`; true when notified.
+    pub fn wait(&self, timeout: std::time::Duration) -> Result<bool, ServiceError> {
+        Ok(port(&self.name, self.listener.timed_wait(|_| {}, timeout))? > 0)
+    }
+}
+
+/// Liveness of the named nodes of a run: `Some(true)` alive, `Some(false)` dead, `None` not found
+/// (already cleaned up, or never started).
+pub fn node_liveness(cfg: &Config, names: &[String]) -> Result<Vec<Option<bool>>, ServiceError> {
+    let mut out = vec![None; names.len()];
+    let r = Node::<Svc>::list(cfg, |state| {
+        let (alive, details) = match &state {
+            NodeState::Alive(v) => (true, v.details().clone()),
+            NodeState::Dead(v) => (false, v.details().clone()),
+            _ => return CallbackProgression::Continue,
+        };
+        if let Some(d) = details {
+            if let Some(k) = names.iter().position(|n| n == d.name().as_str()) {
+                // a live node of the name wins over a dead one (a restarted process)
+                out[k] = Some(out[k].unwrap_or(false) || alive);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    r.map_err(|e| ServiceError::Node {
+        name: "Node::list".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(out)
+}
+
+/// Name of the supervisor node.
+pub const SUPERVISOR_NODE: &str = "supervisor";
+
+/// Name of the node of vehicle `i`.
+#[must_use]
+pub fn agent_node_name(i: usize) -> String {
+    format!("agent-{i}")
+}

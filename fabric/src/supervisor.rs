@@ -1,0 +1,330 @@
+//! The supervisor: creates the run's services, drives the phases of every time step (topology,
+//! L consensus rounds, correction) and closes each with a barrier that has a deadline. Vehicles
+//! found dead (Node::list) or silent past the deadline are dropped from the adjacency, and the
+//! run goes on with the others; the report names each such vehicle and the step.
+
+use crate::plan::Plan;
+use crate::report::{AgentReport, Fault, Report};
+use crate::services::*;
+use crate::topology::{metropolis_weights, neighbours, restrict};
+use crate::wire::{self, RejectReason};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// Why the supervisor could not run the team.
+#[derive(Debug, thiserror::Error)]
+pub enum SupervisorError {
+    /// An iceoryx2 service or port failed.
+    #[error(transparent)]
+    Service(#[from] ServiceError),
+    /// Not every vehicle reported ready before the startup deadline.
+    #[error("vehicles {missing:?} did not start within {ms} ms")]
+    Startup { missing: Vec<usize>, ms: u64 },
+    /// Fewer than two vehicles are left: there is no team any more.
+    #[error("only {alive} vehicle(s) left at step {step}")]
+    TeamLost { alive: usize, step: usize },
+}
+
+/// Progress of a run, for the launcher's display.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    pub step: usize,
+    pub steps: usize,
+    pub alive: usize,
+}
+
+/// The supervisor of one run; `open` creates every service before the agents start.
+pub struct Supervisor {
+    plan: Plan,
+    cfg: iceoryx2::config::Config,
+    node: iceoryx2::node::Node<Svc>,
+    cmds: Vec<Sender<Command>>,
+    status: Receiver<Status>,
+    maps: Vec<(String, MapFactory, MapSubscriber, EventFactory)>,
+    alive: Vec<bool>,
+    faults: Vec<Fault>,
+    last: Vec<Option<Status>>,
+    missing: Vec<u64>,
+    /// Answers of the current phase that arrived early (per agent).
+    started: Instant,
+}
+
+impl Supervisor {
+    pub fn open(plan: &Plan) -> Result<Self, SupervisorError> {
+        let cfg = plan.iceoryx_config();
+        let node = create_node(SUPERVISOR_NODE, &cfg)?;
+        let mut cmds = Vec::new();
+        let mut maps = Vec::new();
+        for i in 0..plan.vehicles {
+            let (n, f, ev) = cmd_service(&node, plan, i)?;
+            cmds.push(Sender {
+                publisher: port(&n, f.publisher_builder().create())?,
+                notifier: port(&n, ev.notifier_builder().create())?,
+                name: n,
+            });
+            let (mn, mf, mev) = map_service(&node, plan, i)?;
+            let sub = port(
+                &mn,
+                mf.subscriber_builder()
+                    .buffer_size(plan.limits.subscriber_buffer)
+                    .create(),
+            )?;
+            maps.push((mn, mf, sub, mev));
+        }
+        let (sn, sf, sev) = status_service(&node, plan)?;
+        let status = Receiver {
+            subscriber: port(
+                &sn,
+                sf.subscriber_builder()
+                    .buffer_size(status_buffer(plan))
+                    .create(),
+            )?,
+            listener: port(&sn, sev.listener_builder().create())?,
+            name: sn,
+        };
+        let n = plan.vehicles;
+        Ok(Self {
+            plan: plan.clone(),
+            cfg,
+            node,
+            cmds,
+            status,
+            maps,
+            alive: vec![true; n],
+            faults: Vec::new(),
+            last: vec![None; n],
+            missing: vec![0; n],
+            started: Instant::now(),
+        })
+    }
+
+    fn alive_ids(&self) -> Vec<usize> {
+        (0..self.plan.vehicles).filter(|&i| self.alive[i]).collect()
+    }
+
+    fn drop_vehicle(&mut self, i: usize, step: usize, phase: Phase, iteration: u32, cause: &str) {
+        if self.alive[i] {
+            self.alive[i] = false;
+            self.faults.push(Fault {
+                agent: i,
+                step,
+                phase: format!("{phase:?}"),
+                iteration,
+                cause: cause.into(),
+            });
+        }
+    }
+
+    /// Waits until every live vehicle answered (phase, step, iteration), or dropped.
+    fn barrier(
+        &mut self,
+        phase: Phase,
+        step: usize,
+        iteration: u32,
+        budget: Duration,
+    ) -> Result<(), SupervisorError> {
+        let deadline = Instant::now() + budget;
+        let mut pending: Vec<usize> = self.alive_ids();
+        loop {
+            while let Some(s) = self.status.try_next()? {
+                let i = s.agent as usize;
+                if s.version != PROTOCOL_VERSION
+                    || s.run_id != self.plan.run_id
+                    || i >= self.plan.vehicles
+                {
+                    continue;
+                }
+                if s.phase == phase as u32 && s.step == step as u64 && s.iteration == iteration {
+                    if let Some(k) = pending.iter().position(|&p| p == i) {
+                        pending.swap_remove(k);
+                        self.missing[i] += u64::from(s.missing);
+                        self.last[i] = Some(s);
+                        if s.code != CODE_OK {
+                            let cause = if s.code == CODE_ENCODE {
+                                "map not encodable"
+                            } else {
+                                "agent failure"
+                            };
+                            self.drop_vehicle(i, step, phase, iteration, cause);
+                        }
+                    }
+                }
+            }
+            if pending.is_empty() {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                for i in pending {
+                    self.drop_vehicle(i, step, phase, iteration, "no answer before the deadline");
+                }
+                return Ok(());
+            }
+            let slice = self.plan.deadlines.liveness().min(deadline - now);
+            if !self.status.wait(slice)? {
+                let names: Vec<String> = pending.iter().map(|&i| agent_node_name(i)).collect();
+                let live = node_liveness(&self.cfg, &names)?;
+                let mut died = false;
+                for (k, l) in live.into_iter().enumerate() {
+                    if l != Some(true) {
+                        self.drop_vehicle(pending[k], step, phase, iteration, "process died");
+                        died = true;
+                    }
+                }
+                if died {
+                    pending.retain(|&i| self.alive[i]);
+                    self.node.try_cleanup_dead_nodes();
+                }
+            }
+        }
+    }
+
+    fn command_all(
+        &mut self,
+        phase: Phase,
+        step: usize,
+        iteration: u32,
+    ) -> Result<(), SupervisorError> {
+        let n = self.plan.vehicles;
+        let edges = restrict(&self.plan.topology.edges(step, n), &self.alive);
+        let w = metropolis_weights(n, &edges);
+        for i in self.alive_ids() {
+            debug_assert_eq!(
+                w[i].1.iter().map(|x| x.0).collect::<Vec<_>>(),
+                neighbours(&edges, i)
+            );
+            let c = Command::new(
+                phase,
+                self.plan.run_id,
+                step as u64,
+                iteration,
+                w[i].0,
+                &w[i].1,
+            );
+            self.cmds[i].send(c)?;
+        }
+        Ok(())
+    }
+
+    fn phase(&mut self, phase: Phase, step: usize, iteration: u32) -> Result<(), SupervisorError> {
+        self.command_all(phase, step, iteration)?;
+        let budget = Duration::from_millis(self.plan.deadlines.phase_ms);
+        self.barrier(phase, step, iteration, budget)?;
+        let alive = self.alive.iter().filter(|a| **a).count();
+        if alive < 2 {
+            return Err(SupervisorError::TeamLost { alive, step });
+        }
+        Ok(())
+    }
+
+    /// Runs the whole team; `progress` is called after every time step.
+    pub fn run(&mut self, progress: &mut dyn FnMut(Progress)) -> Result<Report, SupervisorError> {
+        self.started = Instant::now();
+        let startup = Duration::from_millis(self.plan.deadlines.startup_ms);
+        self.barrier(Phase::Ready, 0, 0, startup)?;
+        if !self.faults.is_empty() {
+            let missing = self.faults.iter().map(|f| f.agent).collect();
+            return Err(SupervisorError::Startup {
+                missing,
+                ms: self.plan.deadlines.startup_ms,
+            });
+        }
+        let mut completed = 0;
+        for t in 0..self.plan.steps {
+            self.phase(Phase::Topology, t, 0)?;
+            for l in 0..self.plan.consensus_steps {
+                self.phase(Phase::Round, t, l as u32)?;
+            }
+            self.phase(Phase::Correct, t, 0)?;
+            completed = t + 1;
+            progress(Progress {
+                step: completed,
+                steps: self.plan.steps,
+                alive: self.alive_ids().len(),
+            });
+        }
+        self.phase(Phase::Finish, self.plan.steps, 0)?;
+        let finals = self.collect_final_maps()?;
+        for i in self.alive_ids() {
+            let c = Command::new(
+                Phase::Exit,
+                self.plan.run_id,
+                self.plan.steps as u64,
+                0,
+                1.0,
+                &[],
+            );
+            self.cmds[i].send(c)?;
+        }
+        Ok(self.report(completed, finals))
+    }
+
+    /// The final maps the vehicles published with `FLAG_FINAL`, checked like any other buffer.
+    fn collect_final_maps(&mut self) -> Result<BTreeMap<usize, dmv_agent::GmMap>, SupervisorError> {
+        let mut out = BTreeMap::new();
+        for (i, (name, _, sub, _)) in self.maps.iter().enumerate() {
+            while let Some(s) = port(name, sub.receive())? {
+                let h = s.user_header();
+                let ok = h.flags & wire::FLAG_FINAL != 0
+                    && h.agent as usize == i
+                    && h.run_id == self.plan.run_id
+                    && wire::validate_contents(h, s.payload(), self.plan.limits.max_components)
+                        .is_ok();
+                if ok {
+                    out.insert(i, wire::decode_map(h, s.payload()));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn report(&self, completed: usize, mut finals: BTreeMap<usize, dmv_agent::GmMap>) -> Report {
+        let agents = (0..self.plan.vehicles)
+            .map(|i| {
+                let last = self.last[i];
+                let rejected = RejectReason::ALL
+                    .iter()
+                    .map(|r| {
+                        (
+                            r.key().to_string(),
+                            last.map_or(0, |s| s.rejects[r.index()]),
+                        )
+                    })
+                    .collect();
+                let map = finals.remove(&i);
+                AgentReport {
+                    id: i,
+                    finished: self.alive[i],
+                    rejected,
+                    missing_maps: self.missing[i],
+                    pose: last.filter(|_| self.alive[i]).map(|s| s.pose),
+                    map_digest: map.as_ref().map(wire::map_digest),
+                    final_map: map,
+                }
+            })
+            .collect::<Vec<_>>();
+        let mut total: BTreeMap<String, u64> = BTreeMap::new();
+        for a in &agents {
+            for (k, v) in &a.rejected {
+                *total.entry(k.clone()).or_default() += v;
+            }
+        }
+        Report {
+            run_id: format!("{:016x}", self.plan.run_id),
+            vehicles: self.plan.vehicles,
+            steps: self.plan.steps,
+            consensus_steps: self.plan.consensus_steps,
+            completed_steps: completed,
+            faults: self.faults.clone(),
+            rejected_total: total,
+            agents,
+            elapsed_ms: self.started.elapsed().as_secs_f64() * 1e3,
+            leftover_files: Vec::new(),
+        }
+    }
+
+    /// Removes what dead nodes of this run left behind.
+    pub fn cleanup_dead(&self) {
+        self.node.try_cleanup_dead_nodes();
+    }
+}

@@ -1,0 +1,474 @@
+//! The wire layout of a map PHD `D(m) = Σ_k α_k N(m; μ_k, P_k) + Δ` (paper (26), (36)-(37)) as
+//! it crosses iceoryx2: a fixed [`MapHeader`] (the iceoryx2 user header) and a slice of
+//! [`WireComponent`]s. Everything is `#[repr(C)]`, `ZeroCopySend`, heap-free and f64, so a map
+//! arrives bit-exact. Every received buffer is untrusted: [`validate`] checks it before anything
+//! is fused, and names the first defect as a [`RejectReason`].
+//!
+//! Capacity and growth: a map publisher starts with room for
+//! [`crate::plan::Limits::initial_slice_len`] components and grows with
+//! `AllocationStrategy::PowerOfTwo` up to [`crate::plan::Limits::max_components`]. A publisher
+//! may reallocate its data segment at most 255 times (the segment id is a u8); doubling from the
+//! initial length reaches any capacity below 2^64 in fewer than 64 steps, so the limit is never hit.
+
+use dmv_agent::{Component, GmMap};
+use iceoryx2::prelude::*;
+use nalgebra::{Matrix2, Vector2};
+
+/// Version of the map wire format; bumped with every layout change (also in the type names).
+pub const WIRE_VERSION: u32 = 1;
+
+/// Header flag: this is the vehicle's final map, sent once at the end of the run for the report.
+pub const FLAG_FINAL: u32 = 1;
+
+/// The user header of a map sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dmvslam.MapHeader.v1")]
+pub struct MapHeader {
+    /// [`WIRE_VERSION`] of the sender.
+    pub version: u32,
+    /// Bit set of `FLAG_*`.
+    pub flags: u32,
+    /// The run this map belongs to (a team's run id).
+    pub run_id: u64,
+    /// Id of the sending vehicle.
+    pub agent: u32,
+    /// Consensus iteration ℓ within the time step.
+    pub iteration: u32,
+    /// Time step t.
+    pub step: u64,
+    /// Number of components in the slice.
+    pub count: u64,
+    /// The uniform term Δ of (26).
+    pub delta: f64,
+}
+
+/// One weighted Gaussian component `α N(m; μ, P)` with the symmetric `P` stored once.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dmvslam.WireComponent.v1")]
+pub struct WireComponent {
+    pub weight: f64,
+    pub mean_x: f64,
+    pub mean_y: f64,
+    pub cov_xx: f64,
+    pub cov_xy: f64,
+    pub cov_yy: f64,
+}
+
+/// Bytes of one component on the wire.
+pub const COMPONENT_BYTES: usize = core::mem::size_of::<WireComponent>();
+
+/// A map that cannot be put on the wire.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EncodeError {
+    /// The covariance of a component is not exactly symmetric, so `xx/xy/yy` would lose bits.
+    #[error("component {index}: covariance is not exactly symmetric ({xy} vs {yx})")]
+    AsymmetricCovariance { index: usize, xy: f64, yx: f64 },
+    /// The map has more components than the configured wire capacity.
+    #[error("map has {len} components, over the wire capacity of {capacity}")]
+    OverCapacity { len: usize, capacity: usize },
+}
+
+/// Why a received map buffer was rejected. Counted per reason in the report; never fused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
+pub enum RejectReason {
+    /// The header's format version is not [`WIRE_VERSION`].
+    #[error("wire format version mismatch")]
+    BadVersion,
+    /// The header announces more components than the configured capacity.
+    #[error("component count over capacity")]
+    OverCapacity,
+    /// The header's component count differs from the length of the slice.
+    #[error("component count does not match the slice")]
+    CountMismatch,
+    /// The header carries another run's id.
+    #[error("wrong run id")]
+    WrongRun,
+    /// The sender is not among the neighbours the supervisor named for this round.
+    #[error("sender is not a neighbour this round")]
+    NotNeighbour,
+    /// The header names a sender other than the vehicle that owns the service.
+    #[error("sender does not own the service")]
+    SenderMismatch,
+    /// The header's time step or consensus iteration is not the current one.
+    #[error("wrong time step or iteration")]
+    WrongRound,
+    /// A weight, mean, covariance entry or Δ is NaN or infinite.
+    #[error("non-finite value")]
+    NonFinite,
+    /// A component weight or Δ is negative.
+    #[error("negative weight")]
+    NegativeWeight,
+    /// A covariance is not positive definite.
+    #[error("covariance not positive definite")]
+    BadCovariance,
+    /// A second valid map from the same neighbour in the same round.
+    #[error("duplicate map in the round")]
+    Duplicate,
+}
+
+impl RejectReason {
+    /// Every reason, in the order of [`RejectReason::index`].
+    pub const ALL: [RejectReason; 11] = [
+        Self::BadVersion,
+        Self::OverCapacity,
+        Self::CountMismatch,
+        Self::WrongRun,
+        Self::NotNeighbour,
+        Self::SenderMismatch,
+        Self::WrongRound,
+        Self::NonFinite,
+        Self::NegativeWeight,
+        Self::BadCovariance,
+        Self::Duplicate,
+    ];
+    /// Number of reasons (length of a counter array).
+    pub const COUNT: usize = Self::ALL.len();
+
+    /// Position in [`RejectReason::ALL`] and in counter arrays.
+    #[must_use]
+    pub fn index(self) -> usize {
+        Self::ALL.iter().position(|r| *r == self).unwrap_or(0)
+    }
+
+    /// Stable snake-case key for reports.
+    #[must_use]
+    pub fn key(self) -> &'static str {
+        match self {
+            Self::BadVersion => "bad_version",
+            Self::OverCapacity => "over_capacity",
+            Self::CountMismatch => "count_mismatch",
+            Self::WrongRun => "wrong_run",
+            Self::NotNeighbour => "not_neighbour",
+            Self::SenderMismatch => "sender_mismatch",
+            Self::WrongRound => "wrong_round",
+            Self::NonFinite => "non_finite",
+            Self::NegativeWeight => "negative_weight",
+            Self::BadCovariance => "bad_covariance",
+            Self::Duplicate => "duplicate",
+        }
+    }
+}
+
+/// What the receiver expects of a map in the current round.
+#[derive(Debug, Clone, Copy)]
+pub struct Expectation<'a> {
+    pub run_id: u64,
+    pub step: u64,
+    pub iteration: u32,
+    /// The vehicle that owns the service the sample arrived on.
+    pub owner: u32,
+    /// The neighbours named for this round.
+    pub neighbours: &'a [u32],
+    /// The configured wire capacity in components.
+    pub capacity: usize,
+}
+
+/// The header of `map` as sent by `agent` in round (step, iteration).
+#[must_use]
+pub fn header_for(
+    map: &GmMap,
+    run_id: u64,
+    agent: u32,
+    step: u64,
+    iteration: u32,
+    flags: u32,
+) -> MapHeader {
+    MapHeader {
+        version: WIRE_VERSION,
+        flags,
+        run_id,
+        agent,
+        iteration,
+        step,
+        count: map.components.len() as u64,
+        delta: map.delta,
+    }
+}
+
+/// Checks that `map` can be encoded exactly within `capacity` components.
+pub fn check_encodable(map: &GmMap, capacity: usize) -> Result<(), EncodeError> {
+    if map.components.len() > capacity {
+        return Err(EncodeError::OverCapacity {
+            len: map.components.len(),
+            capacity,
+        });
+    }
+    for (index, c) in map.components.iter().enumerate() {
+        let (xy, yx) = (c.cov[(0, 1)], c.cov[(1, 0)]);
+        if xy.to_bits() != yx.to_bits() {
+            return Err(EncodeError::AsymmetricCovariance { index, xy, yx });
+        }
+    }
+    Ok(())
+}
+
+/// The wire form of one component (exact; the caller has run [`check_encodable`]).
+#[must_use]
+pub fn encode_component(c: &Component) -> WireComponent {
+    WireComponent {
+        weight: c.weight,
+        mean_x: c.mean.x,
+        mean_y: c.mean.y,
+        cov_xx: c.cov[(0, 0)],
+        cov_xy: c.cov[(0, 1)],
+        cov_yy: c.cov[(1, 1)],
+    }
+}
+
+/// The component of a wire component (exact).
+#[must_use]
+pub fn decode_component(w: &WireComponent) -> Component {
+    Component {
+        weight: w.weight,
+        mean: Vector2::new(w.mean_x, w.mean_y),
+        cov: Matrix2::new(w.cov_xx, w.cov_xy, w.cov_xy, w.cov_yy),
+    }
+}
+
+/// The map of a (validated) header and slice.
+#[must_use]
+pub fn decode_map(header: &MapHeader, comps: &[WireComponent]) -> GmMap {
+    GmMap {
+        components: comps.iter().map(decode_component).collect(),
+        delta: header.delta,
+    }
+}
+
+/// Structural checks that need no round context: version, capacity, count, values.
+pub fn validate_contents(
+    h: &MapHeader,
+    comps: &[WireComponent],
+    capacity: usize,
+) -> Result<(), RejectReason> {
+    if h.version != WIRE_VERSION {
+        return Err(RejectReason::BadVersion);
+    }
+    if h.count > capacity as u64 || comps.len() > capacity {
+        return Err(RejectReason::OverCapacity);
+    }
+    if h.count != comps.len() as u64 {
+        return Err(RejectReason::CountMismatch);
+    }
+    if !h.delta.is_finite() {
+        return Err(RejectReason::NonFinite);
+    }
+    if h.delta < 0.0 {
+        return Err(RejectReason::NegativeWeight);
+    }
+    for c in comps {
+        let vals = [c.weight, c.mean_x, c.mean_y, c.cov_xx, c.cov_xy, c.cov_yy];
+        if !vals.iter().all(|v| v.is_finite()) {
+            return Err(RejectReason::NonFinite);
+        }
+        if c.weight < 0.0 {
+            return Err(RejectReason::NegativeWeight);
+        }
+        let det = c.cov_xx * c.cov_yy - c.cov_xy * c.cov_xy;
+        if !(c.cov_xx > 0.0 && c.cov_yy > 0.0 && det > 0.0 && det.is_finite()) {
+            return Err(RejectReason::BadCovariance);
+        }
+    }
+    Ok(())
+}
+
+/// Full validation of a received map for the current round: the structural checks, then the
+/// run id, the sender (a neighbour named for this round and the owner of the service) and the
+/// round. The first defect found is returned; `Ok` means the map may be fused.
+pub fn validate(
+    h: &MapHeader,
+    comps: &[WireComponent],
+    exp: &Expectation<'_>,
+) -> Result<(), RejectReason> {
+    if h.version != WIRE_VERSION {
+        return Err(RejectReason::BadVersion);
+    }
+    if h.run_id != exp.run_id {
+        return Err(RejectReason::WrongRun);
+    }
+    if !exp.neighbours.contains(&h.agent) {
+        return Err(RejectReason::NotNeighbour);
+    }
+    if h.agent != exp.owner {
+        return Err(RejectReason::SenderMismatch);
+    }
+    if h.step != exp.step || h.iteration != exp.iteration || h.flags & FLAG_FINAL != 0 {
+        return Err(RejectReason::WrongRound);
+    }
+    validate_contents(h, comps, exp.capacity)
+}
+
+/// FNV-1a digest of the exact bits of a map (Δ, then every component field in order), for
+/// comparing maps across processes without shipping them.
+#[must_use]
+pub fn map_digest(map: &GmMap) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |v: f64| {
+        for b in v.to_bits().to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat(map.delta);
+    for c in &map.components {
+        for v in [
+            c.weight,
+            c.mean.x,
+            c.mean.y,
+            c.cov[(0, 0)],
+            c.cov[(0, 1)],
+            c.cov[(1, 0)],
+            c.cov[(1, 1)],
+        ] {
+            eat(v);
+        }
+    }
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map() -> GmMap {
+        GmMap {
+            components: vec![
+                Component::new(
+                    0.1 + 0.2,
+                    Vector2::new(1.0 / 3.0, -7.25e-300),
+                    Matrix2::new(2.0, 0.3, 0.3, 1.0),
+                ),
+                Component::new(
+                    1e-300,
+                    Vector2::new(f64::MAX, 0.0),
+                    Matrix2::new(1e-5, -1e-6, -1e-6, 4.0),
+                ),
+            ],
+            delta: 85.0 / (900.0 * 900.0),
+        }
+    }
+
+    fn wire(m: &GmMap) -> (MapHeader, Vec<WireComponent>) {
+        (
+            header_for(m, 7, 2, 3, 1, 0),
+            m.components.iter().map(encode_component).collect(),
+        )
+    }
+
+    fn exp(nb: &[u32]) -> Expectation<'_> {
+        Expectation {
+            run_id: 7,
+            step: 3,
+            iteration: 1,
+            owner: 2,
+            neighbours: nb,
+            capacity: 4,
+        }
+    }
+
+    #[test]
+    fn layout_is_fixed() {
+        assert_eq!(COMPONENT_BYTES, 48);
+        assert_eq!(core::mem::size_of::<MapHeader>(), 48);
+        assert_eq!(
+            unsafe { <MapHeader as ZeroCopySend>::type_name() },
+            "dmvslam.MapHeader.v1"
+        );
+        assert_eq!(
+            unsafe { <WireComponent as ZeroCopySend>::type_name() },
+            "dmvslam.WireComponent.v1"
+        );
+    }
+
+    #[test]
+    fn round_trip_is_bit_exact() {
+        let m = map();
+        check_encodable(&m, 4).unwrap();
+        let (h, w) = wire(&m);
+        let back = decode_map(&h, &w);
+        assert_eq!(map_digest(&back), map_digest(&m));
+        for (a, b) in back.components.iter().zip(&m.components) {
+            for (x, y) in a.cov.iter().zip(b.cov.iter()) {
+                assert_eq!(x.to_bits(), y.to_bits());
+            }
+            assert_eq!(a.weight.to_bits(), b.weight.to_bits());
+            assert_eq!(a.mean.x.to_bits(), b.mean.x.to_bits());
+            assert_eq!(a.mean.y.to_bits(), b.mean.y.to_bits());
+        }
+        assert_eq!(back.delta.to_bits(), m.delta.to_bits());
+        assert_eq!(validate(&h, &w, &exp(&[0, 2])), Ok(()));
+    }
+
+    #[test]
+    fn encoding_refuses_lossy_maps() {
+        let mut m = map();
+        m.components[1].cov[(1, 0)] = -1.0000001e-6;
+        assert!(matches!(
+            check_encodable(&m, 4),
+            Err(EncodeError::AsymmetricCovariance { index: 1, .. })
+        ));
+        assert!(matches!(
+            check_encodable(&map(), 1),
+            Err(EncodeError::OverCapacity {
+                len: 2,
+                capacity: 1
+            })
+        ));
+    }
+
+    #[test]
+    fn every_defect_is_named() {
+        let m = map();
+        let nb = [0u32, 2];
+        let check = |f: &dyn Fn(&mut MapHeader, &mut Vec<WireComponent>), want: RejectReason| {
+            let (mut h, mut w) = wire(&m);
+            f(&mut h, &mut w);
+            assert_eq!(validate(&h, &w, &exp(&nb)), Err(want), "{want:?}");
+        };
+        check(&|h, _| h.version = 2, RejectReason::BadVersion);
+        check(&|h, _| h.count = 5, RejectReason::OverCapacity);
+        check(
+            &|h, w| {
+                w.extend([w[0]; 3]);
+                h.count = 5
+            },
+            RejectReason::OverCapacity,
+        );
+        check(&|h, _| h.count = 1, RejectReason::CountMismatch);
+        check(&|h, _| h.run_id = 8, RejectReason::WrongRun);
+        check(&|h, _| h.agent = 5, RejectReason::NotNeighbour);
+        check(&|h, _| h.agent = 0, RejectReason::SenderMismatch);
+        check(&|h, _| h.step = 2, RejectReason::WrongRound);
+        check(&|h, _| h.iteration = 0, RejectReason::WrongRound);
+        check(&|h, _| h.flags = FLAG_FINAL, RejectReason::WrongRound);
+        check(&|_, w| w[0].mean_y = f64::NAN, RejectReason::NonFinite);
+        check(&|_, w| w[1].cov_xy = f64::INFINITY, RejectReason::NonFinite);
+        check(&|h, _| h.delta = f64::NAN, RejectReason::NonFinite);
+        check(
+            &|_, w| w[0].weight = -0.0 - 1e-9,
+            RejectReason::NegativeWeight,
+        );
+        check(&|h, _| h.delta = -1.0, RejectReason::NegativeWeight);
+        check(&|_, w| w[0].cov_xy = 5.0, RejectReason::BadCovariance);
+        check(&|_, w| w[0].cov_xx = 0.0, RejectReason::BadCovariance);
+        check(
+            &|_, w| {
+                w[0].cov_xx = -1.0;
+                w[0].cov_yy = -1.0;
+                w[0].cov_xy = 0.0
+            },
+            RejectReason::BadCovariance,
+        );
+    }
+
+    #[test]
+    fn reason_keys_are_distinct() {
+        let keys: std::collections::BTreeSet<_> =
+            RejectReason::ALL.iter().map(|r| r.key()).collect();
+        assert_eq!(keys.len(), RejectReason::COUNT);
+        for (i, r) in RejectReason::ALL.iter().enumerate() {
+            assert_eq!(r.index(), i);
+        }
+    }
+}
