@@ -222,7 +222,7 @@ pub fn iceoryx_config(run_id: u64, vehicles: usize) -> Config {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn plan() -> Plan {

@@ -273,17 +273,16 @@ pub fn validate_contents(
     Ok(())
 }
 
-/// Full validation of a received map for the current round: the structural checks, then the
-/// run id, the sender (a neighbour named for this round and the owner of the service) and the
-/// round. The first defect found is returned; `Ok` means the map may be fused.
+/// Full validation of a received map for the current round. The contents are checked first
+/// (so a defect is named the same whenever the buffer is read), then the run id, the sender (a
+/// neighbour named for this round and the owner of the service) and the round. The first defect
+/// found is returned; `Ok` means the map may be fused.
 pub fn validate(
     h: &MapHeader,
     comps: &[WireComponent],
     exp: &Expectation<'_>,
 ) -> Result<(), RejectReason> {
-    if h.version != WIRE_VERSION {
-        return Err(RejectReason::BadVersion);
-    }
+    validate_contents(h, comps, exp.capacity)?;
     if h.run_id != exp.run_id {
         return Err(RejectReason::WrongRun);
     }
@@ -296,7 +295,7 @@ pub fn validate(
     if h.step != exp.step || h.iteration != exp.iteration || h.flags & FLAG_FINAL != 0 {
         return Err(RejectReason::WrongRound);
     }
-    validate_contents(h, comps, exp.capacity)
+    Ok(())
 }
 
 /// FNV-1a digest of the exact bits of a map (Δ, then every component field in order), for

@@ -1,1 +1,13 @@
-//! End-to-end tests that start real `dmvslam` processes.
+//! End-to-end tests that start real `dmvslam` processes over real iceoryx2 (one test binary).
+
+/// Helpers: run `dmvslam`, read reports, wait for foreign processes, check /dev/shm.
+mod common;
+/// SIGKILL of an agent mid-run, and of the supervisor: detection, report, cleanup.
+mod faults;
+/// A hostile publisher on a vehicle's map service: every defect rejected, counted, never fused.
+mod hostile;
+/// Two teams on one host at once; preflight of the shared-memory budget.
+mod isolation;
+/// A full launch with the stand-in estimator equals the in-process reference bit for bit;
+/// time-varying topologies; a 32-vehicle team; CLI errors.
+mod launch;
