@@ -68,7 +68,7 @@ impl TopologySpec {
                 .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
                 .collect(),
             Self::Ring => (0..n).map(|i| (i, (i + 1) % n)).collect(),
-            Self::Switching if t % 2 == 0 => (0..n).map(|i| (i, (i + 1) % n)).collect(),
+            Self::Switching if t & 1 == 0 => (0..n).map(|i| (i, (i + 1) % n)).collect(),
             Self::Switching => (0..n.saturating_sub(1))
                 .map(|i| (i, i + 1))
                 .chain((0..n.saturating_sub(2)).map(|i| (i, i + 2)))

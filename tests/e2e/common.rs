@@ -98,13 +98,8 @@ pub fn assert_matches_reference(report: &Report, plan: &Plan) {
         assert_eq!(m, &r.map, "vehicle {} map", a.id);
         assert_eq!(a.map_digest, Some(dmv_fabric::wire::map_digest(&r.map)));
         let pose = a.pose.unwrap();
-        for k in 0..3 {
-            assert_eq!(
-                pose[k].to_bits(),
-                r.pose[k].to_bits(),
-                "vehicle {} pose",
-                a.id
-            );
+        for (p, q) in pose.iter().zip(&r.pose) {
+            assert_eq!(p.to_bits(), q.to_bits(), "vehicle {} pose", a.id);
         }
     }
 }
