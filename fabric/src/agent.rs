@@ -38,10 +38,7 @@ pub enum AgentError {
     CommandTimeout { id: usize, ms: u64 },
     /// The estimator produced a map that cannot be sent.
     #[error("vehicle {id}: {source}")]
-    Encode {
-        id: usize,
-        source: wire::EncodeError,
-    },
+    Encode { id: usize, source: wire::EncodeError },
     /// A termination signal arrived.
     #[error("terminated by a signal")]
     Terminated,
@@ -75,10 +72,7 @@ struct Agent<'a> {
 pub fn run_agent(plan_path: &Path, id: usize) -> Result<(), AgentError> {
     let plan = Plan::read(plan_path)?;
     if id >= plan.vehicles {
-        return Err(AgentError::BadId {
-            id,
-            vehicles: plan.vehicles,
-        });
+        return Err(AgentError::BadId { id, vehicles: plan.vehicles });
     }
     let r = {
         let mut agent = Agent::open(&plan, id)?;
@@ -186,10 +180,7 @@ impl<'a> Agent<'a> {
             }
             let now = Instant::now();
             if now >= deadline {
-                return Err(AgentError::CommandTimeout {
-                    id: self.id,
-                    ms: self.plan.deadlines.command_ms,
-                });
+                return Err(AgentError::CommandTimeout { id: self.id, ms: self.plan.deadlines.command_ms });
             }
             let slice = self.plan.deadlines.liveness().min(deadline - now);
             if !self.cmds.wait(slice)? {
@@ -201,10 +192,7 @@ impl<'a> Agent<'a> {
     fn check_supervisor(&self) -> Result<(), AgentError> {
         let live = node_liveness(&self.cfg, &[SUPERVISOR_NODE.to_string()])?;
         if live[0] != Some(true) {
-            return Err(AgentError::SupervisorGone {
-                id: self.id,
-                step: self.step,
-            });
+            return Err(AgentError::SupervisorGone { id: self.id, step: self.step });
         }
         Ok(())
     }
@@ -224,49 +212,20 @@ impl<'a> Agent<'a> {
                 continue;
             }
             let (name, f, ev) = map_service(&self.node, self.plan, j)?;
-            let subscriber = port(
-                &name,
-                f.subscriber_builder()
-                    .buffer_size(self.plan.limits.subscriber_buffer)
-                    .create(),
-            )?;
+            let subscriber =
+                port(&name, f.subscriber_builder().buffer_size(self.plan.limits.subscriber_buffer).create())?;
             let listener = port(&name, ev.listener_builder().create())?;
-            self.links.insert(
-                j,
-                Link {
-                    name,
-                    _factory: f,
-                    subscriber,
-                    listener,
-                },
-            );
+            self.links.insert(j, Link { name, _factory: f, subscriber, listener });
         }
         Ok(())
     }
 
-    fn publish(
-        &mut self,
-        map: &GmMap,
-        step: u64,
-        iteration: u32,
-        flags: u32,
-    ) -> Result<(), AgentError> {
-        wire::check_encodable(map, self.plan.limits.max_components).map_err(|source| {
-            AgentError::Encode {
-                id: self.id,
-                source,
-            }
-        })?;
+    fn publish(&mut self, map: &GmMap, step: u64, iteration: u32, flags: u32) -> Result<(), AgentError> {
+        wire::check_encodable(map, self.plan.limits.max_components)
+            .map_err(|source| AgentError::Encode { id: self.id, source })?;
         let n = &self.map_name;
         let mut sample = port(n, self.map_pub.loan_slice_uninit(map.components.len()))?;
-        *sample.user_header_mut() = wire::header_for(
-            map,
-            self.plan.run_id,
-            self.id as u32,
-            step,
-            iteration,
-            flags,
-        );
+        *sample.user_header_mut() = wire::header_for(map, self.plan.run_id, self.id as u32, step, iteration, flags);
         let sample = sample.write_from_fn(|k| wire::encode_component(&map.components[k]));
         port(n, sample.send())?;
         port(n, self.map_notifier.notify())?;
@@ -280,11 +239,8 @@ impl<'a> Agent<'a> {
         let nw = cmd.neighbour_weights().unwrap_or_default();
         let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
         let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
-        let mut given_up: Vec<u32> = nw
-            .iter()
-            .map(|x| x.0)
-            .filter(|j| !self.links.contains_key(&(*j as usize)))
-            .collect();
+        let mut given_up: Vec<u32> =
+            nw.iter().map(|x| x.0).filter(|j| !self.links.contains_key(&(*j as usize))).collect();
         let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.phase_ms);
         let waitset = port("waitset", WaitSetBuilder::new().create::<Svc>())?;
         let mut guards = Vec::with_capacity(self.links.len());
@@ -303,14 +259,13 @@ impl<'a> Agent<'a> {
                         neighbours: &nb_ids,
                         capacity: self.plan.limits.max_components,
                     };
-                    let verdict =
-                        wire::validate(s.user_header(), s.payload(), &exp).and_then(|()| {
-                            if got.contains_key(&(j as u32)) {
-                                Err(RejectReason::Duplicate)
-                            } else {
-                                Ok(())
-                            }
-                        });
+                    let verdict = wire::validate(s.user_header(), s.payload(), &exp).and_then(|()| {
+                        if got.contains_key(&(j as u32)) {
+                            Err(RejectReason::Duplicate)
+                        } else {
+                            Ok(())
+                        }
+                    });
                     match verdict {
                         Ok(()) => {
                             got.insert(j as u32, wire::decode_map(s.user_header(), s.payload()));
@@ -319,11 +274,8 @@ impl<'a> Agent<'a> {
                     }
                 }
             }
-            let outstanding: Vec<u32> = nb_ids
-                .iter()
-                .copied()
-                .filter(|j| !got.contains_key(j) && !given_up.contains(j))
-                .collect();
+            let outstanding: Vec<u32> =
+                nb_ids.iter().copied().filter(|j| !got.contains_key(j) && !given_up.contains(j)).collect();
             if outstanding.is_empty() {
                 break;
             }
@@ -349,10 +301,7 @@ impl<'a> Agent<'a> {
             }
             if !woke {
                 self.check_supervisor()?;
-                let names: Vec<String> = outstanding
-                    .iter()
-                    .map(|&j| agent_node_name(j as usize))
-                    .collect();
+                let names: Vec<String> = outstanding.iter().map(|&j| agent_node_name(j as usize)).collect();
                 for (k, live) in node_liveness(&self.cfg, &names)?.into_iter().enumerate() {
                     if live != Some(true) {
                         given_up.push(outstanding[k]);
@@ -374,14 +323,7 @@ impl<'a> Agent<'a> {
         Ok((nw.len() - fused.len()) as u32)
     }
 
-    fn report(
-        &self,
-        phase: Phase,
-        step: u64,
-        iteration: u32,
-        code: u32,
-        missing: u32,
-    ) -> Result<(), AgentError> {
+    fn report(&self, phase: Phase, step: u64, iteration: u32, code: u32, missing: u32) -> Result<(), AgentError> {
         let map = self.est.publish();
         self.status.send(Status {
             version: PROTOCOL_VERSION,

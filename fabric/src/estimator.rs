@@ -41,22 +41,12 @@ impl StandIn {
         let comps = (0..components)
             .map(|k| {
                 let w = 0.5 + 0.1 * ((id * 7 + k * 3) % 5) as f64;
-                let mean = Vector2::new(
-                    10.0 * k as f64 + id as f64 + 0.01 * s,
-                    2.0 * id as f64 - k as f64,
-                );
+                let mean = Vector2::new(10.0 * k as f64 + id as f64 + 0.01 * s, 2.0 * id as f64 - k as f64);
                 let c = 1.0 + 0.1 * id as f64;
                 Component::new(w, mean, Matrix2::new(c, 0.1, 0.1, 2.0 + 0.01 * k as f64))
             })
             .collect();
-        Self {
-            id,
-            map: GmMap {
-                components: comps,
-                delta: 1e-4 * (1 + id) as f64,
-            },
-            pose: [id as f64, 0.0, 0.0],
-        }
+        Self { id, map: GmMap { components: comps, delta: 1e-4 * (1 + id) as f64 }, pose: [id as f64, 0.0, 0.0] }
     }
 }
 
@@ -67,15 +57,10 @@ impl AgentEstimator for StandIn {
 
     fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {
         let mut out = self.map.clone();
-        out.delta =
-            own_weight * self.map.delta + neighbours.iter().map(|(w, m)| w * m.delta).sum::<f64>();
+        out.delta = own_weight * self.map.delta + neighbours.iter().map(|(w, m)| w * m.delta).sum::<f64>();
         for (k, c) in out.components.iter_mut().enumerate() {
             let own = self.map.components[k];
-            let (mut w, mut mean, mut cov) = (
-                own_weight * own.weight,
-                own.mean * own_weight,
-                own.cov * own_weight,
-            );
+            let (mut w, mut mean, mut cov) = (own_weight * own.weight, own.mean * own_weight, own.cov * own_weight);
             for (wj, m) in neighbours {
                 let o = m.components.get(k).unwrap_or(&own);
                 w += wj * o.weight;
@@ -132,8 +117,7 @@ pub fn run_reference(plan: &Plan) -> Vec<FinalState> {
         for _ in 0..plan.consensus_steps {
             let maps: Vec<GmMap> = est.iter().map(|e| e.publish()).collect();
             for (i, e) in est.iter_mut().enumerate() {
-                let nb: Vec<(f64, &GmMap)> =
-                    w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
+                let nb: Vec<(f64, &GmMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
                 e.fuse(w[i].0, &nb);
             }
         }
@@ -141,12 +125,7 @@ pub fn run_reference(plan: &Plan) -> Vec<FinalState> {
             e.local_step(t);
         }
     }
-    est.iter()
-        .map(|e| FinalState {
-            map: e.publish(),
-            pose: e.pose(),
-        })
-        .collect()
+    est.iter().map(|e| FinalState { map: e.publish(), pose: e.pose() }).collect()
 }
 
 #[cfg(test)]
@@ -185,8 +164,7 @@ mod tests {
         for _ in 0..200 {
             let maps: Vec<GmMap> = est.iter().map(|e| e.publish()).collect();
             for (i, e) in est.iter_mut().enumerate() {
-                let nb: Vec<(f64, &GmMap)> =
-                    w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
+                let nb: Vec<(f64, &GmMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
                 e.fuse(w[i].0, &nb);
             }
         }

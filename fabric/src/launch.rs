@@ -2,9 +2,9 @@
 //! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
 //! report, and leaves no process and no shared memory behind.
 
+use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
 use crate::preflight::{clean_stale_runs, preflight, run_files, PreflightError};
-use crate::report::Report;
 use crate::supervisor::{Progress, Supervisor, SupervisorError};
 use crate::topology::TopologySpec;
 use std::io::IsTerminal;
@@ -78,25 +78,16 @@ pub enum LaunchError {
     Supervisor(#[from] SupervisorError),
     /// An agent process could not be started.
     #[error("cannot start agent {id} ({exe}): {source}")]
-    Spawn {
-        id: usize,
-        exe: String,
-        source: std::io::Error,
-    },
+    Spawn { id: usize, exe: String, source: std::io::Error },
     /// A file (plan, report) could not be written.
     #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
 }
 
 /// A run id from the process id and the clock (unique enough per host).
 #[must_use]
 pub fn fresh_run_id() -> u64 {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
     (t ^ (u64::from(std::process::id()) << 40)).wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1
 }
 
@@ -111,9 +102,7 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
         steps: opts.steps,
         consensus_steps: opts.consensus_steps,
         seed: opts.seed,
-        estimator: EstimatorSpec::StandIn {
-            components: opts.components,
-        },
+        estimator: EstimatorSpec::StandIn { components: opts.components },
         topology: opts.topology.clone(),
         limits: opts.limits.clone(),
         deadlines: opts.deadlines.clone(),
@@ -141,11 +130,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
     let plan = plan_of(opts)?;
     let stale = clean_stale_runs();
     if stale.removed > 0 && !opts.quiet {
-        eprintln!(
-            "removed {} dead node(s) of {} crashed run(s)",
-            stale.removed,
-            stale.runs.len()
-        );
+        eprintln!("removed {} dead node(s) of {} crashed run(s)", stale.removed, stale.runs.len());
     }
     preflight(&plan)?;
     let dir = std::env::temp_dir().join(format!("dmvslam-{}", plan.prefix()));
@@ -166,20 +151,14 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
         std::fs::write(p, text).map_err(io(p))?;
     }
-    Ok(LaunchOutcome {
-        report,
-        report_path,
-    })
+    Ok(LaunchOutcome { report, report_path })
 }
 
 fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Report, LaunchError> {
     let mut sup = Supervisor::open(plan)?;
     let exe = match &opts.exe {
         Some(e) => e.clone(),
-        None => std::env::current_exe().map_err(|source| LaunchError::Io {
-            path: "current_exe".into(),
-            source,
-        })?,
+        None => std::env::current_exe().map_err(|source| LaunchError::Io { path: "current_exe".into(), source })?,
     };
     let mut children = Children(Vec::new());
     for id in 0..plan.vehicles {
@@ -193,11 +172,7 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Repor
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
             .spawn()
-            .map_err(|source| LaunchError::Spawn {
-                id,
-                exe: exe.display().to_string(),
-                source,
-            })?;
+            .map_err(|source| LaunchError::Spawn { id, exe: exe.display().to_string(), source })?;
         if !opts.quiet {
             println!("agent {id} pid {}", child.id());
         }

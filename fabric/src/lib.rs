@@ -6,14 +6,14 @@
 //! - [`estimator`]: the estimator seam, the stand-in estimator and the in-process reference loop.
 //! - [`services`]: service names and QoS, command and status messages, liveness.
 //! - [`agent`]: the vehicle process. [`supervisor`]: the phase driver. [`launch`]: both together.
-//! - [`preflight`]: stale-run cleanup and the /dev/shm budget. [`report`]: the run report.
+//! - [`preflight`]: stale-run cleanup and the /dev/shm budget. [`launch_report`]: the report of a launch.
 
 pub mod agent;
 pub mod estimator;
 pub mod launch;
+pub mod launch_report;
 pub mod plan;
 pub mod preflight;
-pub mod report;
 pub mod services;
 pub mod supervisor;
 pub mod topology;

@@ -82,9 +82,7 @@ fn topology(s: &str) -> Result<TopologySpec> {
         "complete" => TopologySpec::Complete,
         "ring" => TopologySpec::Ring,
         "switching" => TopologySpec::Switching,
-        path => {
-            TopologySpec::read_script(std::path::Path::new(path)).map_err(anyhow::Error::msg)?
-        }
+        path => TopologySpec::read_script(std::path::Path::new(path)).map_err(anyhow::Error::msg)?,
     })
 }
 
@@ -107,10 +105,7 @@ fn main() -> Result<()> {
                     initial_slice_len: a.initial_slice_len,
                     ..Limits::default()
                 },
-                deadlines: Deadlines {
-                    phase_ms: a.phase_deadline_ms,
-                    ..Deadlines::default()
-                },
+                deadlines: Deadlines { phase_ms: a.phase_deadline_ms, ..Deadlines::default() },
                 exe: None,
                 quiet: a.quiet,
             };

@@ -27,11 +27,7 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Self {
-            max_components: 4096,
-            initial_slice_len: 256,
-            subscriber_buffer: 4,
-        }
+        Self { max_components: 4096, initial_slice_len: 256, subscriber_buffer: 4 }
     }
 }
 
@@ -51,12 +47,7 @@ pub struct Deadlines {
 
 impl Default for Deadlines {
     fn default() -> Self {
-        Self {
-            startup_ms: 30_000,
-            phase_ms: 10_000,
-            liveness_ms: 100,
-            command_ms: 30_000,
-        }
+        Self { startup_ms: 30_000, phase_ms: 10_000, liveness_ms: 100, command_ms: 30_000 }
     }
 }
 
@@ -102,16 +93,10 @@ pub enum PlanError {
     Limits(String),
     /// The plan file could not be read or written.
     #[error("plan file {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
     /// The plan file is not a valid plan.
     #[error("plan file {path}: {source}")]
-    Parse {
-        path: String,
-        source: serde_json::Error,
-    },
+    Parse { path: String, source: serde_json::Error },
     /// The topology is invalid for this team.
     #[error("topology: {0}")]
     Topology(String),
@@ -131,19 +116,13 @@ impl Plan {
             )));
         }
         if l.subscriber_buffer == 0 {
-            return Err(PlanError::Limits(
-                "subscriber_buffer must be at least 1".into(),
-            ));
+            return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
         }
         let EstimatorSpec::StandIn { components } = self.estimator;
         if components > l.max_components {
-            return Err(PlanError::Limits(format!(
-                "stand-in maps of {components} exceed max_components"
-            )));
+            return Err(PlanError::Limits(format!("stand-in maps of {components} exceed max_components")));
         }
-        self.topology
-            .validate(self.vehicles)
-            .map_err(PlanError::Topology)
+        self.topology.validate(self.vehicles).map_err(PlanError::Topology)
     }
 
     /// File prefix of all iceoryx2 resources of this run (isolates concurrent runs).
@@ -159,26 +138,17 @@ impl Plan {
     }
 
     pub fn write(&self, path: &Path) -> Result<(), PlanError> {
-        let io = |source| PlanError::Io {
-            path: path.display().to_string(),
-            source,
-        };
-        let text = serde_json::to_string_pretty(self).map_err(|source| PlanError::Parse {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let io = |source| PlanError::Io { path: path.display().to_string(), source };
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|source| PlanError::Parse { path: path.display().to_string(), source })?;
         std::fs::write(path, text).map_err(io)
     }
 
     pub fn read(path: &Path) -> Result<Self, PlanError> {
-        let text = std::fs::read_to_string(path).map_err(|source| PlanError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        let plan: Plan = serde_json::from_str(&text).map_err(|source| PlanError::Parse {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| PlanError::Io { path: path.display().to_string(), source })?;
+        let plan: Plan = serde_json::from_str(&text)
+            .map_err(|source| PlanError::Parse { path: path.display().to_string(), source })?;
         plan.validate()?;
         Ok(plan)
     }
@@ -208,8 +178,7 @@ pub fn run_id_of_prefix(name: &str) -> Option<u64> {
 #[must_use]
 pub fn iceoryx_config(run_id: u64, vehicles: usize) -> Config {
     let mut cfg = Config::default();
-    cfg.global.prefix =
-        FileName::new(prefix_for(run_id).as_bytes()).expect("prefix is a valid file name");
+    cfg.global.prefix = FileName::new(prefix_for(run_id).as_bytes()).expect("prefix is a valid file name");
     let ps = &mut cfg.defaults.publish_subscribe;
     ps.max_nodes = vehicles + 4;
     ps.max_subscribers = vehicles + 2;
@@ -243,32 +212,15 @@ pub(crate) mod tests {
     fn prefix_round_trips() {
         let p = prefix_for(0xdead_beef_0000_0001);
         assert_eq!(p.len(), PREFIX_LEN);
-        assert_eq!(
-            run_id_of_prefix(&format!("{p}1234.node")),
-            Some(0xdead_beef_0000_0001)
-        );
+        assert_eq!(run_id_of_prefix(&format!("{p}1234.node")), Some(0xdead_beef_0000_0001));
         assert_eq!(run_id_of_prefix("iox2_1234"), None);
     }
 
     #[test]
     fn plans_are_checked() {
         assert!(plan().validate().is_ok());
-        assert!(matches!(
-            Plan {
-                vehicles: 1,
-                ..plan()
-            }
-            .validate(),
-            Err(PlanError::TeamSize(1))
-        ));
-        assert!(matches!(
-            Plan {
-                vehicles: 33,
-                ..plan()
-            }
-            .validate(),
-            Err(PlanError::TeamSize(33))
-        ));
+        assert!(matches!(Plan { vehicles: 1, ..plan() }.validate(), Err(PlanError::TeamSize(1))));
+        assert!(matches!(Plan { vehicles: 33, ..plan() }.validate(), Err(PlanError::TeamSize(33))));
         let mut p = plan();
         p.limits.initial_slice_len = p.limits.max_components + 1;
         assert!(matches!(p.validate(), Err(PlanError::Limits(_))));

@@ -21,30 +21,17 @@ pub enum PreflightError {
         "the run needs up to {needed} bytes ({:.1} MiB) of shared memory but {path} has only {available} bytes ({:.1} MiB) free; lower --max-components or the team size, or enlarge {path}",
         *needed as f64 / 1048576.0, *available as f64 / 1048576.0
     )]
-    ShmTooSmall {
-        needed: u64,
-        available: u64,
-        path: String,
-    },
+    ShmTooSmall { needed: u64, available: u64, path: String },
     /// statvfs on the shared-memory directory failed.
     #[error("cannot query free space of {path}: {source}")]
-    Statvfs {
-        path: String,
-        source: std::io::Error,
-    },
+    Statvfs { path: String, source: std::io::Error },
 }
 
 /// Worst-case bytes of one pub/sub publisher:
 /// `(max_subscribers × (buffer + borrowed) + history + max_loaned) × sample bytes`,
 /// doubled because a growing publisher holds the old segment while samples in it are in use.
 #[must_use]
-pub fn publisher_bytes(
-    subscribers: usize,
-    buffer: usize,
-    borrowed: usize,
-    loaned: usize,
-    sample: u64,
-) -> u64 {
+pub fn publisher_bytes(subscribers: usize, buffer: usize, borrowed: usize, loaned: usize, sample: u64) -> u64 {
     let samples = (subscribers * (buffer + borrowed) + loaned) as u64;
     samples.saturating_mul(sample).saturating_mul(2)
 }
@@ -54,37 +41,19 @@ pub fn publisher_bytes(
 #[must_use]
 pub fn worst_case_shm_bytes(plan: &Plan) -> u64 {
     let n = plan.vehicles;
-    let cap = (plan.limits.max_components as u64)
-        .checked_next_power_of_two()
-        .unwrap_or(u64::MAX);
-    let map_sample = cap
-        .saturating_mul(COMPONENT_BYTES as u64)
-        .saturating_add(std::mem::size_of::<MapHeader>() as u64 + 64);
-    let map = publisher_bytes(
-        n + 2,
-        plan.limits.subscriber_buffer,
-        MAP_BORROWED,
-        MAP_LOANED,
-        map_sample,
-    );
+    let cap = (plan.limits.max_components as u64).checked_next_power_of_two().unwrap_or(u64::MAX);
+    let map_sample =
+        cap.saturating_mul(COMPONENT_BYTES as u64).saturating_add(std::mem::size_of::<MapHeader>() as u64 + 64);
+    let map = publisher_bytes(n + 2, plan.limits.subscriber_buffer, MAP_BORROWED, MAP_LOANED, map_sample);
     let cmd = publisher_bytes(1, 4, 1, 2, std::mem::size_of::<Command>() as u64 + 64);
-    let status = publisher_bytes(
-        1,
-        status_buffer(plan),
-        1,
-        2,
-        std::mem::size_of::<Status>() as u64 + 64,
-    );
+    let status = publisher_bytes(1, status_buffer(plan), 1, 2, std::mem::size_of::<Status>() as u64 + 64);
     // two map publishers per service are allowed; the spare one is not ours to size, the owner is
     (map.saturating_add(cmd).saturating_add(status)).saturating_mul(n as u64)
 }
 
 /// Free bytes for an unprivileged user in the file system of `path`.
 pub fn free_bytes(path: &Path) -> Result<u64, PreflightError> {
-    let err = |source| PreflightError::Statvfs {
-        path: path.display().to_string(),
-        source,
-    };
+    let err = |source| PreflightError::Statvfs { path: path.display().to_string(), source };
     let c = std::ffi::CString::new(path.as_os_str().as_encoded_bytes())
         .map_err(|_| err(std::io::Error::from(std::io::ErrorKind::InvalidInput)))?;
     let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
@@ -99,11 +68,7 @@ pub fn free_bytes(path: &Path) -> Result<u64, PreflightError> {
 pub fn check_shm(needed: u64, dir: &Path) -> Result<u64, PreflightError> {
     let available = free_bytes(dir)?;
     if needed > available {
-        return Err(PreflightError::ShmTooSmall {
-            needed,
-            available,
-            path: dir.display().to_string(),
-        });
+        return Err(PreflightError::ShmTooSmall { needed, available, path: dir.display().to_string() });
     }
     Ok(available)
 }
@@ -138,10 +103,7 @@ pub fn run_files(run_id: u64) -> Vec<String> {
     let mut out = Vec::new();
     for root in [PathBuf::from(SHM_DIR), iceoryx_root()] {
         walk(&root, 3, &mut |p| {
-            if p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with(&prefix))
-            {
+            if p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with(&prefix)) {
                 out.push(p.display().to_string());
             }
         });
@@ -170,11 +132,7 @@ pub fn clean_stale_runs() -> StaleCleanup {
     let mut ids = BTreeSet::new();
     for root in [PathBuf::from(SHM_DIR), iceoryx_root()] {
         walk(&root, 3, &mut |p| {
-            if let Some(id) = p
-                .file_name()
-                .and_then(|n| n.to_str())
-                .and_then(run_id_of_prefix)
-            {
+            if let Some(id) = p.file_name().and_then(|n| n.to_str()).and_then(run_id_of_prefix) {
                 ids.insert(id);
             }
         });
@@ -259,16 +217,8 @@ mod tests {
     #[test]
     fn shm_check_names_the_path() {
         assert!(check_shm(1, Path::new(SHM_DIR)).is_ok());
-        let e = check_shm(u64::MAX, Path::new(SHM_DIR))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("/dev/shm") && e.contains("max-components"),
-            "{e}"
-        );
-        assert!(matches!(
-            free_bytes(Path::new("/no/such/dir")),
-            Err(PreflightError::Statvfs { .. })
-        ));
+        let e = check_shm(u64::MAX, Path::new(SHM_DIR)).unwrap_err().to_string();
+        assert!(e.contains("/dev/shm") && e.contains("max-components"), "{e}");
+        assert!(matches!(free_bytes(Path::new("/no/such/dir")), Err(PreflightError::Statvfs { .. })));
     }
 }

@@ -53,16 +53,9 @@ pub enum Phase {
 impl Phase {
     #[must_use]
     pub fn from_u32(v: u32) -> Option<Self> {
-        [
-            Self::Ready,
-            Self::Topology,
-            Self::Round,
-            Self::Correct,
-            Self::Finish,
-            Self::Exit,
-        ]
-        .into_iter()
-        .find(|p| *p as u32 == v)
+        [Self::Ready, Self::Topology, Self::Round, Self::Correct, Self::Finish, Self::Exit]
+            .into_iter()
+            .find(|p| *p as u32 == v)
     }
 }
 
@@ -89,14 +82,7 @@ pub struct Command {
 
 impl Command {
     #[must_use]
-    pub fn new(
-        phase: Phase,
-        run_id: u64,
-        step: u64,
-        iteration: u32,
-        own_weight: f64,
-        nb: &[(usize, f64)],
-    ) -> Self {
+    pub fn new(phase: Phase, run_id: u64, step: u64, iteration: u32, own_weight: f64, nb: &[(usize, f64)]) -> Self {
         let mut c = Self {
             version: PROTOCOL_VERSION,
             phase: phase as u32,
@@ -119,11 +105,7 @@ impl Command {
     #[must_use]
     pub fn neighbour_weights(&self) -> Option<Vec<(u32, f64)>> {
         let n = self.neighbour_count as usize;
-        (n <= MAX_VEHICLES).then(|| {
-            (0..n)
-                .map(|k| (self.neighbours[k], self.weights[k]))
-                .collect()
-        })
+        (n <= MAX_VEHICLES).then(|| (0..n).map(|k| (self.neighbours[k], self.weights[k])).collect())
     }
 }
 
@@ -177,10 +159,7 @@ pub enum ServiceError {
 
 /// Wraps an iceoryx2 port-creation result.
 pub fn port<T, E: core::fmt::Debug>(name: &str, r: Result<T, E>) -> Result<T, ServiceError> {
-    r.map_err(|e| ServiceError::Port {
-        name: name.to_string(),
-        detail: format!("{e:?}"),
-    })
+    r.map_err(|e| ServiceError::Port { name: name.to_string(), detail: format!("{e:?}") })
 }
 
 fn service_name(plan: &Plan, tail: &str) -> Result<(String, ServiceName), ServiceError> {
@@ -197,16 +176,9 @@ pub fn map_service_name(run_id: u64, i: usize) -> String {
 
 /// Creates the node `name` of a run.
 pub fn create_node(name: &str, cfg: &Config) -> Result<Node<Svc>, ServiceError> {
-    let err = |detail: String| ServiceError::Node {
-        name: name.to_string(),
-        detail,
-    };
+    let err = |detail: String| ServiceError::Node { name: name.to_string(), detail };
     let nn = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
-    NodeBuilder::new()
-        .name(&nn)
-        .config(cfg)
-        .create::<Svc>()
-        .map_err(|e| err(format!("{e:?}")))
+    NodeBuilder::new().name(&nn).config(cfg).create::<Svc>().map_err(|e| err(format!("{e:?}")))
 }
 
 fn event_service(
@@ -223,10 +195,7 @@ fn event_service(
         .max_listeners(listeners)
         .max_nodes(nodes)
         .open_or_create()
-        .map_err(|e| ServiceError::Open {
-            name: format!("{s} (event)"),
-            detail: format!("{e:?}"),
-        })
+        .map_err(|e| ServiceError::Open { name: format!("{s} (event)"), detail: format!("{e:?}") })
 }
 
 /// Map service of vehicle `owner`: one owner plus one spare publisher (diagnostics, and the
@@ -250,10 +219,7 @@ pub fn map_service(
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| ServiceError::Open {
-            name: s.clone(),
-            detail: format!("{e:?}"),
-        })?;
+        .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
     let ev = event_service(node, &name, &s, MAP_PUBLISHERS, n + 2, n + 4)?;
     Ok((s, ps, ev))
 }
@@ -295,10 +261,7 @@ pub fn cmd_service(
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
-        .map_err(|e| ServiceError::Open {
-            name: s.clone(),
-            detail: format!("{e:?}"),
-        })?;
+        .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
     let ev = event_service(node, &name, &s, 1, 1, 3)?;
     Ok((s, ps, ev))
 }
@@ -310,10 +273,7 @@ pub fn status_buffer(plan: &Plan) -> usize {
 }
 
 /// The status service of the run.
-pub fn status_service(
-    node: &Node<Svc>,
-    plan: &Plan,
-) -> Result<(String, StatusFactory, EventFactory), ServiceError> {
+pub fn status_service(node: &Node<Svc>, plan: &Plan) -> Result<(String, StatusFactory, EventFactory), ServiceError> {
     let (s, name) = service_name(plan, "status")?;
     let n = plan.vehicles;
     let ps = node
@@ -327,10 +287,7 @@ pub fn status_service(
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
-        .map_err(|e| ServiceError::Open {
-            name: s.clone(),
-            detail: format!("{e:?}"),
-        })?;
+        .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
     let ev = event_service(node, &name, &s, n + 1, 1, n + 2)?;
     Ok((s, ps, ev))
 }
@@ -388,10 +345,7 @@ pub fn node_liveness(cfg: &Config, names: &[String]) -> Result<Vec<Option<bool>>
         }
         CallbackProgression::Continue
     });
-    r.map_err(|e| ServiceError::Node {
-        name: "Node::list".into(),
-        detail: format!("{e:?}"),
-    })?;
+    r.map_err(|e| ServiceError::Node { name: "Node::list".into(), detail: format!("{e:?}") })?;
     Ok(out)
 }
 

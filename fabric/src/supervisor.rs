@@ -3,8 +3,8 @@
 //! found dead (Node::list) or silent past the deadline are dropped from the adjacency, and the
 //! run goes on with the others; the report names each such vehicle and the step.
 
+use crate::launch_report::{AgentReport, Fault, Report};
 use crate::plan::Plan;
-use crate::report::{AgentReport, Fault, Report};
 use crate::services::*;
 use crate::topology::{metropolis_weights, neighbours, restrict};
 use crate::wire::{self, RejectReason};
@@ -63,22 +63,12 @@ impl Supervisor {
                 name: n,
             });
             let (mn, mf, mev) = map_service(&node, plan, i)?;
-            let sub = port(
-                &mn,
-                mf.subscriber_builder()
-                    .buffer_size(plan.limits.subscriber_buffer)
-                    .create(),
-            )?;
+            let sub = port(&mn, mf.subscriber_builder().buffer_size(plan.limits.subscriber_buffer).create())?;
             maps.push((mn, mf, sub, mev));
         }
         let (sn, sf, sev) = status_service(&node, plan)?;
         let status = Receiver {
-            subscriber: port(
-                &sn,
-                sf.subscriber_builder()
-                    .buffer_size(status_buffer(plan))
-                    .create(),
-            )?,
+            subscriber: port(&sn, sf.subscriber_builder().buffer_size(status_buffer(plan)).create())?,
             listener: port(&sn, sev.listener_builder().create())?,
             name: sn,
         };
@@ -105,33 +95,18 @@ impl Supervisor {
     fn drop_vehicle(&mut self, i: usize, step: usize, phase: Phase, iteration: u32, cause: &str) {
         if self.alive[i] {
             self.alive[i] = false;
-            self.faults.push(Fault {
-                agent: i,
-                step,
-                phase: format!("{phase:?}"),
-                iteration,
-                cause: cause.into(),
-            });
+            self.faults.push(Fault { agent: i, step, phase: format!("{phase:?}"), iteration, cause: cause.into() });
         }
     }
 
     /// Waits until every live vehicle answered (phase, step, iteration), or dropped.
-    fn barrier(
-        &mut self,
-        phase: Phase,
-        step: usize,
-        iteration: u32,
-        budget: Duration,
-    ) -> Result<(), SupervisorError> {
+    fn barrier(&mut self, phase: Phase, step: usize, iteration: u32, budget: Duration) -> Result<(), SupervisorError> {
         let deadline = Instant::now() + budget;
         let mut pending: Vec<usize> = self.alive_ids();
         loop {
             while let Some(s) = self.status.try_next()? {
                 let i = s.agent as usize;
-                if s.version != PROTOCOL_VERSION
-                    || s.run_id != self.plan.run_id
-                    || i >= self.plan.vehicles
-                {
+                if s.version != PROTOCOL_VERSION || s.run_id != self.plan.run_id || i >= self.plan.vehicles {
                     continue;
                 }
                 if s.phase == phase as u32 && s.step == step as u64 && s.iteration == iteration {
@@ -140,11 +115,7 @@ impl Supervisor {
                         self.missing[i] += u64::from(s.missing);
                         self.last[i] = Some(s);
                         if s.code != CODE_OK {
-                            let cause = if s.code == CODE_ENCODE {
-                                "map not encodable"
-                            } else {
-                                "agent failure"
-                            };
+                            let cause = if s.code == CODE_ENCODE { "map not encodable" } else { "agent failure" };
                             self.drop_vehicle(i, step, phase, iteration, cause);
                         }
                     }
@@ -179,28 +150,13 @@ impl Supervisor {
         }
     }
 
-    fn command_all(
-        &mut self,
-        phase: Phase,
-        step: usize,
-        iteration: u32,
-    ) -> Result<(), SupervisorError> {
+    fn command_all(&mut self, phase: Phase, step: usize, iteration: u32) -> Result<(), SupervisorError> {
         let n = self.plan.vehicles;
         let edges = restrict(&self.plan.topology.edges(step, n), &self.alive);
         let w = metropolis_weights(n, &edges);
         for i in self.alive_ids() {
-            debug_assert_eq!(
-                w[i].1.iter().map(|x| x.0).collect::<Vec<_>>(),
-                neighbours(&edges, i)
-            );
-            let c = Command::new(
-                phase,
-                self.plan.run_id,
-                step as u64,
-                iteration,
-                w[i].0,
-                &w[i].1,
-            );
+            debug_assert_eq!(w[i].1.iter().map(|x| x.0).collect::<Vec<_>>(), neighbours(&edges, i));
+            let c = Command::new(phase, self.plan.run_id, step as u64, iteration, w[i].0, &w[i].1);
             self.cmds[i].send(c)?;
         }
         Ok(())
@@ -224,10 +180,7 @@ impl Supervisor {
         self.barrier(Phase::Ready, 0, 0, startup)?;
         if !self.faults.is_empty() {
             let missing = self.faults.iter().map(|f| f.agent).collect();
-            return Err(SupervisorError::Startup {
-                missing,
-                ms: self.plan.deadlines.startup_ms,
-            });
+            return Err(SupervisorError::Startup { missing, ms: self.plan.deadlines.startup_ms });
         }
         let mut completed = 0;
         for t in 0..self.plan.steps {
@@ -237,23 +190,12 @@ impl Supervisor {
             }
             self.phase(Phase::Correct, t, 0)?;
             completed = t + 1;
-            progress(Progress {
-                step: completed,
-                steps: self.plan.steps,
-                alive: self.alive_ids().len(),
-            });
+            progress(Progress { step: completed, steps: self.plan.steps, alive: self.alive_ids().len() });
         }
         self.phase(Phase::Finish, self.plan.steps, 0)?;
         let finals = self.collect_final_maps()?;
         for i in self.alive_ids() {
-            let c = Command::new(
-                Phase::Exit,
-                self.plan.run_id,
-                self.plan.steps as u64,
-                0,
-                1.0,
-                &[],
-            );
+            let c = Command::new(Phase::Exit, self.plan.run_id, self.plan.steps as u64, 0, 1.0, &[]);
             self.cmds[i].send(c)?;
         }
         Ok(self.report(completed, finals))
@@ -268,8 +210,7 @@ impl Supervisor {
                 let ok = h.flags & wire::FLAG_FINAL != 0
                     && h.agent as usize == i
                     && h.run_id == self.plan.run_id
-                    && wire::validate_contents(h, s.payload(), self.plan.limits.max_components)
-                        .is_ok();
+                    && wire::validate_contents(h, s.payload(), self.plan.limits.max_components).is_ok();
                 if ok {
                     out.insert(i, wire::decode_map(h, s.payload()));
                 }
@@ -284,12 +225,7 @@ impl Supervisor {
                 let last = self.last[i];
                 let rejected = RejectReason::ALL
                     .iter()
-                    .map(|r| {
-                        (
-                            r.key().to_string(),
-                            last.map_or(0, |s| s.rejects[r.index()]),
-                        )
-                    })
+                    .map(|r| (r.key().to_string(), last.map_or(0, |s| s.rejects[r.index()])))
                     .collect();
                 let map = finals.remove(&i);
                 AgentReport {

@@ -33,8 +33,7 @@ impl TopologySpec {
     /// Reads a topology script file.
     pub fn read_script(path: &Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let segs: Vec<ScriptSegment> =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let segs: Vec<ScriptSegment> = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(Self::Script(segs))
     }
 
@@ -50,9 +49,7 @@ impl TopologySpec {
                 }
                 for e in &s.edges {
                     if e[0] >= n || e[1] >= n || e[0] == e[1] {
-                        return Err(format!(
-                            "segment {k}: edge {e:?} is not a pair of distinct vehicles of 0..{n}"
-                        ));
+                        return Err(format!("segment {k}: edge {e:?} is not a pair of distinct vehicles of 0..{n}"));
                     }
                 }
             }
@@ -64,9 +61,7 @@ impl TopologySpec {
     #[must_use]
     pub fn edges(&self, t: usize, n: usize) -> Vec<(usize, usize)> {
         let mut e: Vec<(usize, usize)> = match self {
-            Self::Complete => (0..n)
-                .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-                .collect(),
+            Self::Complete => (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect(),
             Self::Ring => (0..n).map(|i| (i, (i + 1) % n)).collect(),
             Self::Switching if t & 1 == 0 => (0..n).map(|i| (i, (i + 1) % n)).collect(),
             Self::Switching => (0..n.saturating_sub(1))
@@ -75,8 +70,7 @@ impl TopologySpec {
                 .collect(),
             Self::Script(segs) => {
                 let seg = segs.iter().rev().find(|s| s.from_step <= t);
-                seg.map(|s| s.edges.iter().map(|e| (e[0], e[1])).collect())
-                    .unwrap_or_default()
+                seg.map(|s| s.edges.iter().map(|e| (e[0], e[1])).collect()).unwrap_or_default()
             }
         };
         for p in &mut e {
@@ -94,11 +88,7 @@ impl TopologySpec {
 /// The edges restricted to the vehicles still alive.
 #[must_use]
 pub fn restrict(edges: &[(usize, usize)], alive: &[bool]) -> Vec<(usize, usize)> {
-    edges
-        .iter()
-        .copied()
-        .filter(|&(i, j)| alive[i] && alive[j])
-        .collect()
+    edges.iter().copied().filter(|&(i, j)| alive[i] && alive[j]).collect()
 }
 
 /// Neighbours of `i`, sorted by id.
@@ -129,10 +119,8 @@ pub fn metropolis_weights(n: usize, edges: &[(usize, usize)]) -> Vec<(f64, Vec<(
     let nb: Vec<Vec<usize>> = (0..n).map(|i| neighbours(edges, i)).collect();
     (0..n)
         .map(|i| {
-            let ws: Vec<(usize, f64)> = nb[i]
-                .iter()
-                .map(|&j| (j, 1.0 / (1.0 + nb[i].len().max(nb[j].len()) as f64)))
-                .collect();
+            let ws: Vec<(usize, f64)> =
+                nb[i].iter().map(|&j| (j, 1.0 / (1.0 + nb[i].len().max(nb[j].len()) as f64))).collect();
             let own = 1.0 - ws.iter().map(|w| w.1).sum::<f64>();
             (own, ws)
         })
@@ -145,46 +133,25 @@ mod tests {
 
     #[test]
     fn shapes() {
-        assert_eq!(
-            TopologySpec::Complete.edges(0, 3),
-            vec![(0, 1), (0, 2), (1, 2)]
-        );
-        assert_eq!(
-            TopologySpec::Ring.edges(0, 4),
-            vec![(0, 1), (0, 3), (1, 2), (2, 3)]
-        );
+        assert_eq!(TopologySpec::Complete.edges(0, 3), vec![(0, 1), (0, 2), (1, 2)]);
+        assert_eq!(TopologySpec::Ring.edges(0, 4), vec![(0, 1), (0, 3), (1, 2), (2, 3)]);
         // a ring of two is one edge
         assert_eq!(TopologySpec::Ring.edges(0, 2), vec![(0, 1)]);
-        assert_eq!(
-            TopologySpec::Switching.edges(1, 4),
-            vec![(0, 1), (0, 2), (1, 2), (1, 3), (2, 3)]
-        );
-        assert_eq!(
-            TopologySpec::Switching.edges(2, 4),
-            TopologySpec::Ring.edges(0, 4)
-        );
+        assert_eq!(TopologySpec::Switching.edges(1, 4), vec![(0, 1), (0, 2), (1, 2), (1, 3), (2, 3)]);
+        assert_eq!(TopologySpec::Switching.edges(2, 4), TopologySpec::Ring.edges(0, 4));
     }
 
     #[test]
     fn scripts() {
         let s = TopologySpec::Script(vec![
-            ScriptSegment {
-                from_step: 0,
-                edges: vec![[1, 0]],
-            },
-            ScriptSegment {
-                from_step: 5,
-                edges: vec![[1, 2], [0, 2]],
-            },
+            ScriptSegment { from_step: 0, edges: vec![[1, 0]] },
+            ScriptSegment { from_step: 5, edges: vec![[1, 2], [0, 2]] },
         ]);
         assert!(s.validate(3).is_ok());
         assert_eq!(s.edges(4, 3), vec![(0, 1)]);
         assert_eq!(s.edges(5, 3), vec![(0, 2), (1, 2)]);
         assert!(s.validate(2).is_err());
-        let bad = TopologySpec::Script(vec![ScriptSegment {
-            from_step: 1,
-            edges: vec![],
-        }]);
+        let bad = TopologySpec::Script(vec![ScriptSegment { from_step: 1, edges: vec![] }]);
         assert!(bad.validate(3).is_err());
     }
 

@@ -167,14 +167,7 @@ pub struct Expectation<'a> {
 
 /// The header of `map` as sent by `agent` in round (step, iteration).
 #[must_use]
-pub fn header_for(
-    map: &GmMap,
-    run_id: u64,
-    agent: u32,
-    step: u64,
-    iteration: u32,
-    flags: u32,
-) -> MapHeader {
+pub fn header_for(map: &GmMap, run_id: u64, agent: u32, step: u64, iteration: u32, flags: u32) -> MapHeader {
     MapHeader {
         version: WIRE_VERSION,
         flags,
@@ -190,10 +183,7 @@ pub fn header_for(
 /// Checks that `map` can be encoded exactly within `capacity` components.
 pub fn check_encodable(map: &GmMap, capacity: usize) -> Result<(), EncodeError> {
     if map.components.len() > capacity {
-        return Err(EncodeError::OverCapacity {
-            len: map.components.len(),
-            capacity,
-        });
+        return Err(EncodeError::OverCapacity { len: map.components.len(), capacity });
     }
     for (index, c) in map.components.iter().enumerate() {
         let (xy, yx) = (c.cov[(0, 1)], c.cov[(1, 0)]);
@@ -230,18 +220,11 @@ pub fn decode_component(w: &WireComponent) -> Component {
 /// The map of a (validated) header and slice.
 #[must_use]
 pub fn decode_map(header: &MapHeader, comps: &[WireComponent]) -> GmMap {
-    GmMap {
-        components: comps.iter().map(decode_component).collect(),
-        delta: header.delta,
-    }
+    GmMap { components: comps.iter().map(decode_component).collect(), delta: header.delta }
 }
 
 /// Structural checks that need no round context: version, capacity, count, values.
-pub fn validate_contents(
-    h: &MapHeader,
-    comps: &[WireComponent],
-    capacity: usize,
-) -> Result<(), RejectReason> {
+pub fn validate_contents(h: &MapHeader, comps: &[WireComponent], capacity: usize) -> Result<(), RejectReason> {
     if h.version != WIRE_VERSION {
         return Err(RejectReason::BadVersion);
     }
@@ -277,11 +260,7 @@ pub fn validate_contents(
 /// (so a defect is named the same whenever the buffer is read), then the run id, the sender (a
 /// neighbour named for this round and the owner of the service) and the round. The first defect
 /// found is returned; `Ok` means the map may be fused.
-pub fn validate(
-    h: &MapHeader,
-    comps: &[WireComponent],
-    exp: &Expectation<'_>,
-) -> Result<(), RejectReason> {
+pub fn validate(h: &MapHeader, comps: &[WireComponent], exp: &Expectation<'_>) -> Result<(), RejectReason> {
     validate_contents(h, comps, exp.capacity)?;
     if h.run_id != exp.run_id {
         return Err(RejectReason::WrongRun);
@@ -311,15 +290,7 @@ pub fn map_digest(map: &GmMap) -> u64 {
     };
     eat(map.delta);
     for c in &map.components {
-        for v in [
-            c.weight,
-            c.mean.x,
-            c.mean.y,
-            c.cov[(0, 0)],
-            c.cov[(0, 1)],
-            c.cov[(1, 0)],
-            c.cov[(1, 1)],
-        ] {
+        for v in [c.weight, c.mean.x, c.mean.y, c.cov[(0, 0)], c.cov[(0, 1)], c.cov[(1, 0)], c.cov[(1, 1)]] {
             eat(v);
         }
     }
@@ -333,51 +304,27 @@ mod tests {
     fn map() -> GmMap {
         GmMap {
             components: vec![
-                Component::new(
-                    0.1 + 0.2,
-                    Vector2::new(1.0 / 3.0, -7.25e-300),
-                    Matrix2::new(2.0, 0.3, 0.3, 1.0),
-                ),
-                Component::new(
-                    1e-300,
-                    Vector2::new(f64::MAX, 0.0),
-                    Matrix2::new(1e-5, -1e-6, -1e-6, 4.0),
-                ),
+                Component::new(0.1 + 0.2, Vector2::new(1.0 / 3.0, -7.25e-300), Matrix2::new(2.0, 0.3, 0.3, 1.0)),
+                Component::new(1e-300, Vector2::new(f64::MAX, 0.0), Matrix2::new(1e-5, -1e-6, -1e-6, 4.0)),
             ],
             delta: 85.0 / (900.0 * 900.0),
         }
     }
 
     fn wire(m: &GmMap) -> (MapHeader, Vec<WireComponent>) {
-        (
-            header_for(m, 7, 2, 3, 1, 0),
-            m.components.iter().map(encode_component).collect(),
-        )
+        (header_for(m, 7, 2, 3, 1, 0), m.components.iter().map(encode_component).collect())
     }
 
     fn exp(nb: &[u32]) -> Expectation<'_> {
-        Expectation {
-            run_id: 7,
-            step: 3,
-            iteration: 1,
-            owner: 2,
-            neighbours: nb,
-            capacity: 4,
-        }
+        Expectation { run_id: 7, step: 3, iteration: 1, owner: 2, neighbours: nb, capacity: 4 }
     }
 
     #[test]
     fn layout_is_fixed() {
         assert_eq!(COMPONENT_BYTES, 48);
         assert_eq!(core::mem::size_of::<MapHeader>(), 48);
-        assert_eq!(
-            unsafe { <MapHeader as ZeroCopySend>::type_name() },
-            "dmvslam.MapHeader.v1"
-        );
-        assert_eq!(
-            unsafe { <WireComponent as ZeroCopySend>::type_name() },
-            "dmvslam.WireComponent.v1"
-        );
+        assert_eq!(unsafe { <MapHeader as ZeroCopySend>::type_name() }, "dmvslam.MapHeader.v1");
+        assert_eq!(unsafe { <WireComponent as ZeroCopySend>::type_name() }, "dmvslam.WireComponent.v1");
     }
 
     #[test]
@@ -403,17 +350,8 @@ mod tests {
     fn encoding_refuses_lossy_maps() {
         let mut m = map();
         m.components[1].cov[(1, 0)] = -1.0000001e-6;
-        assert!(matches!(
-            check_encodable(&m, 4),
-            Err(EncodeError::AsymmetricCovariance { index: 1, .. })
-        ));
-        assert!(matches!(
-            check_encodable(&map(), 1),
-            Err(EncodeError::OverCapacity {
-                len: 2,
-                capacity: 1
-            })
-        ));
+        assert!(matches!(check_encodable(&m, 4), Err(EncodeError::AsymmetricCovariance { index: 1, .. })));
+        assert!(matches!(check_encodable(&map(), 1), Err(EncodeError::OverCapacity { len: 2, capacity: 1 })));
     }
 
     #[test]
@@ -444,10 +382,7 @@ mod tests {
         check(&|_, w| w[0].mean_y = f64::NAN, RejectReason::NonFinite);
         check(&|_, w| w[1].cov_xy = f64::INFINITY, RejectReason::NonFinite);
         check(&|h, _| h.delta = f64::NAN, RejectReason::NonFinite);
-        check(
-            &|_, w| w[0].weight = -0.0 - 1e-9,
-            RejectReason::NegativeWeight,
-        );
+        check(&|_, w| w[0].weight = -0.0 - 1e-9, RejectReason::NegativeWeight);
         check(&|h, _| h.delta = -1.0, RejectReason::NegativeWeight);
         check(&|_, w| w[0].cov_xy = 5.0, RejectReason::BadCovariance);
         check(&|_, w| w[0].cov_xx = 0.0, RejectReason::BadCovariance);
@@ -463,8 +398,7 @@ mod tests {
 
     #[test]
     fn reason_keys_are_distinct() {
-        let keys: std::collections::BTreeSet<_> =
-            RejectReason::ALL.iter().map(|r| r.key()).collect();
+        let keys: std::collections::BTreeSet<_> = RejectReason::ALL.iter().map(|r| r.key()).collect();
         assert_eq!(keys.len(), RejectReason::COUNT);
         for (i, r) in RejectReason::ALL.iter().enumerate() {
             assert_eq!(r.index(), i);

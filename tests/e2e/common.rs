@@ -1,7 +1,7 @@
 use dmv_fabric::estimator::run_reference;
 use dmv_fabric::launch::{plan_of, LaunchOptions};
+use dmv_fabric::launch_report::Report;
 use dmv_fabric::plan::Plan;
-use dmv_fabric::report::Report;
 use dmv_fabric::topology::TopologySpec;
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -22,13 +22,7 @@ pub fn report_path(run_id: u64) -> PathBuf {
 }
 
 /// Arguments of `dmvslam launch` for a stand-in team.
-pub fn launch_args(
-    run_id: u64,
-    vehicles: usize,
-    steps: usize,
-    l: usize,
-    topology: &str,
-) -> Vec<String> {
+pub fn launch_args(run_id: u64, vehicles: usize, steps: usize, l: usize, topology: &str) -> Vec<String> {
     [
         "launch",
         "--run-id",
@@ -63,21 +57,11 @@ pub fn plan(run_id: u64, vehicles: usize, steps: usize, l: usize, topology: Topo
 }
 
 pub fn run(args: &[String]) -> Output {
-    Command::new(exe())
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap()
+    Command::new(exe()).args(args).stdin(Stdio::null()).output().unwrap()
 }
 
 pub fn spawn(args: &[String]) -> Child {
-    Command::new(exe())
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap()
+    Command::new(exe()).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap()
 }
 
 pub fn read_report(run_id: u64) -> Report {
@@ -91,10 +75,7 @@ pub fn read_report(run_id: u64) -> Report {
 pub fn assert_matches_reference(report: &Report, plan: &Plan) {
     let reference = run_reference(plan);
     for (a, r) in report.agents.iter().zip(&reference) {
-        let m = a
-            .final_map
-            .as_ref()
-            .unwrap_or_else(|| panic!("vehicle {} has no final map", a.id));
+        let m = a.final_map.as_ref().unwrap_or_else(|| panic!("vehicle {} has no final map", a.id));
         assert_eq!(m, &r.map, "vehicle {} map", a.id);
         assert_eq!(a.map_digest, Some(dmv_fabric::wire::map_digest(&r.map)));
         let pose = a.pose.unwrap();
@@ -130,11 +111,7 @@ pub fn read_until(r: &mut impl BufRead, pred: impl Fn(&str) -> bool) -> Vec<Stri
 pub fn agent_pids(lines: &[String]) -> Vec<i32> {
     lines
         .iter()
-        .filter_map(|l| {
-            l.strip_prefix("agent ")
-                .and_then(|r| r.split(" pid ").nth(1))
-                .and_then(|p| p.parse().ok())
-        })
+        .filter_map(|l| l.strip_prefix("agent ").and_then(|r| r.split(" pid ").nth(1)).and_then(|p| p.parse().ok()))
         .collect()
 }
 
@@ -151,11 +128,7 @@ pub fn wait_foreign_exit(pid: i32, limit: Duration) -> bool {
         if fd < 0 {
             return true; // already gone
         }
-        let mut p = libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
+        let mut p = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
         let r = libc::poll(&mut p, 1, limit.as_millis() as i32);
         libc::close(fd);
         r == 1

@@ -23,10 +23,7 @@ fn sigkill_of_an_agent_drops_it_and_the_others_finish() {
     let f = &r.faults[0];
     assert_eq!(f.agent, 2);
     assert!(f.step >= 3 && f.step < steps, "{f:?}");
-    assert!(
-        rest.iter().any(|l| l.contains("vehicle 2 dropped at step")),
-        "{rest:?}"
-    );
+    assert!(rest.iter().any(|l| l.contains("vehicle 2 dropped at step")), "{rest:?}");
     for a in &r.agents {
         assert_eq!(a.finished, a.id != 2, "{a:?}");
         assert_eq!(a.final_map.is_some(), a.id != 2);
@@ -49,7 +46,5 @@ fn agents_exit_when_the_supervisor_dies() {
         assert!(wait_foreign_exit(p, LIMIT), "agent pid {p} still running");
     }
     assert_clean(id);
-    let _ = std::fs::remove_dir_all(
-        std::env::temp_dir().join(format!("dmvslam-{}", dmv_fabric::plan::prefix_for(id))),
-    );
+    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("dmvslam-{}", dmv_fabric::plan::prefix_for(id))));
 }

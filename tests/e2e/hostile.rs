@@ -45,9 +45,7 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
         let notifier = ev.notifier_builder().create().unwrap();
         let mut sent = 0usize;
         while !stop2.load(Ordering::Relaxed) {
-            listener
-                .timed_wait(|_| {}, Duration::from_millis(100))
-                .unwrap();
+            listener.timed_wait(|_| {}, Duration::from_millis(100)).unwrap();
             while let Some(s) = sub.receive().unwrap() {
                 let h = *s.user_header();
                 if s.origin() == publisher.id() || h.agent != 1 || h.flags != 0 {
@@ -68,22 +66,13 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
     let out = run(&launch_args(id, n, steps, l, "complete"));
     stop.store(true, Ordering::Relaxed);
     let sent = hostile.join().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(sent >= 2 * KINDS, "hostile sent only {sent}");
     let r = read_report(id);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     // every defect of the cycle is seen by the receivers under its own name
     for reason in &RejectReason::ALL[..RejectReason::COUNT - 1] {
-        assert!(
-            r.rejected_total[reason.key()] > 0,
-            "{}: {:?}",
-            reason.key(),
-            r.rejected_total
-        );
+        assert!(r.rejected_total[reason.key()] > 0, "{}: {:?}", reason.key(), r.rejected_total);
     }
     // the receivers of vehicle 1's service are 0, 2 and 3; the hostile never reaches vehicle 1
     assert_eq!(r.agents[1].rejected.values().sum::<u64>(), 0);

@@ -7,18 +7,12 @@ fn two_teams_on_one_host_do_not_interfere() {
     let (a, b) = (run_id(30), run_id(31));
     let mut ca = spawn(&launch_args(a, 3, 20, 2, "ring"));
     let mut cb = spawn(&launch_args(b, 4, 20, 2, "switching"));
-    let (oa, ob) = (
-        read_until(&mut reader(&mut ca), |_| false),
-        read_until(&mut reader(&mut cb), |_| false),
-    );
+    let (oa, ob) = (read_until(&mut reader(&mut ca), |_| false), read_until(&mut reader(&mut cb), |_| false));
     assert!(ca.wait().unwrap().success(), "{oa:?}");
     assert!(cb.wait().unwrap().success(), "{ob:?}");
     let (ra, rb) = (read_report(a), read_report(b));
     assert!(ra.faults.is_empty() && rb.faults.is_empty());
-    assert_eq!(
-        ra.rejected_total.values().sum::<u64>() + rb.rejected_total.values().sum::<u64>(),
-        0
-    );
+    assert_eq!(ra.rejected_total.values().sum::<u64>() + rb.rejected_total.values().sum::<u64>(), 0);
     assert_matches_reference(&ra, &plan(a, 3, 20, 2, TopologySpec::Ring));
     assert_matches_reference(&rb, &plan(b, 4, 20, 2, TopologySpec::Switching));
     assert_clean(a);
@@ -33,10 +27,7 @@ fn preflight_refuses_a_run_that_does_not_fit_in_dev_shm() {
     let out = run(&args);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("/dev/shm") && err.contains("shared memory"),
-        "{err}"
-    );
+    assert!(err.contains("/dev/shm") && err.contains("shared memory"), "{err}");
     assert_clean(id);
 }
 
@@ -57,17 +48,10 @@ fn stale_resources_of_a_crashed_run_are_cleaned_at_start() {
         assert!(wait_foreign_exit(*p, Duration::from_secs(60)));
     }
     let stale = dmv_fabric::preflight::run_files(crashed);
-    assert!(
-        stale.iter().any(|f| f.starts_with("/dev/shm/")),
-        "{stale:?}"
-    );
+    assert!(stale.iter().any(|f| f.starts_with("/dev/shm/")), "{stale:?}");
     let id = run_id(34);
     let out = run(&launch_args(id, 2, 1, 1, "ring"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     read_report(id);
     // only the per-prefix management segment may wait for its abandonment age
     let left = dmv_fabric::preflight::run_files(crashed);

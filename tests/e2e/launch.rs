@@ -5,16 +5,9 @@ use dmv_fabric::topology::TopologySpec;
 fn launch_equals_in_process_reference() {
     let id = run_id(1);
     let out = run(&launch_args(id, 4, 6, 3, "switching"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(
-        agent_pids(&stdout.lines().map(String::from).collect::<Vec<_>>()).len(),
-        4
-    );
+    assert_eq!(agent_pids(&stdout.lines().map(String::from).collect::<Vec<_>>()).len(), 4);
     assert!(stdout.contains("step 6/6"), "{stdout}");
     let r = read_report(id);
     assert_eq!(r.completed_steps, 6);
@@ -30,17 +23,10 @@ fn launch_equals_in_process_reference() {
 fn topology_script_drives_the_adjacency() {
     let id = run_id(2);
     let script = std::env::temp_dir().join(format!("dmvslam-e2e-topo-{id:x}.json"));
-    std::fs::write(
-        &script,
-        r#"[{"from_step": 0, "edges": [[0, 1], [1, 2]]}, {"from_step": 2, "edges": [[0, 2]]}]"#,
-    )
-    .unwrap();
+    std::fs::write(&script, r#"[{"from_step": 0, "edges": [[0, 1], [1, 2]]}, {"from_step": 2, "edges": [[0, 2]]}]"#)
+        .unwrap();
     let out = run(&launch_args(id, 3, 4, 2, script.to_str().unwrap()));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let spec = TopologySpec::read_script(&script).unwrap();
     std::fs::remove_file(&script).unwrap();
     let r = read_report(id);
@@ -52,11 +38,7 @@ fn topology_script_drives_the_adjacency() {
 fn a_team_of_32() {
     let id = run_id(3);
     let out = run(&launch_args(id, 32, 2, 1, "switching"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = read_report(id);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     assert_matches_reference(&r, &plan(id, 32, 2, 1, TopologySpec::Switching));
@@ -71,20 +53,10 @@ fn cli_errors_are_clear() {
     let out = run(&["launch".into(), "--vehicles".into(), "33".into()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("33 vehicles"));
-    let out = run(&[
-        "launch".into(),
-        "--topology".into(),
-        "/no/such/topology.json".into(),
-    ]);
+    let out = run(&["launch".into(), "--topology".into(), "/no/such/topology.json".into()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/topology.json"));
-    let out = run(&[
-        "agent".into(),
-        "--plan".into(),
-        "/no/such/plan.json".into(),
-        "--id".into(),
-        "0".into(),
-    ]);
+    let out = run(&["agent".into(), "--plan".into(), "/no/such/plan.json".into(), "--id".into(), "0".into()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/plan.json"));
 }

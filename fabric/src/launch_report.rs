@@ -55,12 +55,7 @@ impl Report {
     pub fn summary(&self) -> String {
         let mut s = format!(
             "run {}: {} vehicles, {}/{} steps, L = {}, {:.0} ms\n",
-            self.run_id,
-            self.vehicles,
-            self.completed_steps,
-            self.steps,
-            self.consensus_steps,
-            self.elapsed_ms
+            self.run_id, self.vehicles, self.completed_steps, self.steps, self.consensus_steps, self.elapsed_ms
         );
         for f in &self.faults {
             s += &format!(
@@ -70,12 +65,8 @@ impl Report {
         }
         let rej: u64 = self.rejected_total.values().sum();
         if rej > 0 {
-            let parts: Vec<String> = self
-                .rejected_total
-                .iter()
-                .filter(|(_, v)| **v > 0)
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect();
+            let parts: Vec<String> =
+                self.rejected_total.iter().filter(|(_, v)| **v > 0).map(|(k, v)| format!("{k} {v}")).collect();
             s += &format!("rejected buffers: {}\n", parts.join(", "));
         }
         for a in &self.agents {
