@@ -4,7 +4,7 @@
 
 use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
-use crate::preflight::{clean_stale_runs, preflight, run_files, PreflightError};
+use crate::preflight::{clean_stale_runs, preflight, run_dir, run_files, try_lock_run, PreflightError, RUN_LOCK};
 use crate::supervisor::{Progress, Supervisor, SupervisorError};
 use crate::topology::TopologySpec;
 use std::io::IsTerminal;
@@ -79,6 +79,9 @@ pub enum LaunchError {
     /// An agent process could not be started.
     #[error("cannot start agent {id} ({exe}): {source}")]
     Spawn { id: usize, exe: String, source: std::io::Error },
+    /// Another launch with the same run id is running.
+    #[error("run id {0:016x} is in use by a running launch")]
+    RunIdInUse(u64),
     /// A file (plan, report) could not be written.
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
@@ -129,20 +132,29 @@ impl Drop for Children {
 pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
     let plan = plan_of(opts)?;
     let stale = clean_stale_runs();
-    if stale.removed > 0 && !opts.quiet {
-        eprintln!("removed {} dead node(s) of {} crashed run(s)", stale.removed, stale.runs.len());
+    if !stale.runs.is_empty() && !opts.quiet {
+        eprintln!(
+            "cleaned {} crashed run(s): {} dead node(s), {} file(s)",
+            stale.runs.len(),
+            stale.removed,
+            stale.purged
+        );
     }
     preflight(&plan)?;
-    let dir = std::env::temp_dir().join(format!("dmvslam-{}", plan.prefix()));
+    let dir = run_dir(plan.run_id);
     let io = |p: &Path| {
         let path = p.display().to_string();
         move |source| LaunchError::Io { path, source }
     };
     std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    // held for the whole run: a later launch that can take it knows this run crashed
+    let lock_path = dir.join(RUN_LOCK);
+    let lock = try_lock_run(&lock_path).map_err(io(&lock_path))?.ok_or(LaunchError::RunIdInUse(plan.run_id))?;
     let plan_path = dir.join("plan.json");
     plan.write(&plan_path)?;
     let result = run_team(opts, &plan, &plan_path);
     let _ = std::fs::remove_dir_all(&dir);
+    drop(lock);
     crate::preflight::remove_run_leftovers(plan.run_id);
     let mut report = result?;
     report.leftover_files = run_files(plan.run_id);

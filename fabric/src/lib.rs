@@ -6,9 +6,11 @@
 //! - [`estimator`]: the estimator seam, the stand-in estimator and the in-process reference loop.
 //! - [`services`]: service names and QoS, command and status messages, liveness.
 //! - [`agent`]: the vehicle process. [`supervisor`]: the phase driver. [`launch`]: both together.
+//! - [`bench`]: `dmvslam bench rounds`, zero-copy rounds against a socket + bincode baseline.
 //! - [`preflight`]: stale-run cleanup and the /dev/shm budget. [`launch_report`]: the report of a launch.
 
 pub mod agent;
+pub mod bench;
 pub mod estimator;
 pub mod launch;
 pub mod launch_report;

@@ -21,6 +21,27 @@ enum Cmd {
     /// One vehicle's process (started by `launch`).
     #[command(hide = true)]
     Agent(AgentArgs),
+    /// Benchmarks of the runtime.
+    #[command(subcommand)]
+    Bench(BenchCmd),
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// Time of one consensus round without fusion math: iceoryx2 against sockets + bincode.
+    Rounds(BenchRoundsArgs),
+}
+
+#[derive(Args)]
+struct BenchRoundsArgs {
+    #[arg(long, default_value_t = 4)]
+    vehicles: usize,
+    /// Map sizes in components, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [10usize, 1_000, 100_000])]
+    sizes: Vec<usize>,
+    /// Rounds per size are about this many components divided by the size.
+    #[arg(long, default_value_t = 2_000_000)]
+    budget: usize,
 }
 
 #[derive(Args)]
@@ -117,5 +138,12 @@ fn main() -> Result<()> {
             Ok(())
         }
         Cmd::Agent(a) => Ok(dmv_fabric::agent::run_agent(&a.plan, a.id)?),
+        Cmd::Bench(BenchCmd::Rounds(a)) => {
+            let opts =
+                dmv_fabric::bench::BenchOptions { vehicles: a.vehicles, sizes: a.sizes, component_budget: a.budget };
+            let rows = dmv_fabric::bench::bench_rounds(&opts)?;
+            print!("{}", dmv_fabric::bench::table(&rows, opts.vehicles));
+            Ok(())
+        }
     }
 }

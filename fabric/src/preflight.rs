@@ -115,18 +115,100 @@ pub fn run_files(run_id: u64) -> Vec<String> {
 /// What [`clean_stale_runs`] did.
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct StaleCleanup {
-    /// Runs (prefixes) found with dead nodes.
+    /// Runs found crashed (their launcher is gone) or abandoned (old files, no live node).
     pub runs: Vec<u64>,
-    /// Dead nodes whose resources were removed.
+    /// Dead nodes whose resources iceoryx2 removed.
     pub removed: usize,
-    /// Dead nodes that could not be removed.
+    /// Dead nodes iceoryx2 could not remove (e.g. their details were already gone).
     pub failed: usize,
-    /// Management segments of abandoned runs removed.
-    pub segments: usize,
+    /// Files and directories removed directly afterwards.
+    pub purged: usize,
 }
 
-/// Finds every dmvslam run prefix on this host and removes the resources of its dead nodes
-/// (`Node::list` + `try_remove_stale_resources`). Live runs are untouched.
+/// The directory of a launch's plan file and run lock.
+#[must_use]
+pub fn run_dir(run_id: u64) -> PathBuf {
+    std::env::temp_dir().join(format!("dmvslam-{}", prefix_for(run_id)))
+}
+
+/// Name of the lock file the launcher holds (flock) for the whole run.
+pub const RUN_LOCK: &str = "run.lock";
+
+/// An exclusive flock on a run's lock file; released when dropped.
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+/// Takes the run lock if nobody holds it; `Ok(None)` when held by a live process.
+pub fn try_lock_run(path: &Path) -> std::io::Result<Option<RunLock>> {
+    use std::os::fd::AsRawFd;
+    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(path)?;
+    // SAFETY: flock on a descriptor we own.
+    let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if r == 0 {
+        return Ok(Some(RunLock { _file: file }));
+    }
+    let e = std::io::Error::last_os_error();
+    if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+        Ok(None)
+    } else {
+        Err(e)
+    }
+}
+
+fn is_abandoned(files: &[String]) -> bool {
+    files.iter().all(|f| {
+        std::fs::symlink_metadata(f)
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t.elapsed().is_ok_and(|a| a > ABANDONED_AFTER))
+    })
+}
+
+/// Removes what a crashed run left: dead nodes through iceoryx2 first, then any file of the
+/// run's prefix and the node directories those files name.
+fn purge_run(id: u64, out: &mut StaleCleanup) {
+    let cfg = iceoryx_config(id, MAX_VEHICLES);
+    let mut dead = Vec::new();
+    let _ = Node::<Svc>::list(&cfg, |s| {
+        if let NodeState::Dead(v) = s {
+            dead.push(v);
+        }
+        CallbackProgression::Continue
+    });
+    for v in dead {
+        match v.try_remove_stale_resources() {
+            Ok(()) => out.removed += 1,
+            Err(_) => out.failed += 1,
+        }
+    }
+    let prefix = prefix_for(id);
+    let nodes = iceoryx_root().join("nodes");
+    for f in run_files(id) {
+        let p = PathBuf::from(&f);
+        // `<prefix><node id>.node_monitor` names the node's directory `nodes/<node id>`
+        if let Some(node_id) = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix(&prefix))
+            .and_then(|n| n.strip_suffix(".node_monitor"))
+        {
+            if !node_id.is_empty()
+                && node_id.bytes().all(|b| b.is_ascii_digit())
+                && std::fs::remove_dir_all(nodes.join(node_id)).is_ok()
+            {
+                out.purged += 1;
+            }
+        }
+        let r = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+        if r.is_ok() {
+            out.purged += 1;
+        }
+    }
+}
+
+/// Finds every dmvslam run on this host and cleans those that crashed: a run whose launcher
+/// no longer holds its run lock, or, without a lock file, whose files are all older than
+/// [`ABANDONED_AFTER`]. Runs with a live node are left alone (their own processes clean up).
 #[must_use]
 pub fn clean_stale_runs() -> StaleCleanup {
     let mut ids = BTreeSet::new();
@@ -139,31 +221,30 @@ pub fn clean_stale_runs() -> StaleCleanup {
     }
     let mut out = StaleCleanup::default();
     for id in ids {
-        let cfg = iceoryx_config(id, MAX_VEHICLES);
-        let mut dead = Vec::new();
-        let _ = Node::<Svc>::list(&cfg, |s| {
-            if let NodeState::Dead(v) = s {
-                dead.push(v);
+        let lock_path = run_dir(id).join(RUN_LOCK);
+        let lock = if lock_path.exists() {
+            match try_lock_run(&lock_path) {
+                Ok(Some(l)) => Some(l),
+                _ => continue, // the launcher is alive
             }
+        } else {
+            if !is_abandoned(&run_files(id)) {
+                continue;
+            }
+            None
+        };
+        let mut alive = false;
+        let _ = Node::<Svc>::list(&iceoryx_config(id, MAX_VEHICLES), |s| {
+            alive |= matches!(s, NodeState::Alive(_));
             CallbackProgression::Continue
         });
-        if !dead.is_empty() {
-            out.runs.push(id);
+        if alive {
+            continue;
         }
-        for v in dead {
-            match v.try_remove_stale_resources() {
-                Ok(()) => out.removed += 1,
-                Err(_) => out.failed += 1,
-            }
-        }
-        let old = run_files(id).iter().all(|f| {
-            std::fs::metadata(f)
-                .and_then(|m| m.modified())
-                .is_ok_and(|t| t.elapsed().is_ok_and(|a| a > ABANDONED_AFTER))
-        });
-        if old && remove_run_leftovers(id) {
-            out.segments += 1;
-        }
+        out.runs.push(id);
+        purge_run(id, &mut out);
+        drop(lock);
+        let _ = std::fs::remove_dir_all(run_dir(id));
     }
     out
 }

@@ -46,5 +46,5 @@ fn agents_exit_when_the_supervisor_dies() {
         assert!(wait_foreign_exit(p, LIMIT), "agent pid {p} still running");
     }
     assert_clean(id);
-    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("dmvslam-{}", dmv_fabric::plan::prefix_for(id))));
+    let _ = std::fs::remove_dir_all(dmv_fabric::preflight::run_dir(id));
 }

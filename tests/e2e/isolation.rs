@@ -53,12 +53,7 @@ fn stale_resources_of_a_crashed_run_are_cleaned_at_start() {
     let out = run(&launch_args(id, 2, 1, 1, "ring"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     read_report(id);
-    // only the per-prefix management segment may wait for its abandonment age
-    let left = dmv_fabric::preflight::run_files(crashed);
-    assert!(left.iter().all(|f| f.ends_with(".global_mgmt")), "{left:?}");
-    dmv_fabric::preflight::remove_run_leftovers(crashed);
+    // the launcher's run lock is free, so the crashed run is cleaned completely
     assert_clean(crashed);
-    let _ = std::fs::remove_dir_all(
-        std::env::temp_dir().join(format!("dmvslam-{}", dmv_fabric::plan::prefix_for(crashed))),
-    );
+    assert!(!dmv_fabric::preflight::run_dir(crashed).exists());
 }

@@ -60,3 +60,19 @@ fn cli_errors_are_clear() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/plan.json"));
 }
+
+#[test]
+fn bench_rounds_prints_both_transports() {
+    let args: Vec<String> = ["bench", "rounds", "--vehicles", "3", "--sizes", "5,50", "--budget", "200"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let out = run(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<&str> = text.lines().filter(|l| l.trim_end().ends_with('x')).collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    assert!(rows[0].trim_start().starts_with("5 ") && rows[1].trim_start().starts_with("50 "), "{text}");
+    let bad = run(&["bench".into(), "rounds".into(), "--vehicles".into(), "1".into()]);
+    assert!(!bad.status.success());
+}

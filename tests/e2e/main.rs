@@ -9,5 +9,5 @@ mod hostile;
 /// Two teams on one host at once; preflight of the shared-memory budget.
 mod isolation;
 /// A full launch with the stand-in estimator equals the in-process reference bit for bit;
-/// time-varying topologies; a 32-vehicle team; CLI errors.
+/// time-varying topologies; a 32-vehicle team; CLI errors; `bench rounds`.
 mod launch;
