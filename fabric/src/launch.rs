@@ -128,6 +128,24 @@ impl Drop for Children {
     }
 }
 
+/// Blocks until `child` exits or `until` passes (pidfd + poll: no polling loop).
+fn wait_child_until(child: &mut Child, until: std::time::Instant) {
+    if let Ok(Some(_)) = child.try_wait() {
+        return;
+    }
+    let ms = until.saturating_duration_since(std::time::Instant::now()).as_millis().min(i32::MAX as u128) as i32;
+    // SAFETY: pidfd_open and poll on a descriptor we own and close.
+    unsafe {
+        let fd = libc::syscall(libc::SYS_pidfd_open, child.id() as libc::pid_t, 0) as i32;
+        if fd >= 0 {
+            let mut p = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+            libc::poll(&mut p, 1, ms);
+            libc::close(fd);
+        }
+    }
+    let _ = child.try_wait();
+}
+
 /// Runs a team: see the module doc.
 pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
     let plan = plan_of(opts)?;
@@ -211,11 +229,14 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Repor
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    if result.is_ok() {
-        // agents exit after answering Finish
-        for (_, c) in &mut children.0 {
-            let _ = c.wait();
-        }
+    if result.is_err() {
+        sup.abort();
+    }
+    // agents exit after the Exit command (or on their own once the supervisor is gone); any
+    // still running after the grace period are killed by `Children::drop`
+    let grace = std::time::Instant::now() + std::time::Duration::from_millis(plan.deadlines.phase_ms);
+    for (_, c) in &mut children.0 {
+        wait_child_until(c, grace);
     }
     drop(children);
     sup.cleanup_dead();

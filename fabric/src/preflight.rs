@@ -219,6 +219,15 @@ pub fn clean_stale_runs() -> StaleCleanup {
             }
         });
     }
+    // run directories of launches that were killed after their iceoryx2 files were cleaned
+    if let Ok(rd) = std::fs::read_dir(std::env::temp_dir()) {
+        for e in rd.flatten() {
+            let name = e.file_name();
+            if let Some(id) = name.to_str().and_then(|n| n.strip_prefix("dmvslam-")).and_then(run_id_of_prefix) {
+                ids.insert(id);
+            }
+        }
+    }
     let mut out = StaleCleanup::default();
     for id in ids {
         let lock_path = run_dir(id).join(RUN_LOCK);
@@ -228,7 +237,8 @@ pub fn clean_stale_runs() -> StaleCleanup {
                 _ => continue, // the launcher is alive
             }
         } else {
-            if !is_abandoned(&run_files(id)) {
+            let files = run_files(id);
+            if files.is_empty() || !is_abandoned(&files) {
                 continue;
             }
             None

@@ -20,6 +20,9 @@ pub enum SupervisorError {
     /// Not every vehicle reported ready before the startup deadline.
     #[error("vehicles {missing:?} did not start within {ms} ms")]
     Startup { missing: Vec<usize>, ms: u64 },
+    /// SIGINT or SIGTERM arrived; the agents were told to exit.
+    #[error("interrupted")]
+    Interrupted,
     /// Fewer than two vehicles are left: there is no team any more.
     #[error("only {alive} vehicle(s) left at step {step}")]
     TeamLost { alive: usize, step: usize },
@@ -132,12 +135,19 @@ impl Supervisor {
                 return Ok(());
             }
             let slice = self.plan.deadlines.liveness().min(deadline - now);
-            if !self.status.wait(slice)? {
+            let woke = self.status.wait(slice)?;
+            // iceoryx2 catches SIGINT/SIGTERM; `Node::wait(0)` reports them without sleeping
+            if self.node.wait(Duration::ZERO).is_err() {
+                return Err(SupervisorError::Interrupted);
+            }
+            if !woke {
                 let names: Vec<String> = pending.iter().map(|&i| agent_node_name(i)).collect();
                 let live = node_liveness(&self.cfg, &names)?;
                 let mut died = false;
                 for (k, l) in live.into_iter().enumerate() {
-                    if l != Some(true) {
+                    // before Ready a missing node is still starting; afterwards it is gone
+                    let gone = if phase == Phase::Ready { l == Some(false) } else { l != Some(true) };
+                    if gone {
                         self.drop_vehicle(pending[k], step, phase, iteration, "process died");
                         died = true;
                     }
@@ -256,6 +266,14 @@ impl Supervisor {
             agents,
             elapsed_ms: self.started.elapsed().as_secs_f64() * 1e3,
             leftover_files: Vec::new(),
+        }
+    }
+
+    /// Tells every live agent to exit (best effort, after a failure or an interrupt).
+    pub fn abort(&mut self) {
+        for i in self.alive_ids() {
+            let c = Command::new(Phase::Exit, self.plan.run_id, 0, 0, 1.0, &[]);
+            let _ = self.cmds[i].send(c);
         }
     }
 

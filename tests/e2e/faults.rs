@@ -48,3 +48,33 @@ fn agents_exit_when_the_supervisor_dies() {
     assert_clean(id);
     let _ = std::fs::remove_dir_all(dmv_fabric::preflight::run_dir(id));
 }
+
+#[test]
+fn sigint_stops_the_whole_team_cleanly() {
+    let id = run_id(12);
+    let mut child = std::process::Command::new(exe())
+        .args(launch_args(id, 3, 100_000, 2, "ring"))
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = reader(&mut child);
+    let lines = read_until(&mut out, |l| l.starts_with("step 2/"));
+    let pids = agent_pids(&lines);
+    assert_eq!(pids.len(), 3, "{lines:?}");
+    // SAFETY: signalling the launcher this test started.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    read_until(&mut out, |_| false);
+    let output = child.wait_with_output().unwrap();
+    assert!(!output.status.success());
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(err.contains("interrupted"), "{err}");
+    for p in pids {
+        assert!(wait_foreign_exit(p, LIMIT), "agent pid {p} still running");
+    }
+    assert_clean(id);
+    assert!(!dmv_fabric::preflight::run_dir(id).exists());
+}

@@ -2,7 +2,7 @@
 
 /// Helpers: run `dmvslam`, read reports, wait for foreign processes, check /dev/shm.
 mod common;
-/// SIGKILL of an agent mid-run, and of the supervisor: detection, report, cleanup.
+/// SIGKILL of an agent mid-run, and of the supervisor; SIGINT: detection, report, cleanup.
 mod faults;
 /// A hostile publisher on a vehicle's map service: every defect rejected, counted, never fused.
 mod hostile;
