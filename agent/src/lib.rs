@@ -2,12 +2,26 @@
 //! (the paper in `../shared/paper/dmv-phd-slam.md`). Pure math: no IPC, no wall clock in the
 //! estimates, seeded RNGs, fixed reduction orders.
 
+// `!(x > 0.0)`-style tests are deliberate throughout the crate: unlike `x <= 0.0` they also
+// reject NaN, which is what input validation and the factorisation guards need.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+
 pub mod config;
+pub mod consensus;
+pub mod fusion;
 pub mod gaussian;
 pub mod gm;
+pub mod metrics;
 pub mod models;
+pub mod resample;
+pub mod slam;
+pub mod team;
+pub mod update;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
+pub use consensus::{metropolis_weights, ConsensusWeights, TopologyError};
+pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};
+pub use metrics::{ospa, ospa_breakdown, OspaBreakdown, OspaError};
 pub use models::{Control, FieldOfView, Measurement, Pose, RangeBearingModel, UnicycleModel};

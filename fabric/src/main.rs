@@ -1,149 +1,115 @@
-//! The `dmvslam` command line. Thin: every subcommand calls into the library.
+//! The `dmvslam` command line.
 
-use anyhow::Result;
-use clap::{Args, Parser, Subcommand};
-use dmv_fabric::launch::{launch, LaunchOptions};
-use dmv_fabric::plan::{Deadlines, Limits};
-use dmv_fabric::topology::TopologySpec;
+mod fabric_cli;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use dmv_fabric::inprocess::{run, RunOptions};
+use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
+use std::sync::OnceLock;
 
-#[derive(Parser)]
-#[command(name = "dmvslam", about = "Distributed multi-vehicle PHD-SLAM")]
+#[derive(Parser, Debug)]
+#[command(name = "dmvslam", version, about = "Distributed multi-vehicle PHD-SLAM")]
 struct Cli {
     #[command(subcommand)]
-    command: Cmd,
+    command: Command,
 }
 
-#[derive(Subcommand)]
-enum Cmd {
-    /// Run a team: the supervisor here and one process per vehicle.
-    Launch(LaunchArgs),
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a team in one process (the reference execution) and print a Table I-shaped summary.
+    Run(RunArgs),
+    /// List the embedded scenarios.
+    Scenarios,
+    /// Run a team of processes: the supervisor here and one `dmvslam agent` per vehicle.
+    Launch(fabric_cli::LaunchArgs),
     /// One vehicle's process (started by `launch`).
     #[command(hide = true)]
-    Agent(AgentArgs),
-    /// Benchmarks of the runtime.
+    Agent(fabric_cli::AgentArgs),
+    /// Benchmarks of the multi-process runtime.
     #[command(subcommand)]
-    Bench(BenchCmd),
+    Bench(fabric_cli::BenchCmd),
 }
 
-#[derive(Subcommand)]
-enum BenchCmd {
-    /// Time of one consensus round without fusion math: iceoryx2 against sockets + bincode.
-    Rounds(BenchRoundsArgs),
-}
-
-#[derive(Args)]
-struct BenchRoundsArgs {
-    #[arg(long, default_value_t = 4)]
-    vehicles: usize,
-    /// Map sizes in components, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [10usize, 1_000, 100_000])]
-    sizes: Vec<usize>,
-    /// Rounds per size are about this many components divided by the size.
-    #[arg(long, default_value_t = 2_000_000)]
-    budget: usize,
-}
-
-#[derive(Args)]
-struct LaunchArgs {
-    /// Scenario name or path (`standin`: the built-in stand-in estimator).
-    #[arg(long, default_value = "standin")]
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// An embedded scenario name (see `dmvslam scenarios`) or a TOML file.
+    #[arg(long, default_value = "paper-sim")]
     scenario: String,
-    /// Number of vehicles (2..=32).
-    #[arg(long, default_value_t = 4)]
-    vehicles: usize,
-    /// Number of time steps.
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
     /// Consensus iterations L per time step.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, short = 'L', default_value_t = 1)]
     consensus_steps: usize,
+    /// Overrides the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Monte Carlo trials (trial k uses seed streams (seed, k)).
     #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Components per stand-in map.
-    #[arg(long, default_value_t = 16)]
-    components: usize,
-    /// `complete`, `ring`, `switching`, or a topology script file (JSON).
-    #[arg(long, default_value = "ring")]
-    topology: String,
-    /// Write the JSON report here.
+    trials: usize,
+    /// Overrides the scenario's number of steps (at most the scenario's own).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Writes the JSON report here.
     #[arg(long)]
     report: Option<PathBuf>,
-    /// Run id (hex); fresh when absent.
-    #[arg(long, value_parser = parse_hex)]
-    run_id: Option<u64>,
-    /// Largest map a vehicle may send.
-    #[arg(long, default_value_t = Limits::default().max_components)]
-    max_components: usize,
-    /// Room for this many components per map publisher at start (grows by powers of two).
-    #[arg(long, default_value_t = Limits::default().initial_slice_len)]
-    initial_slice_len: usize,
-    /// Deadline of each phase, in ms.
-    #[arg(long, default_value_t = Deadlines::default().phase_ms)]
-    phase_deadline_ms: u64,
-    /// No progress output.
+    /// No progress bar.
     #[arg(long)]
     quiet: bool,
 }
 
-#[derive(Args)]
-struct AgentArgs {
-    #[arg(long)]
-    plan: PathBuf,
-    #[arg(long)]
-    id: usize,
+static PROGRESS: OnceLock<ProgressBar> = OnceLock::new();
+
+fn tick() {
+    if let Some(p) = PROGRESS.get() {
+        p.inc(1);
+    }
 }
 
-fn parse_hex(s: &str) -> Result<u64, String> {
-    u64::from_str_radix(s.trim_start_matches("0x"), 16).map_err(|e| format!("run id {s:?}: {e}"))
-}
-
-fn topology(s: &str) -> Result<TopologySpec> {
-    Ok(match s {
-        "complete" => TopologySpec::Complete,
-        "ring" => TopologySpec::Ring,
-        "switching" => TopologySpec::Switching,
-        path => TopologySpec::read_script(std::path::Path::new(path)).map_err(anyhow::Error::msg)?,
-    })
+fn cmd_run(a: RunArgs) -> Result<()> {
+    let mut scenario =
+        dmv_scenarios::load(&a.scenario).with_context(|| format!("loading scenario `{}`", a.scenario))?;
+    if let Some(seed) = a.seed {
+        scenario.seed = seed;
+    }
+    if let Some(steps) = a.steps {
+        anyhow::ensure!(steps >= 1 && steps <= scenario.steps, "--steps must be in 1..={}", scenario.steps);
+        scenario.steps = steps;
+    }
+    anyhow::ensure!(a.trials >= 1, "--trials must be at least 1");
+    let total = (scenario.steps * a.trials) as u64;
+    if !a.quiet {
+        let bar = ProgressBar::new(total);
+        bar.set_style(ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta})",
+        )?);
+        let _ = PROGRESS.set(bar);
+    }
+    let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials: a.trials, progress: Some(tick) };
+    let (report, _) = run(&opts);
+    if let Some(p) = PROGRESS.get() {
+        p.finish_and_clear();
+    }
+    print!("{}", report.table());
+    if let Some(path) = &a.report {
+        let json = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, json).with_context(|| format!("writing report {}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn main() -> Result<()> {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    match Cli::parse().command {
-        Cmd::Launch(a) => {
-            let opts = LaunchOptions {
-                scenario: a.scenario,
-                vehicles: a.vehicles,
-                steps: a.steps,
-                consensus_steps: a.consensus_steps,
-                seed: a.seed,
-                components: a.components,
-                topology: topology(&a.topology)?,
-                report: a.report,
-                run_id: a.run_id,
-                limits: Limits {
-                    max_components: a.max_components,
-                    initial_slice_len: a.initial_slice_len,
-                    ..Limits::default()
-                },
-                deadlines: Deadlines { phase_ms: a.phase_deadline_ms, ..Deadlines::default() },
-                exe: None,
-                quiet: a.quiet,
-            };
-            let out = launch(&opts)?;
-            print!("{}", out.report.summary());
-            if let Some(p) = out.report_path {
-                println!("report: {}", p.display());
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run(a) => cmd_run(a),
+        Command::Scenarios => {
+            for n in dmv_scenarios::embedded_names() {
+                println!("{n}");
             }
             Ok(())
         }
-        Cmd::Agent(a) => Ok(dmv_fabric::agent::run_agent(&a.plan, a.id)?),
-        Cmd::Bench(BenchCmd::Rounds(a)) => {
-            let opts =
-                dmv_fabric::bench::BenchOptions { vehicles: a.vehicles, sizes: a.sizes, component_budget: a.budget };
-            let rows = dmv_fabric::bench::bench_rounds(&opts)?;
-            print!("{}", dmv_fabric::bench::table(&rows, opts.vehicles));
-            Ok(())
-        }
+        Command::Launch(a) => fabric_cli::cmd_launch(a),
+        Command::Agent(a) => fabric_cli::cmd_agent(a),
+        Command::Bench(b) => fabric_cli::cmd_bench(b),
     }
 }

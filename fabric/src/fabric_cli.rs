@@ -1,0 +1,137 @@
+//! The `launch`, `agent` and `bench` subcommands of `dmvslam` (argument types and handlers),
+//! kept out of `main.rs` so the command enum there stays a thin list.
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use dmv_fabric::launch::{launch, LaunchOptions};
+use dmv_fabric::plan::{Deadlines, Limits};
+use dmv_fabric::topology::TopologySpec;
+use std::path::PathBuf;
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCmd {
+    /// Time of one consensus round without fusion math: iceoryx2 against sockets + bincode.
+    Rounds(BenchRoundsArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchRoundsArgs {
+    #[arg(long, default_value_t = 4)]
+    vehicles: usize,
+    /// Map sizes in components, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [10usize, 1_000, 100_000])]
+    sizes: Vec<usize>,
+    /// Rounds per size are about this many components divided by the size.
+    #[arg(long, default_value_t = 2_000_000)]
+    budget: usize,
+}
+
+#[derive(Args, Debug)]
+pub struct LaunchArgs {
+    /// Scenario name or path (`standin`: the built-in stand-in estimator).
+    #[arg(long, default_value = "standin")]
+    scenario: String,
+    /// Number of vehicles (2..=32).
+    #[arg(long, default_value_t = 4)]
+    vehicles: usize,
+    /// Number of time steps.
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// Consensus iterations L per time step.
+    #[arg(long, default_value_t = 3)]
+    consensus_steps: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Components per stand-in map.
+    #[arg(long, default_value_t = 16)]
+    components: usize,
+    /// `complete`, `ring`, `switching`, or a topology script file (JSON).
+    #[arg(long, default_value = "ring")]
+    topology: String,
+    /// Write the JSON report here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Run id (hex); fresh when absent.
+    #[arg(long, value_parser = parse_hex)]
+    run_id: Option<u64>,
+    /// Largest map a vehicle may send.
+    #[arg(long, default_value_t = Limits::default().max_components)]
+    max_components: usize,
+    /// Room for this many components per map publisher at start (grows by powers of two).
+    #[arg(long, default_value_t = Limits::default().initial_slice_len)]
+    initial_slice_len: usize,
+    /// Deadline of each phase, in ms.
+    #[arg(long, default_value_t = Deadlines::default().phase_ms)]
+    phase_deadline_ms: u64,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct AgentArgs {
+    #[arg(long)]
+    plan: PathBuf,
+    #[arg(long)]
+    id: usize,
+}
+
+fn parse_hex(s: &str) -> Result<u64, String> {
+    u64::from_str_radix(s.trim_start_matches("0x"), 16).map_err(|e| format!("run id {s:?}: {e}"))
+}
+
+fn topology(s: &str) -> Result<TopologySpec> {
+    Ok(match s {
+        "complete" => TopologySpec::Complete,
+        "ring" => TopologySpec::Ring,
+        "switching" => TopologySpec::Switching,
+        path => TopologySpec::read_script(std::path::Path::new(path)).map_err(anyhow::Error::msg)?,
+    })
+}
+
+/// `dmvslam launch`.
+pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
+    let opts = LaunchOptions {
+        scenario: a.scenario,
+        vehicles: a.vehicles,
+        steps: a.steps,
+        consensus_steps: a.consensus_steps,
+        seed: a.seed,
+        components: a.components,
+        topology: topology(&a.topology)?,
+        report: a.report,
+        run_id: a.run_id,
+        limits: Limits {
+            max_components: a.max_components,
+            initial_slice_len: a.initial_slice_len,
+            ..Limits::default()
+        },
+        deadlines: Deadlines { phase_ms: a.phase_deadline_ms, ..Deadlines::default() },
+        exe: None,
+        quiet: a.quiet,
+    };
+    let out = launch(&opts)?;
+    print!("{}", out.report.summary());
+    if let Some(p) = out.report_path {
+        println!("report: {}", p.display());
+    }
+    Ok(())
+}
+
+/// `dmvslam agent` (started by `launch`).
+pub fn cmd_agent(a: AgentArgs) -> Result<()> {
+    Ok(dmv_fabric::agent::run_agent(&a.plan, a.id)?)
+}
+
+/// `dmvslam bench …`.
+pub fn cmd_bench(b: BenchCmd) -> Result<()> {
+    match b {
+        BenchCmd::Rounds(a) => {
+            let opts =
+                dmv_fabric::bench::BenchOptions { vehicles: a.vehicles, sizes: a.sizes, component_budget: a.budget };
+            let rows = dmv_fabric::bench::bench_rounds(&opts)?;
+            print!("{}", dmv_fabric::bench::table(&rows, opts.vehicles));
+            Ok(())
+        }
+    }
+}
