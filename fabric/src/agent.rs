@@ -39,6 +39,9 @@ pub enum AgentError {
     /// The estimator produced a map that cannot be sent.
     #[error("vehicle {id}: {source}")]
     Encode { id: usize, source: wire::EncodeError },
+    /// The estimator could not be built.
+    #[error(transparent)]
+    Estimator(#[from] crate::estimator::EstimatorError),
     /// A termination signal arrived.
     #[error("terminated by a signal")]
     Terminated,
@@ -120,7 +123,7 @@ impl<'a> Agent<'a> {
             cmds,
             status,
             links: BTreeMap::new(),
-            est: build(plan, id),
+            est: build(plan, id)?,
             rejects: [0; RejectReason::COUNT],
             step: 0,
         })

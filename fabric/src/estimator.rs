@@ -9,7 +9,9 @@
 
 use crate::plan::{EstimatorSpec, Plan};
 use crate::topology::{metropolis_weights, restrict};
-use dmv_agent::{Component, GmMap};
+use dmv_agent::slam::{vehicle_seed, Vehicle};
+use dmv_agent::{Component, Control, GmMap, Measurement};
+use dmv_scenarios::{Scenario, SimRun};
 use nalgebra::{Matrix2, Vector2};
 
 /// What the fabric needs of a vehicle's estimator.
@@ -90,11 +92,84 @@ impl AgentEstimator for StandIn {
     }
 }
 
+/// `dmv_agent::slam::Vehicle` with its own odometry and scans of a simulated scenario: the
+/// calls are exactly those of `dmv_agent::team::Team::step` for this vehicle.
+pub struct VehicleEstimator {
+    vehicle: Vehicle,
+    /// `(odometry, scan)` of each step.
+    inputs: Vec<(Control, Vec<Measurement>)>,
+}
+
+impl AgentEstimator for VehicleEstimator {
+    fn publish(&self) -> GmMap {
+        self.vehicle.map_estimate()
+    }
+
+    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {
+        self.vehicle.fuse(own_weight, neighbours);
+    }
+
+    fn local_step(&mut self, t: usize) {
+        if let Some((u, z)) = self.inputs.get(t) {
+            self.vehicle.step(u, z);
+        }
+    }
+
+    fn pose(&self) -> [f64; 3] {
+        let p = self.vehicle.pose_estimate();
+        [p.x, p.y, p.theta]
+    }
+}
+
+/// An estimator that cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum EstimatorError {
+    /// The scenario does not load (the message names file, line and field).
+    #[error("scenario {name}: {message}")]
+    Scenario { name: String, message: String },
+    /// The scenario has fewer steps than asked for.
+    #[error("scenario {name} has {has} steps, {asked} asked for")]
+    Steps { name: String, has: usize, asked: usize },
+    /// The vehicle id is not in the scenario.
+    #[error("scenario {name} has no vehicle {id}")]
+    Vehicle { name: String, id: usize },
+}
+
+/// Loads a scenario with its seed and steps replaced, and simulates trial `trial`.
+pub fn load_scenario(
+    name: &str,
+    seed: Option<u64>,
+    steps: Option<usize>,
+    trial: u64,
+) -> Result<(Scenario, SimRun), EstimatorError> {
+    let mut s = dmv_scenarios::load(name)
+        .map_err(|e| EstimatorError::Scenario { name: name.to_string(), message: e.to_string() })?;
+    if let Some(seed) = seed {
+        s.seed = seed;
+    }
+    if let Some(steps) = steps {
+        if steps == 0 || steps > s.steps {
+            return Err(EstimatorError::Steps { name: name.to_string(), has: s.steps, asked: steps });
+        }
+        s.steps = steps;
+    }
+    let sim = dmv_scenarios::simulate(&s, trial);
+    Ok((s, sim))
+}
+
 /// The estimator of vehicle `id` under `plan`.
-#[must_use]
-pub fn build(plan: &Plan, id: usize) -> Box<dyn AgentEstimator> {
-    match plan.estimator {
-        EstimatorSpec::StandIn { components } => Box::new(StandIn::new(id, components, plan.seed)),
+pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, EstimatorError> {
+    match &plan.estimator {
+        EstimatorSpec::StandIn { components } => Ok(Box::new(StandIn::new(id, *components, plan.seed))),
+        EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
+            let (s, sim) = load_scenario(scenario, Some(*seed), Some(*steps), *trial)?;
+            let spec = s.vehicles.get(id).ok_or(EstimatorError::Vehicle { name: scenario.clone(), id })?;
+            let vehicle =
+                Vehicle::new(id, s.filter.clone(), spec.initial_pose, vehicle_seed(s.seed, *trial, id as u64));
+            let inputs =
+                sim.steps.iter().map(|st| (st.vehicles[id].odometry, st.vehicles[id].measurements.clone())).collect();
+            Ok(Box::new(VehicleEstimator { vehicle, inputs }))
+        }
     }
 }
 
@@ -106,10 +181,9 @@ pub struct FinalState {
 }
 
 /// The in-process team: the loop the processes reproduce (no faults).
-#[must_use]
-pub fn run_reference(plan: &Plan) -> Vec<FinalState> {
+pub fn run_reference(plan: &Plan) -> Result<Vec<FinalState>, EstimatorError> {
     let n = plan.vehicles;
-    let mut est: Vec<Box<dyn AgentEstimator>> = (0..n).map(|i| build(plan, i)).collect();
+    let mut est: Vec<Box<dyn AgentEstimator>> = (0..n).map(|i| build(plan, i)).collect::<Result<_, _>>()?;
     let alive = vec![true; n];
     for t in 0..plan.steps {
         let edges = restrict(&plan.topology.edges(t, n), &alive);
@@ -125,7 +199,7 @@ pub fn run_reference(plan: &Plan) -> Vec<FinalState> {
             e.local_step(t);
         }
     }
-    est.iter().map(|e| FinalState { map: e.publish(), pose: e.pose() }).collect()
+    Ok(est.iter().map(|e| FinalState { map: e.publish(), pose: e.pose() }).collect())
 }
 
 #[cfg(test)]
@@ -153,7 +227,7 @@ mod tests {
     #[test]
     fn reference_is_deterministic_and_reaches_consensus() {
         let plan = crate::plan::tests::plan();
-        assert_eq!(run_reference(&plan), run_reference(&plan));
+        assert_eq!(run_reference(&plan).unwrap(), run_reference(&plan).unwrap());
         // many rounds on a connected graph without local steps drive the weights together
         let mut p = plan.clone();
         p.steps = 1;

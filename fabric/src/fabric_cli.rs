@@ -28,24 +28,27 @@ pub struct BenchRoundsArgs {
 
 #[derive(Args, Debug)]
 pub struct LaunchArgs {
-    /// Scenario name or path (`standin`: the built-in stand-in estimator).
+    /// `standin` (a deterministic stand-in estimator), or an embedded scenario name (see
+    /// `dmvslam scenarios`) or TOML file: its vehicles run the PHD-SLAM filter.
     #[arg(long, default_value = "standin")]
     scenario: String,
-    /// Number of vehicles (2..=32).
+    /// Number of vehicles of the stand-in (2..=32); a scenario brings its own.
     #[arg(long, default_value_t = 4)]
     vehicles: usize,
-    /// Number of time steps.
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
+    /// Number of time steps (stand-in: default 10; scenario: at most its own, default all).
+    #[arg(long)]
+    steps: Option<usize>,
     /// Consensus iterations L per time step.
     #[arg(long, default_value_t = 3)]
     consensus_steps: usize,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// Seed of the stand-in (default 1), or a replacement for the scenario's.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Components per stand-in map.
     #[arg(long, default_value_t = 16)]
     components: usize,
-    /// `complete`, `ring`, `switching`, or a topology script file (JSON).
+    /// Stand-in adjacency: `complete`, `ring`, `switching`, or a script file (JSON). A scenario
+    /// uses its own (distance rule and topology script).
     #[arg(long, default_value = "ring")]
     topology: String,
     /// Write the JSON report here.

@@ -2,6 +2,7 @@
 //! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
 //! report, and leaves no process and no shared memory behind.
 
+use crate::estimator::load_scenario;
 use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
 use crate::preflight::{clean_stale_runs, preflight, run_dir, run_files, try_lock_run, PreflightError, RUN_LOCK};
@@ -14,14 +15,20 @@ use std::process::{Child, Command, Stdio};
 /// Options of `dmvslam launch`.
 #[derive(Clone, Debug)]
 pub struct LaunchOptions {
-    /// Scenario name or path; until `dmv_scenarios` lands only `standin` is known.
+    /// `standin` (the stand-in estimator), or a scenario (embedded name or TOML path) whose
+    /// vehicles run `dmv_agent::slam::Vehicle` on its simulated trial 0.
     pub scenario: String,
+    /// Team size of the stand-in (a scenario brings its own).
     pub vehicles: usize,
-    pub steps: usize,
+    /// Time steps: the stand-in's (default 10), or at most the scenario's (default all).
+    pub steps: Option<usize>,
     pub consensus_steps: usize,
-    pub seed: u64,
+    /// The stand-in's seed (default 1), or a replacement for the scenario's.
+    pub seed: Option<u64>,
     /// Components per stand-in map.
     pub components: usize,
+    /// The stand-in's adjacency; a scenario's comes from its simulation (distance rule and
+    /// topology script).
     pub topology: TopologySpec,
     pub report: Option<PathBuf>,
     /// Run id; derived from the process id and the clock when absent.
@@ -39,9 +46,9 @@ impl Default for LaunchOptions {
         Self {
             scenario: "standin".into(),
             vehicles: 4,
-            steps: 10,
+            steps: None,
             consensus_steps: 3,
-            seed: 1,
+            seed: None,
             components: 16,
             topology: TopologySpec::Ring,
             report: None,
@@ -67,9 +74,9 @@ pub enum LaunchError {
     /// The options do not make a valid plan.
     #[error(transparent)]
     Plan(#[from] PlanError),
-    /// The scenario is unknown.
-    #[error("scenario {0:?}: only the built-in `standin` is available until dmv_scenarios lands")]
-    Scenario(String),
+    /// The scenario does not load or does not fit the options.
+    #[error(transparent)]
+    Scenario(#[from] crate::estimator::EstimatorError),
     /// The preflight check failed.
     #[error(transparent)]
     Preflight(#[from] PreflightError),
@@ -96,19 +103,37 @@ pub fn fresh_run_id() -> u64 {
 
 /// The plan of a launch.
 pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
-    if opts.scenario != "standin" {
-        return Err(LaunchError::Scenario(opts.scenario.clone()));
-    }
-    let plan = Plan {
-        run_id: opts.run_id.unwrap_or_else(fresh_run_id),
-        vehicles: opts.vehicles,
-        steps: opts.steps,
-        consensus_steps: opts.consensus_steps,
-        seed: opts.seed,
-        estimator: EstimatorSpec::StandIn { components: opts.components },
-        topology: opts.topology.clone(),
-        limits: opts.limits.clone(),
-        deadlines: opts.deadlines.clone(),
+    let run_id = opts.run_id.unwrap_or_else(fresh_run_id);
+    let plan = if opts.scenario == "standin" {
+        Plan {
+            run_id,
+            vehicles: opts.vehicles,
+            steps: opts.steps.unwrap_or(10),
+            consensus_steps: opts.consensus_steps,
+            seed: opts.seed.unwrap_or(1),
+            estimator: EstimatorSpec::StandIn { components: opts.components },
+            topology: opts.topology.clone(),
+            limits: opts.limits.clone(),
+            deadlines: opts.deadlines.clone(),
+        }
+    } else {
+        let trial = 0;
+        let (s, sim) = load_scenario(&opts.scenario, opts.seed, opts.steps, trial)?;
+        let edges = sim.steps.iter().map(|st| st.edges.iter().map(|&(a, b)| [a, b]).collect()).collect();
+        let mut limits = opts.limits.clone();
+        // the reducer's J_max bounds every map a vehicle publishes
+        limits.max_components = limits.max_components.max(s.filter.reducer.max_components);
+        Plan {
+            run_id,
+            vehicles: s.vehicles.len(),
+            steps: s.steps,
+            consensus_steps: opts.consensus_steps,
+            seed: s.seed,
+            estimator: EstimatorSpec::Scenario { scenario: opts.scenario.clone(), trial, seed: s.seed, steps: s.steps },
+            topology: TopologySpec::PerStep(edges),
+            limits,
+            deadlines: opts.deadlines.clone(),
+        }
     };
     plan.validate()?;
     Ok(plan)

@@ -64,6 +64,9 @@ impl Deadlines {
 pub enum EstimatorSpec {
     /// The deterministic stand-in of [`crate::estimator::StandIn`] with this many components.
     StandIn { components: usize },
+    /// `dmv_agent::slam::Vehicle` on trial `trial` of a simulated scenario (embedded name or
+    /// TOML path), with its seed and number of steps replaced by these.
+    Scenario { scenario: String, trial: u64, seed: u64, steps: usize },
 }
 
 /// One run of a team.
@@ -118,9 +121,10 @@ impl Plan {
         if l.subscriber_buffer == 0 {
             return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
         }
-        let EstimatorSpec::StandIn { components } = self.estimator;
-        if components > l.max_components {
-            return Err(PlanError::Limits(format!("stand-in maps of {components} exceed max_components")));
+        if let EstimatorSpec::StandIn { components } = self.estimator {
+            if components > l.max_components {
+                return Err(PlanError::Limits(format!("stand-in maps of {components} exceed max_components")));
+            }
         }
         self.topology.validate(self.vehicles).map_err(PlanError::Topology)
     }

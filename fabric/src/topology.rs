@@ -27,6 +27,8 @@ pub enum TopologySpec {
     Switching,
     /// A script of segments (sorted by `from_step`, the first at 0).
     Script(Vec<ScriptSegment>),
+    /// The edges of every step (e.g. from a simulated scenario); none after the last.
+    PerStep(Vec<Vec<[usize; 2]>>),
 }
 
 impl TopologySpec {
@@ -39,6 +41,13 @@ impl TopologySpec {
 
     /// Checks the script against the team size.
     pub fn validate(&self, n: usize) -> Result<(), String> {
+        if let Self::PerStep(steps) = self {
+            for (t, es) in steps.iter().enumerate() {
+                if let Some(e) = es.iter().find(|e| e[0] >= n || e[1] >= n || e[0] == e[1]) {
+                    return Err(format!("step {t}: edge {e:?} is not a pair of distinct vehicles of 0..{n}"));
+                }
+            }
+        }
         if let Self::Script(segs) = self {
             if segs.first().map(|s| s.from_step) != Some(0) {
                 return Err("the first segment must start at step 0".into());
@@ -68,6 +77,9 @@ impl TopologySpec {
                 .map(|i| (i, i + 1))
                 .chain((0..n.saturating_sub(2)).map(|i| (i, i + 2)))
                 .collect(),
+            Self::PerStep(steps) => {
+                steps.get(t).map(|es| es.iter().map(|e| (e[0], e[1])).collect()).unwrap_or_default()
+            }
             Self::Script(segs) => {
                 let seg = segs.iter().rev().find(|s| s.from_step <= t);
                 seg.map(|s| s.edges.iter().map(|e| (e[0], e[1])).collect()).unwrap_or_default()
@@ -111,20 +123,18 @@ pub fn neighbours(edges: &[(usize, usize)], i: usize) -> Vec<usize> {
     v
 }
 
-/// Metropolis weights (Xiao, Boyd & Lall 2005): `w_ij = 1 / (1 + max(d_i, d_j))` for each
-/// neighbour j, `w_ii = 1 − Σ_j w_ij`. Returns, per vehicle, `(w_ii, [(j, w_ij)] sorted by j)`;
-/// sums run in neighbour-id order so every process computes the same bits.
+/// Metropolis weights, exactly those of the in-process team
+/// (`dmv_agent::consensus::metropolis_weights`, the paper's [64]): `w_ij = 1 / (1 + max(d_i, d_j))`
+/// for each neighbour j, `w_ii = 1 − Σ_j w_ij`. Returns, per vehicle, `(w_ii, [(j, w_ij)] sorted
+/// by j)`. The edges must name vehicles of `0..n` (checked by [`TopologySpec::validate`]); any
+/// that do not are dropped.
 #[must_use]
 pub fn metropolis_weights(n: usize, edges: &[(usize, usize)]) -> Vec<(f64, Vec<(usize, f64)>)> {
-    let nb: Vec<Vec<usize>> = (0..n).map(|i| neighbours(edges, i)).collect();
-    (0..n)
-        .map(|i| {
-            let ws: Vec<(usize, f64)> =
-                nb[i].iter().map(|&j| (j, 1.0 / (1.0 + nb[i].len().max(nb[j].len()) as f64))).collect();
-            let own = 1.0 - ws.iter().map(|w| w.1).sum::<f64>();
-            (own, ws)
-        })
-        .collect()
+    let valid: Vec<(usize, usize)> = edges.iter().copied().filter(|&(a, b)| a < n && b < n && a != b).collect();
+    match dmv_agent::consensus::metropolis_weights(n, &valid) {
+        Ok(w) => w.own.into_iter().zip(w.neighbours).collect(),
+        Err(_) => vec![(1.0, Vec::new()); n],
+    }
 }
 
 #[cfg(test)]

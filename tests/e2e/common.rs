@@ -48,7 +48,7 @@ pub fn plan(run_id: u64, vehicles: usize, steps: usize, l: usize, topology: Topo
     plan_of(&LaunchOptions {
         run_id: Some(run_id),
         vehicles,
-        steps,
+        steps: Some(steps),
         consensus_steps: l,
         topology,
         ..Default::default()
@@ -73,7 +73,7 @@ pub fn read_report(run_id: u64) -> Report {
 
 /// Asserts that the report's final maps and poses equal the in-process reference bit for bit.
 pub fn assert_matches_reference(report: &Report, plan: &Plan) {
-    let reference = run_reference(plan);
+    let reference = run_reference(plan).unwrap();
     for (a, r) in report.agents.iter().zip(&reference) {
         let m = a.final_map.as_ref().unwrap_or_else(|| panic!("vehicle {} has no final map", a.id));
         assert_eq!(m, &r.map, "vehicle {} map", a.id);

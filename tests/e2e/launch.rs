@@ -49,7 +49,7 @@ fn a_team_of_32() {
 fn cli_errors_are_clear() {
     let out = run(&["launch".into(), "--scenario".into(), "nowhere".into()]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("\"nowhere\""));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere"));
     let out = run(&["launch".into(), "--vehicles".into(), "33".into()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("33 vehicles"));
