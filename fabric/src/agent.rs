@@ -130,7 +130,7 @@ impl<'a> Agent<'a> {
     }
 
     fn run(&mut self) -> Result<(), AgentError> {
-        self.report(Phase::Ready, 0, 0, CODE_OK, 0)?;
+        self.report(Phase::Ready, 0, 0, CODE_OK, 0, None)?;
         loop {
             let cmd = self.next_command()?;
             self.step = cmd.step;
@@ -141,22 +141,22 @@ impl<'a> Agent<'a> {
                 Phase::Ready => {}
                 Phase::Topology => {
                     self.relink(&cmd)?;
-                    self.report(Phase::Topology, cmd.step, 0, CODE_OK, 0)?;
+                    self.report(Phase::Topology, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Round => {
                     let missing = match self.round(&cmd) {
                         Ok(m) => m,
                         Err(AgentError::Encode { .. }) => {
-                            self.report(Phase::Round, cmd.step, cmd.iteration, CODE_ENCODE, 0)?;
+                            self.report(Phase::Round, cmd.step, cmd.iteration, CODE_ENCODE, 0, None)?;
                             continue;
                         }
                         Err(e) => return Err(e),
                     };
-                    self.report(Phase::Round, cmd.step, cmd.iteration, CODE_OK, missing)?;
+                    self.report(Phase::Round, cmd.step, cmd.iteration, CODE_OK, missing, None)?;
                 }
                 Phase::Correct => {
                     self.est.local_step(cmd.step as usize);
-                    self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0)?;
+                    self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Finish => {
                     let map = self.est.publish();
@@ -165,7 +165,7 @@ impl<'a> Agent<'a> {
                         Err(AgentError::Encode { .. }) => CODE_ENCODE,
                         Err(e) => return Err(e),
                     };
-                    self.report(Phase::Finish, cmd.step, 0, code, 0)?;
+                    self.report(Phase::Finish, cmd.step, 0, code, 0, Some(&map))?;
                 }
                 Phase::Exit => return Ok(()),
             }
@@ -330,8 +330,17 @@ impl<'a> Agent<'a> {
         Ok((nw.len() - fused.len()) as u32)
     }
 
-    fn report(&self, phase: Phase, step: u64, iteration: u32, code: u32, missing: u32) -> Result<(), AgentError> {
-        let map = self.est.publish();
+    /// Answers a command; `map` (length and digest) only with the final one, since a map
+    /// estimate costs a reduction for some estimators.
+    fn report(
+        &self,
+        phase: Phase,
+        step: u64,
+        iteration: u32,
+        code: u32,
+        missing: u32,
+        map: Option<&GmMap>,
+    ) -> Result<(), AgentError> {
         self.status.send(Status {
             version: PROTOCOL_VERSION,
             agent: self.id as u32,
@@ -343,8 +352,8 @@ impl<'a> Agent<'a> {
             missing,
             rejects: self.rejects,
             pose: self.est.pose(),
-            map_len: map.components.len() as u64,
-            digest: wire::map_digest(&map),
+            map_len: map.map_or(0, |m| m.components.len() as u64),
+            digest: map.map_or(0, wire::map_digest),
         })?;
         Ok(())
     }

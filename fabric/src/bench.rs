@@ -41,7 +41,9 @@ impl Default for BenchOptions {
 pub struct BenchRow {
     pub components: usize,
     pub rounds: usize,
-    /// Mean wall time of one round over iceoryx2 [µs].
+    /// Mean wall time of one round over iceoryx2, buffers validated in place [µs].
+    pub in_place_us: f64,
+    /// The same, each received map also decoded into a `GmMap` (what the agent fuses) [µs].
     pub zero_copy_us: f64,
     /// Mean wall time of one round over Unix sockets with bincode [µs].
     pub socket_us: f64,
@@ -98,9 +100,10 @@ pub fn bench_rounds(opts: &BenchOptions) -> Result<Vec<BenchRow>, BenchError> {
     let mut rows = Vec::new();
     for &size in &opts.sizes {
         let rounds = (opts.component_budget / size).clamp(3, 5_000);
-        let zero_copy_us = zero_copy(opts.vehicles, size, rounds)?;
+        let in_place_us = zero_copy(opts.vehicles, size, rounds, false)?;
+        let zero_copy_us = zero_copy(opts.vehicles, size, rounds, true)?;
         let socket_us = sockets(opts.vehicles, size, rounds)?;
-        rows.push(BenchRow { components: size, rounds, zero_copy_us, socket_us });
+        rows.push(BenchRow { components: size, rounds, in_place_us, zero_copy_us, socket_us });
     }
     Ok(rows)
 }
@@ -109,19 +112,23 @@ pub fn bench_rounds(opts: &BenchOptions) -> Result<Vec<BenchRow>, BenchError> {
 #[must_use]
 pub fn table(rows: &[BenchRow], vehicles: usize) -> String {
     let mut s = format!(
-        "consensus round, {vehicles} vehicles, complete graph, no fusion math\n{:>10} {:>7} {:>16} {:>16} {:>8}\n",
-        "components", "rounds", "iceoryx2 [µs]", "socket [µs]", "speedup"
+        "consensus round, {vehicles} vehicles, complete graph, no fusion math (mean µs per round)\n\
+         {:>10} {:>7} {:>14} {:>14} {:>14} {:>8} {:>8}\n",
+        "components", "rounds", "iox2 in place", "iox2 decoded", "socket+bincode", "speedup", "in place"
     );
     for r in rows {
         s += &format!(
-            "{:>10} {:>7} {:>16.1} {:>16.1} {:>7.2}x\n",
+            "{:>10} {:>7} {:>14.1} {:>14.1} {:>14.1} {:>7.2}x {:>7.2}x\n",
             r.components,
             r.rounds,
+            r.in_place_us,
             r.zero_copy_us,
             r.socket_us,
-            r.speedup()
+            r.speedup(),
+            r.socket_us / r.in_place_us
         );
     }
+    s += "speedup: socket+bincode / iox2 decoded; in place: socket+bincode / iox2 in place\n";
     s
 }
 
@@ -139,8 +146,9 @@ fn bench_plan(vehicles: usize, size: usize) -> Plan {
     }
 }
 
-/// Mean µs per round over iceoryx2, measured by vehicle 0.
-fn zero_copy(n: usize, size: usize, rounds: usize) -> Result<f64, BenchError> {
+/// Mean µs per round over iceoryx2, measured by vehicle 0; `decode` also copies every received
+/// map into a `GmMap`.
+fn zero_copy(n: usize, size: usize, rounds: usize, decode: bool) -> Result<f64, BenchError> {
     let plan = Arc::new(bench_plan(n, size));
     crate::preflight::preflight(&plan)
         .map_err(|e| ServiceError::Open { name: "bench".into(), detail: e.to_string() })?;
@@ -149,7 +157,7 @@ fn zero_copy(n: usize, size: usize, rounds: usize) -> Result<f64, BenchError> {
     let handles: Vec<_> = (0..n)
         .map(|id| {
             let (plan, start, end) = (plan.clone(), start.clone(), end.clone());
-            std::thread::spawn(move || zero_copy_vehicle(&plan, id, rounds, &start, &end))
+            std::thread::spawn(move || zero_copy_vehicle(&plan, id, rounds, decode, &start, &end))
         })
         .collect();
     let mut out = 0.0;
@@ -163,7 +171,14 @@ fn zero_copy(n: usize, size: usize, rounds: usize) -> Result<f64, BenchError> {
     Ok(out)
 }
 
-fn zero_copy_vehicle(plan: &Plan, id: usize, rounds: usize, start: &Barrier, end: &Barrier) -> Result<f64, BenchError> {
+fn zero_copy_vehicle(
+    plan: &Plan,
+    id: usize,
+    rounds: usize,
+    decode: bool,
+    start: &Barrier,
+    end: &Barrier,
+) -> Result<f64, BenchError> {
     let n = plan.vehicles;
     let node = create_node(&format!("bench-{id}"), &plan.iceoryx_config())?;
     let (name, f, ev) = map_service(&node, plan, id)?;
@@ -184,7 +199,7 @@ fn zero_copy_vehicle(plan: &Plan, id: usize, rounds: usize, start: &Barrier, end
     let map = bench_map(id, plan.limits.max_components);
     let all: Vec<u32> = (0..n as u32).collect();
     // maps of a round a fast peer already sent, kept until that round
-    let mut early: BTreeMap<(usize, u32), GmMap> = BTreeMap::new();
+    let mut early: BTreeMap<(usize, u32), Option<GmMap>> = BTreeMap::new();
     start.wait();
     let mut t0 = Instant::now();
     for r in 0..(rounds + WARMUP) as u32 {
@@ -211,7 +226,7 @@ fn zero_copy_vehicle(plan: &Plan, id: usize, rounds: usize, start: &Barrier, end
                         capacity: plan.limits.max_components,
                     };
                     wire::validate(h, s.payload(), &exp).map_err(|_| BenchError::Invalid(id))?;
-                    early.insert((*j, h.iteration), wire::decode_map(h, s.payload()));
+                    early.insert((*j, h.iteration), decode.then(|| wire::decode_map(h, s.payload())));
                 }
             }
             for (j, ..) in &peers {
@@ -347,7 +362,7 @@ mod tests {
         let rows = bench_rounds(&BenchOptions { vehicles: 3, sizes: vec![7], component_budget: 35 }).unwrap();
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].rounds, 5);
-        assert!(rows[0].zero_copy_us > 0.0 && rows[0].socket_us > 0.0);
+        assert!(rows[0].in_place_us > 0.0 && rows[0].zero_copy_us > 0.0 && rows[0].socket_us > 0.0);
         assert!(table(&rows, 3).contains("speedup"));
         assert!(matches!(bench_rounds(&BenchOptions { vehicles: 1, ..Default::default() }), Err(BenchError::Options)));
     }

@@ -135,8 +135,9 @@ pub struct Status {
     /// Rejected buffers so far, per [`RejectReason::index`].
     pub rejects: [u64; RejectReason::COUNT],
     pub pose: [f64; 3],
+    /// Components of the final map (Finish only; 0 otherwise).
     pub map_len: u64,
-    /// [`crate::wire::map_digest`] of the current map.
+    /// [`crate::wire::map_digest`] of the final map (Finish only; 0 otherwise).
     pub digest: u64,
 }
 
