@@ -47,10 +47,11 @@ pub struct LaunchArgs {
     /// Components per stand-in map.
     #[arg(long, default_value_t = 16)]
     components: usize,
-    /// Stand-in adjacency: `complete`, `ring`, `switching`, or a script file (JSON). A scenario
-    /// uses its own (distance rule and topology script).
-    #[arg(long, default_value = "ring")]
-    topology: String,
+    /// Adjacency. Stand-in: `complete`, `ring` (default), `switching`, or a JSON script of edge
+    /// segments. Scenario: a topology script (TOML, `dmv_scenarios::Topology`) applied on top of
+    /// the distance rule; without it the distance rule alone.
+    #[arg(long)]
+    topology: Option<String>,
     /// Write the JSON report here.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -94,6 +95,7 @@ fn topology(s: &str) -> Result<TopologySpec> {
 
 /// `dmvslam launch`.
 pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
+    let standin = a.scenario == "standin";
     let opts = LaunchOptions {
         scenario: a.scenario,
         vehicles: a.vehicles,
@@ -101,7 +103,8 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
         consensus_steps: a.consensus_steps,
         seed: a.seed,
         components: a.components,
-        topology: topology(&a.topology)?,
+        topology: if standin { topology(a.topology.as_deref().unwrap_or("ring"))? } else { TopologySpec::Ring },
+        topology_script: if standin { None } else { a.topology.map(PathBuf::from) },
         report: a.report,
         run_id: a.run_id,
         limits: Limits {

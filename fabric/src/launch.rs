@@ -27,9 +27,11 @@ pub struct LaunchOptions {
     pub seed: Option<u64>,
     /// Components per stand-in map.
     pub components: usize,
-    /// The stand-in's adjacency; a scenario's comes from its simulation (distance rule and
-    /// topology script).
+    /// The stand-in's adjacency; a scenario's comes from its simulation (distance rule).
     pub topology: TopologySpec,
+    /// A scenario's topology script (`dmv_scenarios::Topology`, TOML) applied on top of the
+    /// distance rule.
+    pub topology_script: Option<PathBuf>,
     pub report: Option<PathBuf>,
     /// Run id; derived from the process id and the clock when absent.
     pub run_id: Option<u64>,
@@ -51,6 +53,7 @@ impl Default for LaunchOptions {
             seed: None,
             components: 16,
             topology: TopologySpec::Ring,
+            topology_script: None,
             report: None,
             run_id: None,
             limits: Limits::default(),
@@ -86,6 +89,9 @@ pub enum LaunchError {
     /// An agent process could not be started.
     #[error("cannot start agent {id} ({exe}): {source}")]
     Spawn { id: usize, exe: String, source: std::io::Error },
+    /// The topology script does not load or does not fit the team (the message names the file).
+    #[error("{0}")]
+    Topology(String),
     /// Another launch with the same run id is running.
     #[error("run id {0:016x} is in use by a running launch")]
     RunIdInUse(u64),
@@ -105,6 +111,9 @@ pub fn fresh_run_id() -> u64 {
 pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
     let run_id = opts.run_id.unwrap_or_else(fresh_run_id);
     let plan = if opts.scenario == "standin" {
+        if let Some(p) = &opts.topology_script {
+            return Err(LaunchError::Topology(format!("{}: topology scripts apply to scenarios", p.display())));
+        }
         Plan {
             run_id,
             vehicles: opts.vehicles,
@@ -119,7 +128,27 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
     } else {
         let trial = 0;
         let (s, sim) = load_scenario(&opts.scenario, opts.seed, opts.steps, trial)?;
-        let edges = sim.steps.iter().map(|st| st.edges.iter().map(|&(a, b)| [a, b]).collect()).collect();
+        let n = s.vehicles.len();
+        let script = match &opts.topology_script {
+            Some(p) => {
+                let t = dmv_scenarios::Topology::load(&p.display().to_string())
+                    .map_err(|e| LaunchError::Topology(e.to_string()))?;
+                t.check_vehicles(n).map_err(|e| LaunchError::Topology(e.to_string()))?;
+                Some(t)
+            }
+            None => None,
+        };
+        let edges = sim
+            .steps
+            .iter()
+            .map(|st| {
+                let e = match &script {
+                    Some(t) => t.edges(st.t, &st.edges, n),
+                    None => st.edges.clone(),
+                };
+                e.iter().map(|&(a, b)| [a, b]).collect()
+            })
+            .collect();
         let mut limits = opts.limits.clone();
         // the reducer's J_max bounds every map a vehicle publishes
         limits.max_components = limits.max_components.max(s.filter.reducer.max_components);

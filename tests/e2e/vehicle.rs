@@ -38,16 +38,75 @@ fn scenario_vehicles_in_processes_equal_the_in_process_team() {
     assert_eq!(r.completed_steps, steps);
     assert_eq!(r.rejected_total.values().sum::<u64>(), 0);
 
-    let mut team = build_team(&s, trial, l);
+    assert_matches_team(&r, &s, &sim, l, &|st| st.edges.clone());
+    assert_clean(id);
+}
+
+#[test]
+fn a_topology_script_drives_the_scenario_adjacency() {
+    let (l, steps) = (1, 3);
+    let script = std::env::temp_dir().join(format!("dmvslam-e2e-topo-{}.toml", std::process::id()));
+    // a ring from the first step on, whatever the distances
+    std::fs::write(
+        &script,
+        "vehicles = 4\n[[window]]\nfrom = 0\nto = 1000\nmode = \"replace\"\nedges = [[0, 1], [1, 2], [2, 3], [0, 3]]\n",
+    )
+    .unwrap();
+    let id = run_id(41);
+    let args: Vec<String> = [
+        "launch",
+        "--scenario",
+        "paper-sim",
+        "--steps",
+        &steps.to_string(),
+        "--consensus-steps",
+        &l.to_string(),
+        "--topology",
+        script.to_str().unwrap(),
+        "--run-id",
+        &format!("{id:x}"),
+        "--report",
+        &report_path(id).display().to_string(),
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    let out = run(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let topo = dmv_scenarios::Topology::load(script.to_str().unwrap()).unwrap();
+    std::fs::remove_file(&script).unwrap();
+    let r = read_report(id);
+    assert!(r.faults.is_empty(), "{:?}", r.faults);
+    let (s, sim) = load_scenario("paper-sim", None, Some(steps), 0).unwrap();
+    assert_matches_team(&r, &s, &sim, l, &|st| topo.edges(st.t, &st.edges, 4));
+    assert_clean(id);
+    // a bad script is named
+    let mut bad = args.clone();
+    let k = bad.iter().position(|a| a == "--topology").unwrap();
+    bad[k + 1] = "/no/such/topology.toml".into();
+    let out = run(&bad);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/topology.toml"));
+}
+
+/// The in-process `Team` on the same inputs, with `edges` per step, equals the report bit for bit.
+fn assert_matches_team(
+    r: &dmv_fabric::launch_report::Report,
+    s: &dmv_scenarios::Scenario,
+    sim: &dmv_scenarios::SimRun,
+    l: usize,
+    edges: &dyn Fn(&dmv_scenarios::SimStep) -> Vec<(usize, usize)>,
+) {
+    let mut team = build_team(s, 0, l);
     for st in &sim.steps {
         let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
         let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();
-        team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &st.edges });
+        team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &edges(st) });
     }
     assert_eq!(r.agents.len(), team.vehicles().len());
     for (a, v) in r.agents.iter().zip(team.vehicles()) {
         let want = v.map_estimate();
-        assert!(!want.is_empty(), "vehicle {} mapped nothing in {steps} steps", a.id);
+        assert!(!want.is_empty(), "vehicle {} mapped nothing", a.id);
         assert_eq!(a.final_map.as_ref(), Some(&want), "vehicle {} map", a.id);
         let p = v.pose_estimate();
         let got = a.pose.unwrap();
@@ -58,5 +117,4 @@ fn scenario_vehicles_in_processes_equal_the_in_process_team() {
             a.id
         );
     }
-    assert_clean(id);
 }
