@@ -186,10 +186,11 @@ impl<'a> Agent<'a> {
                 return Err(AgentError::CommandTimeout { id: self.id, ms: self.plan.deadlines.command_ms });
             }
             let slice = self.plan.deadlines.liveness().min(deadline - now);
-            let woke = self.cmds.wait(slice)?;
+            let woke = self.cmds.wait(slice);
             if self.node.wait(Duration::ZERO).is_err() {
                 return Err(AgentError::Terminated);
             }
+            let woke = woke?;
             if !woke {
                 self.check_supervisor()?;
             }

@@ -135,11 +135,13 @@ impl Supervisor {
                 return Ok(());
             }
             let slice = self.plan.deadlines.liveness().min(deadline - now);
-            let woke = self.status.wait(slice)?;
-            // iceoryx2 catches SIGINT/SIGTERM; `Node::wait(0)` reports them without sleeping
+            let woke = self.status.wait(slice);
+            // iceoryx2 catches SIGINT/SIGTERM (a wait it interrupts fails); `Node::wait(0)`
+            // reports them without sleeping
             if self.node.wait(Duration::ZERO).is_err() {
                 return Err(SupervisorError::Interrupted);
             }
+            let woke = woke?;
             if !woke {
                 let names: Vec<String> = pending.iter().map(|&i| agent_node_name(i)).collect();
                 let live = node_liveness(&self.cfg, &names)?;

@@ -36,6 +36,7 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
     let p2 = plan.clone();
     // The hostile publisher shares vehicle 1's map service; it wakes on vehicle 1's own event,
     // so it paces itself by the run without polling.
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let hostile = std::thread::spawn(move || {
         let node = create_node("hostile", &p2.iceoryx_config()).unwrap();
         let (name, f, ev) = map_service(&node, &p2, 1).unwrap();
@@ -43,6 +44,8 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
         let sub = f.subscriber_builder().create().unwrap();
         let listener = ev.listener_builder().create().unwrap();
         let notifier = ev.notifier_builder().create().unwrap();
+        // the ports exist before the team starts, so no map of vehicle 1 is missed
+        ready_tx.send(()).unwrap();
         let mut sent = 0usize;
         while !stop2.load(Ordering::Relaxed) {
             listener.timed_wait(|_| {}, Duration::from_millis(100)).unwrap();
@@ -63,6 +66,7 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
         }
         sent
     });
+    ready_rx.recv().unwrap();
     let out = run(&launch_args(id, n, steps, l, "complete"));
     stop.store(true, Ordering::Relaxed);
     let sent = hostile.join().unwrap();
