@@ -260,6 +260,7 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Repor
         if !opts.quiet {
             println!("agent {id} pid {}", child.id());
         }
+        sup.set_child_pid(id, child.id());
         children.0.push((id, child));
     }
     let bar = (!opts.quiet && std::io::stderr().is_terminal()).then(|| {

@@ -358,3 +358,28 @@ pub const SUPERVISOR_NODE: &str = "supervisor";
 pub fn agent_node_name(i: usize) -> String {
     format!("agent-{i}")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn commands_carry_neighbours_and_weights() {
+        let c = Command::new(Phase::Round, 7, 3, 1, 0.5, &[(1, 0.25), (4, 0.25)]);
+        assert_eq!(Phase::from_u32(c.phase), Some(Phase::Round));
+        assert_eq!(c.neighbour_weights(), Some(vec![(1, 0.25), (4, 0.25)]));
+        let mut bad = c;
+        bad.neighbour_count = MAX_VEHICLES as u32 + 1;
+        assert_eq!(bad.neighbour_weights(), None);
+        assert_eq!(Phase::from_u32(99), None);
+        for p in [Phase::Ready, Phase::Topology, Phase::Round, Phase::Correct, Phase::Finish, Phase::Exit] {
+            assert_eq!(Phase::from_u32(p as u32), Some(p));
+        }
+    }
+
+    #[test]
+    fn message_type_names_are_explicit() {
+        assert_eq!(unsafe { <Command as ZeroCopySend>::type_name() }, "dmvslam.Command.v1");
+        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v1");
+    }
+}

@@ -48,8 +48,9 @@ pub struct Supervisor {
     faults: Vec<Fault>,
     last: Vec<Option<Status>>,
     missing: Vec<u64>,
-    /// Answers of the current phase that arrived early (per agent).
     started: Instant,
+    /// Process ids of the agents when they are children of this process.
+    pids: Vec<Option<libc::pid_t>>,
 }
 
 impl Supervisor {
@@ -88,7 +89,25 @@ impl Supervisor {
             last: vec![None; n],
             missing: vec![0; n],
             started: Instant::now(),
+            pids: vec![None; n],
         })
+    }
+
+    /// Records that vehicle `i` runs as child process `pid`, so an early exit (before its node
+    /// exists, e.g. a failed start) is noticed without waiting for a deadline.
+    pub fn set_child_pid(&mut self, i: usize, pid: u32) {
+        self.pids[i] = libc::pid_t::try_from(pid).ok();
+    }
+
+    /// Has the child process of vehicle `i` exited? (`waitid` with `WNOWAIT`: it stays waitable.)
+    fn child_exited(&self, i: usize) -> bool {
+        let Some(pid) = self.pids[i] else { return false };
+        // SAFETY: waitid on our own child with an out-parameter we own; WNOWAIT reaps nothing.
+        unsafe {
+            let mut info: libc::siginfo_t = std::mem::zeroed();
+            libc::waitid(libc::P_PID, pid as libc::id_t, &mut info, libc::WEXITED | libc::WNOHANG | libc::WNOWAIT) == 0
+                && info.si_pid() != 0
+        }
     }
 
     fn alive_ids(&self) -> Vec<usize> {
@@ -149,7 +168,7 @@ impl Supervisor {
                 for (k, l) in live.into_iter().enumerate() {
                     // before Ready a missing node is still starting; afterwards it is gone
                     let gone = if phase == Phase::Ready { l == Some(false) } else { l != Some(true) };
-                    if gone {
+                    if gone || self.child_exited(pending[k]) {
                         self.drop_vehicle(pending[k], step, phase, iteration, "process died");
                         died = true;
                     }

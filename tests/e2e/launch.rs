@@ -76,3 +76,24 @@ fn bench_rounds_prints_both_transports() {
     let bad = run(&["bench".into(), "rounds".into(), "--vehicles".into(), "1".into()]);
     assert!(!bad.status.success());
 }
+
+#[test]
+fn agents_that_fail_to_start_are_reported_at_once() {
+    use dmv_fabric::launch::{launch, LaunchError, LaunchOptions};
+    use dmv_fabric::supervisor::SupervisorError;
+    let id = run_id(4);
+    // an "agent" executable that exits at once, before it has a node
+    let opts = LaunchOptions {
+        run_id: Some(id),
+        vehicles: 2,
+        exe: Some("/bin/false".into()),
+        quiet: true,
+        ..Default::default()
+    };
+    match launch(&opts) {
+        Err(LaunchError::Supervisor(SupervisorError::Startup { missing, .. })) => assert_eq!(missing, vec![0, 1]),
+        other => panic!("{other:?}"),
+    }
+    assert_clean(id);
+    assert!(!dmv_fabric::preflight::run_dir(id).exists());
+}
