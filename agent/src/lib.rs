@@ -6,6 +6,7 @@
 // reject NaN, which is what input validation and the factorisation guards need.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 
+pub mod ackermann;
 pub mod config;
 pub mod consensus;
 pub mod fusion;

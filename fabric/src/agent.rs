@@ -4,7 +4,8 @@
 //! (Node::list) that the supervisor, and in a round the neighbours still awaited, are alive.
 //!
 //! The estimator calls are exactly those of [`crate::estimator::run_reference`], in its order:
-//! Round ⇒ `publish`, then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`.
+//! Round ⇒ `publish`, then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`;
+//! Finish ⇒ `estimate` (sent to the supervisor for the report).
 
 use crate::estimator::{build, AgentEstimator};
 use crate::plan::{Plan, PlanError};
@@ -159,7 +160,7 @@ impl<'a> Agent<'a> {
                     self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Finish => {
-                    let map = self.est.publish();
+                    let map = self.est.estimate();
                     let code = match self.publish(&map, cmd.step, 0, wire::FLAG_FINAL) {
                         Ok(()) => CODE_OK,
                         Err(AgentError::Encode { .. }) => CODE_ENCODE,

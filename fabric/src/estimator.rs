@@ -16,8 +16,12 @@ use nalgebra::{Matrix2, Vector2};
 
 /// What the fabric needs of a vehicle's estimator.
 pub trait AgentEstimator {
-    /// The map estimate D̂ to publish this round.
+    /// The map to broadcast this round (for the vehicle: D̂ without the light components).
     fn publish(&self) -> GmMap;
+    /// The map estimate D̂ (the final result); the broadcast map unless the estimator differs.
+    fn estimate(&self) -> GmMap {
+        self.publish()
+    }
     /// One consensus iteration with the neighbours' maps (sorted by vehicle id).
     fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]);
     /// The local correction of time step `t`.
@@ -102,6 +106,10 @@ pub struct VehicleEstimator {
 
 impl AgentEstimator for VehicleEstimator {
     fn publish(&self) -> GmMap {
+        self.vehicle.broadcast_map()
+    }
+
+    fn estimate(&self) -> GmMap {
         self.vehicle.map_estimate()
     }
 
@@ -199,7 +207,7 @@ pub fn run_reference(plan: &Plan) -> Result<Vec<FinalState>, EstimatorError> {
             e.local_step(t);
         }
     }
-    Ok(est.iter().map(|e| FinalState { map: e.publish(), pose: e.pose() }).collect())
+    Ok(est.iter().map(|e| FinalState { map: e.estimate(), pose: e.pose() }).collect())
 }
 
 #[cfg(test)]

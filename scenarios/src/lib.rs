@@ -4,9 +4,11 @@
 //! - [`scenario`]: the scenario format, [`load`] / [`parse`], and the embedded `paper-sim`.
 //! - [`sim`]: [`simulate`] ground truth, noisy odometry, detections and clutter, and the
 //!   distance-based communication graph; [`stats`] summarises a run.
+//! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park.
 //! - [`topology`]: scripted adjacency (windows, events, partitions, drops).
 
 pub mod controls;
+pub mod datasets;
 mod filter_table;
 mod raw;
 pub mod scenario;
@@ -21,8 +23,7 @@ pub mod topology;
 mod topology_tests;
 
 pub use scenario::{
-    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel,
-    PAPER_SIM_TOML,
+    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel, PAPER_SIM_TOML,
 };
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
 pub use topology::{Topology, TopologyError};
