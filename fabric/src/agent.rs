@@ -268,7 +268,12 @@ impl<'a> Agent<'a> {
                         neighbours: &nb_ids,
                         capacity: self.plan.limits.max_components,
                     };
+                    // a buffer that passes every check but comes from a publisher other than
+                    // the one the neighbour announced is a forgery on its service
                     let verdict = wire::validate(s.user_header(), s.payload(), &exp).and_then(|()| {
+                        if cmd.publisher_of(j as u32) != Some(s.origin().value()) {
+                            return Err(RejectReason::SenderMismatch);
+                        }
                         if got.contains_key(&(j as u32)) {
                             Err(RejectReason::Duplicate)
                         } else {
@@ -356,6 +361,7 @@ impl<'a> Agent<'a> {
             pose: self.est.pose(),
             map_len: map.map_or(0, |m| m.components.len() as u64),
             digest: map.map_or(0, wire::map_digest),
+            publisher: self.map_pub.id().value(),
         })?;
         Ok(())
     }

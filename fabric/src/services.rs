@@ -30,7 +30,7 @@ pub type StatusFactory = publish_subscribe::PortFactory<Svc, Status, ()>;
 pub type EventFactory = event::PortFactory<Svc>;
 
 /// Version of the command and status layouts.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// What a command asks for, and which phase a status reports on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,7 +62,7 @@ impl Phase {
 /// A command from the supervisor to one vehicle.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.Command.v1")]
+#[type_name("dmvslam.Command.v2")]
 pub struct Command {
     pub version: u32,
     /// A [`Phase`] (not `Ready`).
@@ -78,6 +78,9 @@ pub struct Command {
     pub neighbours: [u32; MAX_VEHICLES],
     /// `w_ij` for each neighbour, in the order of `neighbours`.
     pub weights: [f64; MAX_VEHICLES],
+    /// The iceoryx2 id of each neighbour's map publisher (as announced in its `Ready`), in the
+    /// order of `neighbours`: a map from any other publisher on the service is not the neighbour's.
+    pub publishers: [u128; MAX_VEHICLES],
 }
 
 impl Command {
@@ -93,12 +96,29 @@ impl Command {
             own_weight,
             neighbours: [0; MAX_VEHICLES],
             weights: [0.0; MAX_VEHICLES],
+            publishers: [0; MAX_VEHICLES],
         };
         for (k, &(j, w)) in nb.iter().take(MAX_VEHICLES).enumerate() {
             c.neighbours[k] = j as u32;
             c.weights[k] = w;
         }
         c
+    }
+
+    /// Sets the publisher id of each neighbour from `ids` (indexed by vehicle).
+    #[must_use]
+    pub fn with_publishers(mut self, ids: &[u128]) -> Self {
+        for k in 0..(self.neighbour_count as usize).min(MAX_VEHICLES) {
+            self.publishers[k] = ids.get(self.neighbours[k] as usize).copied().unwrap_or(0);
+        }
+        self
+    }
+
+    /// The announced map publisher of neighbour `j`, if `j` is named.
+    #[must_use]
+    pub fn publisher_of(&self, j: u32) -> Option<u128> {
+        let n = (self.neighbour_count as usize).min(MAX_VEHICLES);
+        self.neighbours[..n].iter().position(|&x| x == j).map(|k| self.publishers[k])
     }
 
     /// `(neighbour, weight)` pairs; `None` if the count is over the array size.
@@ -119,7 +139,7 @@ pub const CODE_IPC: u32 = 2;
 /// A vehicle's answer to a command (also its `Ready` announcement).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.Status.v1")]
+#[type_name("dmvslam.Status.v2")]
 pub struct Status {
     pub version: u32,
     pub agent: u32,
@@ -139,6 +159,8 @@ pub struct Status {
     pub map_len: u64,
     /// [`crate::wire::map_digest`] of the final map (Finish only; 0 otherwise).
     pub digest: u64,
+    /// The iceoryx2 id of the agent's map publisher.
+    pub publisher: u128,
 }
 
 /// A failure to create or open a service or port.
@@ -372,6 +394,8 @@ mod tests {
         bad.neighbour_count = MAX_VEHICLES as u32 + 1;
         assert_eq!(bad.neighbour_weights(), None);
         assert_eq!(Phase::from_u32(99), None);
+        let c = c.with_publishers(&[10, 11, 12, 13, 14]);
+        assert_eq!((c.publisher_of(1), c.publisher_of(4), c.publisher_of(2)), (Some(11), Some(14), None));
         for p in [Phase::Ready, Phase::Topology, Phase::Round, Phase::Correct, Phase::Finish, Phase::Exit] {
             assert_eq!(Phase::from_u32(p as u32), Some(p));
         }
@@ -379,7 +403,7 @@ mod tests {
 
     #[test]
     fn message_type_names_are_explicit() {
-        assert_eq!(unsafe { <Command as ZeroCopySend>::type_name() }, "dmvslam.Command.v1");
-        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v1");
+        assert_eq!(unsafe { <Command as ZeroCopySend>::type_name() }, "dmvslam.Command.v2");
+        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v2");
     }
 }

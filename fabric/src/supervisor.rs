@@ -49,6 +49,8 @@ pub struct Supervisor {
     last: Vec<Option<Status>>,
     missing: Vec<u64>,
     started: Instant,
+    /// The map publisher id each agent announced in its `Ready`.
+    publishers: Vec<u128>,
     /// Process ids of the agents when they are children of this process.
     pids: Vec<Option<libc::pid_t>>,
 }
@@ -90,6 +92,7 @@ impl Supervisor {
             missing: vec![0; n],
             started: Instant::now(),
             pids: vec![None; n],
+            publishers: vec![0; n],
         })
     }
 
@@ -135,6 +138,9 @@ impl Supervisor {
                     if let Some(k) = pending.iter().position(|&p| p == i) {
                         pending.swap_remove(k);
                         self.missing[i] += u64::from(s.missing);
+                        if phase == Phase::Ready {
+                            self.publishers[i] = s.publisher;
+                        }
                         self.last[i] = Some(s);
                         if s.code != CODE_OK {
                             let cause = if s.code == CODE_ENCODE { "map not encodable" } else { "agent failure" };
@@ -187,7 +193,8 @@ impl Supervisor {
         let w = metropolis_weights(n, &edges);
         for i in self.alive_ids() {
             debug_assert_eq!(w[i].1.iter().map(|x| x.0).collect::<Vec<_>>(), neighbours(&edges, i));
-            let c = Command::new(phase, self.plan.run_id, step as u64, iteration, w[i].0, &w[i].1);
+            let c = Command::new(phase, self.plan.run_id, step as u64, iteration, w[i].0, &w[i].1)
+                .with_publishers(&self.publishers);
             self.cmds[i].send(c)?;
         }
         Ok(())
@@ -239,6 +246,7 @@ impl Supervisor {
             while let Some(s) = port(name, sub.receive())? {
                 let h = s.user_header();
                 let ok = h.flags & wire::FLAG_FINAL != 0
+                    && s.origin().value() == self.publishers[i]
                     && h.agent as usize == i
                     && h.run_id == self.plan.run_id
                     && wire::validate_contents(h, s.payload(), self.plan.limits.max_components).is_ok();

@@ -88,7 +88,8 @@ pub enum RejectReason {
     /// The sender is not among the neighbours the supervisor named for this round.
     #[error("sender is not a neighbour this round")]
     NotNeighbour,
-    /// The header names a sender other than the vehicle that owns the service.
+    /// The header names a sender other than the vehicle that owns the service, or the buffer
+    /// comes from a publisher other than the one that vehicle announced (a forgery).
     #[error("sender does not own the service")]
     SenderMismatch,
     /// The header's time step or consensus iteration is not the current one.

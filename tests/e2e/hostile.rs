@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 /// The defects the hostile publisher cycles through, each applied to a copy of a real map.
-fn corrupt(kind: usize, h: &mut MapHeader, c: &mut [WireComponent], capacity: usize) {
+fn corrupt(kind: usize, h: &mut MapHeader, c: &mut [WireComponent], capacity: usize, l: u32) {
     match kind {
         0 => h.version = WIRE_VERSION + 98,
         1 => h.count = capacity as u64 + 1,
@@ -20,11 +20,21 @@ fn corrupt(kind: usize, h: &mut MapHeader, c: &mut [WireComponent], capacity: us
         8 => c[0].weight = -1.0,
         9 => c[0].cov_xy = 100.0,
         10 => h.delta = f64::INFINITY,
-        _ => {} // an exact copy: a duplicate (or, if it wins the race, the same bits as the real one)
+        // a forgery without a defect: vehicle 1's map stamped for the next round, sent before
+        // vehicle 1 sends its own; only the publisher id tells it apart
+        11 => {
+            if h.iteration + 1 < l {
+                h.iteration += 1;
+            } else {
+                h.step += 1;
+                h.iteration = 0;
+            }
+        }
+        _ => {} // an exact copy of vehicle 1's map of this round
     }
 }
 
-const KINDS: usize = 12;
+const KINDS: usize = 13;
 
 #[test]
 fn hostile_buffers_are_rejected_counted_and_never_fused() {
@@ -56,7 +66,7 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
                 }
                 let mut comps: Vec<WireComponent> = s.payload().to_vec();
                 let mut hh = h;
-                corrupt(sent % KINDS, &mut hh, &mut comps, p2.limits.max_components);
+                corrupt(sent % KINDS, &mut hh, &mut comps, p2.limits.max_components, l as u32);
                 let mut out = publisher.loan_slice_uninit(comps.len()).unwrap();
                 *out.user_header_mut() = hh;
                 out.write_from_fn(|k| comps[k]).send().unwrap();
@@ -74,7 +84,8 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
     assert!(sent >= 2 * KINDS, "hostile sent only {sent}");
     let r = read_report(id);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
-    // every defect of the cycle is seen by the receivers under its own name
+    // every defect of the cycle is seen by the receivers under its own name (the forgeries as
+    // sender mismatches)
     for reason in &RejectReason::ALL[..RejectReason::COUNT - 1] {
         assert!(r.rejected_total[reason.key()] > 0, "{}: {:?}", reason.key(), r.rejected_total);
     }
