@@ -51,7 +51,6 @@ pub enum AgentError {
 /// The subscription to one neighbour's map.
 struct Link {
     name: String,
-    _factory: MapFactory,
     subscriber: MapSubscriber,
     listener: Listener<Svc>,
 }
@@ -67,6 +66,10 @@ struct Agent<'a> {
     cmds: Receiver<Command>,
     status: Sender<Status>,
     links: BTreeMap<usize, Link>,
+    /// The links of this time step's neighbours.
+    active: Vec<usize>,
+    /// Map services of the neighbours met so far.
+    services: BTreeMap<usize, (String, MapFactory, EventFactory)>,
     est: Box<dyn AgentEstimator>,
     rejects: [u64; RejectReason::COUNT],
     step: u64,
@@ -124,6 +127,8 @@ impl<'a> Agent<'a> {
             cmds,
             status,
             links: BTreeMap::new(),
+            services: BTreeMap::new(),
+            active: Vec::new(),
             est: build(plan, id)?,
             rejects: [0; RejectReason::COUNT],
             step: 0,
@@ -206,7 +211,10 @@ impl<'a> Agent<'a> {
         Ok(())
     }
 
-    /// Subscribes to exactly the neighbours named in a topology command.
+    /// Makes exactly the neighbours named in a topology command the active links. Links are
+    /// kept once made (creating a subscriber costs the publisher a new connection): a link that
+    /// comes back is drained first. What it buffered while dormant is from past rounds; only
+    /// what a well-formed map from the announced publisher cannot be is counted as rejected.
     fn relink(&mut self, cmd: &Command) -> Result<(), AgentError> {
         let want: Vec<usize> = cmd
             .neighbour_weights()
@@ -215,17 +223,34 @@ impl<'a> Agent<'a> {
             .map(|&(j, _)| j as usize)
             .filter(|&j| j < self.plan.vehicles && j != self.id)
             .collect();
-        self.links.retain(|j, _| want.contains(j));
-        for j in want {
-            if self.links.contains_key(&j) {
+        for &j in &want {
+            if let Some(l) = self.links.get(&j) {
+                if !self.active.contains(&j) {
+                    port(&l.name, l.listener.try_wait(|_| {}))?;
+                    while let Some(s) = port(&l.name, l.subscriber.receive())? {
+                        let verdict = if cmd.publisher_of(j as u32) != Some(s.origin().value()) {
+                            Err(RejectReason::SenderMismatch)
+                        } else {
+                            wire::validate_contents(s.user_header(), s.payload(), self.plan.limits.max_components)
+                        };
+                        if let Err(r) = verdict {
+                            self.rejects[r.index()] += 1;
+                        }
+                    }
+                }
                 continue;
             }
-            let (name, f, ev) = map_service(&self.node, self.plan, j)?;
+            // opening a service costs far more than a port: keep every service once opened
+            if !self.services.contains_key(&j) {
+                self.services.insert(j, map_service(&self.node, self.plan, j)?);
+            }
+            let (name, f, ev) = &self.services[&j];
             let subscriber =
-                port(&name, f.subscriber_builder().buffer_size(self.plan.limits.subscriber_buffer).create())?;
-            let listener = port(&name, ev.listener_builder().create())?;
-            self.links.insert(j, Link { name, _factory: f, subscriber, listener });
+                port(name, f.subscriber_builder().buffer_size(self.plan.limits.subscriber_buffer).create())?;
+            let listener = port(name, ev.listener_builder().create())?;
+            self.links.insert(j, Link { name: name.clone(), subscriber, listener });
         }
+        self.active = want;
         Ok(())
     }
 
@@ -248,16 +273,15 @@ impl<'a> Agent<'a> {
         let nw = cmd.neighbour_weights().unwrap_or_default();
         let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
         let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
-        let mut given_up: Vec<u32> =
-            nw.iter().map(|x| x.0).filter(|j| !self.links.contains_key(&(*j as usize))).collect();
+        let mut given_up: Vec<u32> = nw.iter().map(|x| x.0).filter(|j| !self.active.contains(&(*j as usize))).collect();
         let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.phase_ms);
         let waitset = port("waitset", WaitSetBuilder::new().create::<Svc>())?;
-        let mut guards = Vec::with_capacity(self.links.len());
-        for l in self.links.values() {
+        let mut guards = Vec::with_capacity(self.active.len());
+        for l in self.links.iter().filter(|(j, _)| self.active.contains(j)).map(|(_, l)| l) {
             guards.push(port(&l.name, waitset.attach_notification(&l.listener))?);
         }
         loop {
-            for (&j, l) in &self.links {
+            for (&j, l) in self.links.iter().filter(|(j, _)| self.active.contains(j)) {
                 port(&l.name, l.listener.try_wait(|_| {}))?;
                 while let Some(s) = port(&l.name, l.subscriber.receive())? {
                     let exp = Expectation {
