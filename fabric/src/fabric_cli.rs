@@ -112,7 +112,12 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
             initial_slice_len: a.initial_slice_len,
             ..Limits::default()
         },
-        deadlines: Deadlines { phase_ms: a.phase_deadline_ms, ..Deadlines::default() },
+        // an agent waits for its next command while the slowest vehicle finishes a phase
+        deadlines: Deadlines {
+            phase_ms: a.phase_deadline_ms,
+            command_ms: Deadlines::default().command_ms.max(3 * a.phase_deadline_ms),
+            ..Deadlines::default()
+        },
         exe: None,
         quiet: a.quiet,
     };

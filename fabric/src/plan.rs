@@ -118,6 +118,13 @@ impl Plan {
                 l.initial_slice_len, l.max_components
             )));
         }
+        let d = &self.deadlines;
+        if d.command_ms < d.phase_ms {
+            return Err(PlanError::Limits(format!(
+                "command deadline {} ms is shorter than the phase deadline {} ms",
+                d.command_ms, d.phase_ms
+            )));
+        }
         if l.subscriber_buffer == 0 {
             return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
         }
