@@ -73,6 +73,7 @@ struct Agent<'a> {
     est: Box<dyn AgentEstimator>,
     rejects: [u64; RejectReason::COUNT],
     step: u64,
+    components_sent: u64,
 }
 
 /// Entry point of `dmvslam agent`.
@@ -132,6 +133,7 @@ impl<'a> Agent<'a> {
             est: build(plan, id)?,
             rejects: [0; RejectReason::COUNT],
             step: 0,
+            components_sent: 0,
         })
     }
 
@@ -271,6 +273,9 @@ impl<'a> Agent<'a> {
         let map = self.est.publish();
         self.publish(&map, cmd.step, cmd.iteration, 0)?;
         let nw = cmd.neighbour_weights().unwrap_or_default();
+        if !nw.is_empty() {
+            self.components_sent += map.components.len() as u64;
+        }
         let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
         let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
         let mut given_up: Vec<u32> = nw.iter().map(|x| x.0).filter(|j| !self.active.contains(&(*j as usize))).collect();
@@ -386,6 +391,7 @@ impl<'a> Agent<'a> {
             map_len: map.map_or(0, |m| m.components.len() as u64),
             digest: map.map_or(0, wire::map_digest),
             publisher: self.map_pub.id().value(),
+            components_sent: self.components_sent,
         })?;
         Ok(())
     }

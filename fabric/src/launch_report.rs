@@ -27,6 +27,9 @@ pub struct AgentReport {
     pub rejected: BTreeMap<String, u64>,
     /// Neighbour maps that never arrived in a round (the neighbour died or was late).
     pub missing_maps: u64,
+    /// Components broadcast in rounds with at least one neighbour; on the wire each costs
+    /// [`crate::wire::COMPONENT_BYTES`] plus one header per message.
+    pub components_sent: u64,
     pub pose: Option<[f64; 3]>,
     pub map_digest: Option<u64>,
     pub final_map: Option<GmMap>,

@@ -161,6 +161,9 @@ pub struct Status {
     pub digest: u64,
     /// The iceoryx2 id of the agent's map publisher.
     pub publisher: u128,
+    /// Components broadcast so far in rounds with at least one neighbour (as the in-process
+    /// team counts them).
+    pub components_sent: u64,
 }
 
 /// A failure to create or open a service or port.

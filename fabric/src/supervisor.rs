@@ -272,6 +272,7 @@ impl Supervisor {
                     finished: self.alive[i],
                     rejected,
                     missing_maps: self.missing[i],
+                    components_sent: last.map_or(0, |s| s.components_sent),
                     pose: last.filter(|_| self.alive[i]).map(|s| s.pose),
                     map_digest: map.as_ref().map(wire::map_digest),
                     final_map: map,

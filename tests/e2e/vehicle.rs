@@ -98,11 +98,18 @@ fn assert_matches_team(
     edges: &dyn Fn(&dmv_scenarios::SimStep) -> Vec<(usize, usize)>,
 ) {
     let mut team = build_team(s, 0, l);
+    let mut sent = vec![0u64; s.vehicles.len()];
     for st in &sim.steps {
         let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
         let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();
-        team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &edges(st) });
+        let out = team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &edges(st) });
+        for (k, o) in out.iter().enumerate() {
+            sent[k] += o.components_sent as u64;
+        }
     }
+    let got: Vec<u64> = r.agents.iter().map(|a| a.components_sent).collect();
+    assert_eq!(got, sent, "components broadcast");
+    assert!(sent.iter().sum::<u64>() > 0);
     assert_eq!(r.agents.len(), team.vehicles().len());
     for (a, v) in r.agents.iter().zip(team.vehicles()) {
         let want = v.map_estimate();
