@@ -133,8 +133,6 @@ impl Command {
 pub const CODE_OK: u32 = 0;
 /// The agent's estimator produced a map it cannot put on the wire.
 pub const CODE_ENCODE: u32 = 1;
-/// The agent hit an iceoryx2 failure.
-pub const CODE_IPC: u32 = 2;
 
 /// A vehicle's answer to a command (also its `Ready` announcement).
 #[repr(C)]
@@ -192,12 +190,6 @@ fn service_name(plan: &Plan, tail: &str) -> Result<(String, ServiceName), Servic
     let s = format!("dmv/{:016x}/{tail}", plan.run_id);
     let n = ServiceName::new(&s).map_err(|_| ServiceError::Name(s.clone()))?;
     Ok((s, n))
-}
-
-/// The name of the map service of vehicle `i`.
-#[must_use]
-pub fn map_service_name(run_id: u64, i: usize) -> String {
-    format!("dmv/{run_id:016x}/map/{i}")
 }
 
 /// Creates the node `name` of a run.
