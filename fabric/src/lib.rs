@@ -1,6 +1,29 @@
 //! `dmv-fabric`: the runtime around the estimator. The in-process team runner and its report
 //! (the reference execution), the wire layout, iceoryx2 services, supervisor, agent process loop
 //! and launcher.
+//!
+//! - [`inprocess`], [`report`]: the in-process team (`dmvslam run`) and its report.
+//! - [`wire`]: the map buffer on the wire, exact conversion and validation of untrusted buffers.
+//! - [`plan`]: what every process of a launch agrees on; the run's iceoryx2 configuration.
+//! - [`topology`]: time-varying adjacency and Metropolis weights of a launch.
+//! - [`estimator`]: the estimator seam of the agent process, the stand-in estimator and its
+//!   in-process reference loop.
+//! - [`services`]: service names and QoS, command and status messages, liveness.
+//! - [`agent`]: the vehicle process. [`supervisor`]: the phase driver. [`launch`]: both together.
+//! - [`bench`]: `dmvslam bench rounds`, zero-copy rounds against a socket + bincode baseline.
+//! - [`preflight`]: stale-run cleanup and the /dev/shm budget. [`launch_report`]: the report of a
+//!   launch.
 
+pub mod agent;
+pub mod bench;
+pub mod estimator;
 pub mod inprocess;
+pub mod launch;
+pub mod launch_report;
+pub mod plan;
+pub mod preflight;
 pub mod report;
+pub mod services;
+pub mod supervisor;
+pub mod topology;
+pub mod wire;

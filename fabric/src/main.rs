@@ -1,5 +1,7 @@
 //! The `dmvslam` command line.
 
+mod fabric_cli;
+
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use dmv_fabric::inprocess::{run, RunOptions};
@@ -20,6 +22,14 @@ enum Command {
     Run(RunArgs),
     /// List the embedded scenarios.
     Scenarios,
+    /// Run a team of processes: the supervisor here and one `dmvslam agent` per vehicle.
+    Launch(fabric_cli::LaunchArgs),
+    /// One vehicle's process (started by `launch`).
+    #[command(hide = true)]
+    Agent(fabric_cli::AgentArgs),
+    /// Benchmarks of the multi-process runtime.
+    #[command(subcommand)]
+    Bench(fabric_cli::BenchCmd),
 }
 
 #[derive(clap::Args, Debug)]
@@ -88,6 +98,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 }
 
 fn main() -> Result<()> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     match cli.command {
         Command::Run(a) => cmd_run(a),
@@ -97,5 +108,8 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
+        Command::Launch(a) => fabric_cli::cmd_launch(a),
+        Command::Agent(a) => fabric_cli::cmd_agent(a),
+        Command::Bench(b) => fabric_cli::cmd_bench(b),
     }
 }
