@@ -321,8 +321,7 @@ mod tests {
     }
 
     fn small_cfg() -> FilterConfig {
-        let mut c = FilterConfig::default();
-        c.particles = 100;
+        let mut c = FilterConfig { particles: 100, ..FilterConfig::default() };
         c.fov.max_range = 60.0;
         c
     }
