@@ -30,7 +30,7 @@ pub struct BenchRoundsArgs {
 pub struct LaunchArgs {
     /// `standin` (a deterministic stand-in estimator), or an embedded scenario name (see
     /// `dmvslam scenarios`) or TOML file: its vehicles run the PHD-SLAM filter.
-    #[arg(long, default_value = "standin")]
+    #[arg(long, default_value = "paper-sim")]
     scenario: String,
     /// Number of vehicles of the stand-in (2..=32); a scenario brings its own.
     #[arg(long, default_value_t = 4)]
@@ -39,7 +39,7 @@ pub struct LaunchArgs {
     #[arg(long)]
     steps: Option<usize>,
     /// Consensus iterations L per time step.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, short = 'L', default_value_t = 1)]
     consensus_steps: usize,
     /// Seed of the stand-in (default 1), or a replacement for the scenario's.
     #[arg(long)]

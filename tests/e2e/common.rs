@@ -25,6 +25,8 @@ pub fn report_path(run_id: u64) -> PathBuf {
 pub fn launch_args(run_id: u64, vehicles: usize, steps: usize, l: usize, topology: &str) -> Vec<String> {
     [
         "launch",
+        "--scenario",
+        "standin",
         "--run-id",
         &format!("{run_id:x}"),
         "--vehicles",

@@ -13,3 +13,5 @@ mod isolation;
 mod launch;
 /// The PHD-SLAM vehicles of a scenario in processes equal the in-process `Team` bit for bit.
 mod vehicle;
+/// `dmvslam run` (the in-process team) and `dmvslam scenarios` through the real binary.
+mod run;
