@@ -51,9 +51,6 @@ pub struct FilterConfig {
     pub measurement_gate: f64,
     /// Pruning and merging after each correction and between pairwise fusions.
     pub reducer: ReducerConfig,
-    /// The uniform term used in the fusion step (36)-(47), when it differs from `delta`. The
-    /// paper uses one Δ for both; see the closing notes of issue 2 for why one may not want to.
-    pub fusion_delta: Option<f64>,
     /// Components of the broadcast estimate `D̂` lighter than this are not sent. The paper's
     /// T_P = 1e-5 keeps clutter remnants that consensus then shares and, being matched on both
     /// sides, preserves forever (fuse(a, a) = a); unsent, they decay as unmatched (40).
@@ -72,7 +69,11 @@ pub struct FilterConfig {
     pub estimate: EstimateKind,
     /// Resample when the effective sample size falls below this fraction of M.
     pub resample_fraction: f64,
-    /// Components with weight above this are extracted as landmarks.
+    /// Components with weight above this are extracted as landmarks. Not Vo & Ma's 0.5: after
+    /// one consensus step a landmark that only one vehicle holds keeps the mass
+    /// `w^π Δ^(1−π) κ(π, P)` (about 0.03 for Δ = 85/900², π = ½, P = 0.3 I), so a 0.5 threshold
+    /// would never report a landmark learnt through fusion; 0.02 sits below that mass and above
+    /// the clutter remnants (a birth of weight ~0.5 missed once keeps 0.5 (1 − P_D) = 0.01).
     pub extraction_threshold: f64,
 }
 
@@ -88,7 +89,6 @@ impl Default for FilterConfig {
             delta: 85.0 / (900.0 * 900.0),
             measurement_gate: 25.0,
             reducer: ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 2000 },
-            fusion_delta: None,
             broadcast_threshold: 1e-3,
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
@@ -97,7 +97,7 @@ impl Default for FilterConfig {
             likelihood: LikelihoodKind::SingleCluster,
             estimate: EstimateKind::Map,
             resample_fraction: 0.5,
-            extraction_threshold: 0.5,
+            extraction_threshold: 0.02,
         }
     }
 }
@@ -157,11 +157,6 @@ impl FilterConfig {
         }
         if self.reducer.max_components == 0 {
             return bad("reducer.max_components", 0.0, "must be at least 1");
-        }
-        if let Some(d) = self.fusion_delta {
-            if !pos(d) {
-                return bad("fusion_delta", d, "must be positive");
-            }
         }
         if !(self.broadcast_threshold >= 0.0) {
             return bad("broadcast_threshold", self.broadcast_threshold, "must be non-negative");

@@ -185,15 +185,8 @@ impl Vehicle {
         if neighbours.is_empty() {
             return;
         }
-        let delta = self.cfg.fusion_delta.unwrap_or(self.cfg.delta);
-        let relabelled: Vec<GmMap>;
-        let neighbours: Vec<(f64, &GmMap)> = if self.cfg.fusion_delta.is_some() {
-            relabelled = neighbours.iter().map(|(_, m)| GmMap { components: m.components.clone(), delta }).collect();
-            neighbours.iter().zip(&relabelled).map(|((w, _), m)| (*w, m)).collect()
-        } else {
-            neighbours.to_vec()
-        };
-        let nb = Neighbourhood::new(own_weight, &neighbours, FusionConfig::from(&self.cfg));
+        let delta = self.cfg.delta;
+        let nb = Neighbourhood::new(own_weight, neighbours, FusionConfig::from(&self.cfg));
         if self.cfg.remark3 {
             let own = GmMap { components: self.map_estimate().components, delta };
             let fused = nb.fuse(&own).components;

@@ -53,7 +53,13 @@ fn cli_errors_are_clear() {
     let out = run(&["launch".into(), "--scenario".into(), "standin".into(), "--vehicles".into(), "33".into()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("33 vehicles"));
-    let out = run(&["launch".into(), "--scenario".into(), "standin".into(), "--topology".into(), "/no/such/topology.json".into()]);
+    let out = run(&[
+        "launch".into(),
+        "--scenario".into(),
+        "standin".into(),
+        "--topology".into(),
+        "/no/such/topology.json".into(),
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/topology.json"));
     let out = run(&["agent".into(), "--plan".into(), "/no/such/plan.json".into(), "--id".into(), "0".into()]);

@@ -11,7 +11,7 @@ mod isolation;
 /// A full launch with the stand-in estimator equals the in-process reference bit for bit;
 /// time-varying topologies; a 32-vehicle team; CLI errors; `bench rounds`.
 mod launch;
-/// The PHD-SLAM vehicles of a scenario in processes equal the in-process `Team` bit for bit.
-mod vehicle;
 /// `dmvslam run` (the in-process team) and `dmvslam scenarios` through the real binary.
 mod run;
+/// The PHD-SLAM vehicles of a scenario in processes equal the in-process `Team` bit for bit.
+mod vehicle;

@@ -33,7 +33,8 @@ fn run_writes_the_report_schema_and_prints_the_table() {
     assert_eq!(r["consensus_steps"], 1);
     assert_eq!(r["trials"], 1);
     assert_eq!(r["steps"], 25);
-    for key in ["localization_error_m", "ospa_m", "local_slam_ms_per_step", "fusion_ms_per_step", "comm_bytes_per_step"] {
+    for key in ["localization_error_m", "ospa_m", "local_slam_ms_per_step", "fusion_ms_per_step", "comm_bytes_per_step"]
+    {
         assert!(r["summary"][key].is_number(), "summary.{key}");
     }
     assert_eq!(r["ospa"]["cutoff_m"], 20.0);
@@ -41,7 +42,9 @@ fn run_writes_the_report_schema_and_prints_the_table() {
     let vehicles = r["vehicles"].as_array().unwrap();
     assert_eq!(vehicles.len(), 4);
     for v in vehicles {
-        for key in ["id", "localization_error_m", "ospa_m", "final_ospa_m", "final_map", "final_pose", "true_final_pose"] {
+        for key in
+            ["id", "localization_error_m", "ospa_m", "final_ospa_m", "final_map", "final_pose", "true_final_pose"]
+        {
             assert!(!v[key].is_null(), "vehicles[].{key}");
         }
         assert_eq!(v["final_pose"].as_array().unwrap().len(), 3);
