@@ -1,3 +1,6 @@
+//! Prints, per step of paper-sim, each vehicle's map size, weight histogram (bins at
+//! 1e-5, 1e-4, 1e-3, 1e-2, 0.1, 0.5), landmarks above 0.5, largest weight and covariance trace,
+//! fusion time and position error: `cargo run --release -p dmv-fabric --example team_diagnostics -- STEPS L`.
 use dmv_agent::team::TeamInputs;
 use dmv_fabric::inprocess::build_team;
 fn main() {
