@@ -21,12 +21,17 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// One extended particle (24): a pose hypothesis and its conditional map PHD's GM part.
+///
+/// The map is shared (`Arc`) between the copies that resampling makes of one ancestor, so that
+/// resampling copies no map and a fusion is computed once per distinct map: fusion is a pure
+/// function of the map, so sharing changes no result.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Particle {
     pub pose: Pose,
-    pub map: Vec<Component>,
+    pub map: Arc<Vec<Component>>,
 }
 
 /// What one local step reports.
@@ -83,7 +88,7 @@ impl Vehicle {
         let m = cfg.particles.max(1);
         Self {
             id,
-            particles: vec![Particle { pose: initial_pose, map: Vec::new() }; m],
+            particles: vec![Particle { pose: initial_pose, map: Arc::new(Vec::new()) }; m],
             log_weights: vec![-(m as f64).ln(); m],
             best: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -157,7 +162,7 @@ impl Vehicle {
     #[must_use]
     pub fn map_estimate(&self) -> GmMap {
         let components = match self.cfg.estimate {
-            EstimateKind::Map => self.particles[self.best].map.clone(),
+            EstimateKind::Map => self.particles[self.best].map.to_vec(),
             EstimateKind::Eap => {
                 let mut all: Vec<Component> = Vec::new();
                 for (p, lw) in self.particles.iter().zip(&self.log_weights) {
@@ -189,15 +194,35 @@ impl Vehicle {
         let nb = Neighbourhood::new(own_weight, neighbours, FusionConfig::from(&self.cfg));
         if self.cfg.remark3 {
             let own = GmMap { components: self.map_estimate().components, delta };
-            let fused = nb.fuse(&own).components;
+            let fused = Arc::new(nb.fuse(&own).components);
             for p in &mut self.particles {
-                p.map.clone_from(&fused);
+                p.map = Arc::clone(&fused);
             }
         } else {
-            self.particles.par_iter_mut().for_each(|p| {
-                let own = GmMap { components: std::mem::take(&mut p.map), delta };
-                p.map = nb.fuse(&own).components;
-            });
+            // One fusion per distinct map, in particle order of first appearance.
+            let mut distinct: Vec<usize> = Vec::new();
+            let group: Vec<usize> = self
+                .particles
+                .iter()
+                .enumerate()
+                .map(|(i, p)| match distinct.iter().position(|&d| Arc::ptr_eq(&self.particles[d].map, &p.map)) {
+                    Some(g) => g,
+                    None => {
+                        distinct.push(i);
+                        distinct.len() - 1
+                    }
+                })
+                .collect();
+            let fused: Vec<Arc<Vec<Component>>> = distinct
+                .par_iter()
+                .map(|&d| {
+                    let own = GmMap { components: self.particles[d].map.to_vec(), delta };
+                    Arc::new(nb.fuse(&own).components)
+                })
+                .collect();
+            for (p, g) in self.particles.iter_mut().zip(group) {
+                p.map = Arc::clone(&fused[g]);
+            }
         }
     }
 
@@ -221,7 +246,7 @@ impl Vehicle {
                 let mut touched = map.split_off(c.untouched);
                 reduce_components(&mut touched, &cfg.reducer);
                 map.append(&mut touched);
-                p.map = map;
+                p.map = Arc::new(map);
                 c.log_likelihood
             })
             .collect();
