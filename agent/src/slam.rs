@@ -431,6 +431,27 @@ mod tests {
         }
     }
 
+    /// Fusing once per distinct (shared) map gives exactly what fusing every particle's map on
+    /// its own gives.
+    #[test]
+    fn shared_map_fusion_equals_per_particle_fusion() {
+        let cfg = FilterConfig { resample_fraction: 1.0, ..small_cfg() };
+        let (v, _, _, _) = drive(&cfg, 9, 25);
+        let distinct = (0..v.particles().len())
+            .filter(|&i| (0..i).all(|j| !Arc::ptr_eq(&v.particles()[i].map, &v.particles()[j].map)))
+            .count();
+        assert!(distinct < v.particles().len(), "resampling shares maps");
+        let (other, _, _, _) = drive(&cfg, 10, 25);
+        let nb_map = other.map_estimate();
+        let mut fused = v.clone();
+        fused.fuse(0.5, &[(0.5, &nb_map)]);
+        let nb = Neighbourhood::new(0.5, &[(0.5, &nb_map)], FusionConfig::from(&cfg));
+        for (p, f) in v.particles().iter().zip(fused.particles()) {
+            let expect = nb.fuse(&GmMap { components: p.map.to_vec(), delta: cfg.delta }).components;
+            assert_eq!(*f.map, expect);
+        }
+    }
+
     #[test]
     fn seeds_differ_per_vehicle_and_trial() {
         let a = vehicle_seed(1, 0, 0);
