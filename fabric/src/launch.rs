@@ -273,11 +273,18 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Repor
     });
     let lines = !opts.quiet && bar.is_none();
     let mut progress = |p: Progress| {
+        let errors: Vec<String> =
+            p.errors.iter().map(|e| e.map_or_else(|| "-".to_string(), |e| format!("{e:.1}"))).collect();
+        let errors = if p.errors.iter().any(Option::is_some) {
+            format!(" error [m] {}", errors.join(" "))
+        } else {
+            String::new()
+        };
         if let Some(b) = &bar {
             b.set_position(p.step as u64);
-            b.set_message(format!("{} alive", p.alive));
+            b.set_message(format!("{} alive, {} links{errors}", p.alive, p.links));
         } else if lines {
-            println!("step {}/{} alive {}", p.step, p.steps, p.alive);
+            println!("step {}/{} alive {} links {}{errors}", p.step, p.steps, p.alive, p.links);
         }
     };
     let result = sup.run(&mut progress);

@@ -29,11 +29,16 @@ pub enum SupervisorError {
 }
 
 /// Progress of a run, for the launcher's display.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Progress {
     pub step: usize,
     pub steps: usize,
     pub alive: usize,
+    /// Links up during the step (after dropping dead agents).
+    pub links: usize,
+    /// Position error of each vehicle's reported pose against the simulated truth (scenario
+    /// runs; `None` for the stand-in or a dead agent).
+    pub errors: Vec<Option<f64>>,
 }
 
 /// The supervisor of one run; `open` creates every service before the agents start.
@@ -53,6 +58,8 @@ pub struct Supervisor {
     publishers: Vec<u128>,
     /// Process ids of the agents when they are children of this process.
     pids: Vec<Option<libc::pid_t>>,
+    /// True poses `[step][vehicle]` of a scenario run, for the live error display only.
+    truth: Option<Vec<Vec<dmv_agent::Pose>>>,
 }
 
 impl Supervisor {
@@ -79,7 +86,16 @@ impl Supervisor {
             name: sn,
         };
         let n = plan.vehicles;
+        let truth = match &plan.estimator {
+            crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
+                crate::estimator::load_scenario(scenario, Some(*seed), Some(*steps), *trial).ok().map(|(_, sim)| {
+                    sim.steps.iter().map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).collect()
+                })
+            }
+            _ => None,
+        };
         Ok(Self {
+            truth,
             plan: plan.clone(),
             cfg,
             node,
@@ -228,7 +244,21 @@ impl Supervisor {
             }
             self.phase(Phase::Correct, t, 0)?;
             completed = t + 1;
-            progress(Progress { step: completed, steps: self.plan.steps, alive: self.alive_ids().len() });
+            let links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
+            let errors = (0..self.plan.vehicles)
+                .map(|i| {
+                    let truth = self.truth.as_ref()?.get(t)?.get(i)?;
+                    let s = self.last[i].filter(|_| self.alive[i])?;
+                    Some((s.pose[0] - truth.x).hypot(s.pose[1] - truth.y))
+                })
+                .collect();
+            progress(Progress {
+                step: completed,
+                steps: self.plan.steps,
+                alive: self.alive_ids().len(),
+                links,
+                errors,
+            });
         }
         self.phase(Phase::Finish, self.plan.steps, 0)?;
         let finals = self.collect_final_maps()?;

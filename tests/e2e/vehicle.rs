@@ -33,6 +33,12 @@ fn scenario_vehicles_in_processes_equal_the_in_process_team() {
     .collect();
     let out = run(&args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // live progress (not a terminal: one line per step) names the links and each vehicle's error
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().rfind(|l| l.starts_with("step ")).expect("progress lines");
+    let expect = format!("step {steps}/{steps} alive 4 links {} error [m] ", sim.steps[steps - 1].edges.len());
+    assert!(last.starts_with(&expect), "{last:?} does not start with {expect:?}");
+    assert_eq!(last[expect.len()..].split(' ').filter(|e| e.parse::<f64>().is_ok()).count(), 4, "{last}");
     let r = read_report(id);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     assert_eq!(r.completed_steps, steps);
