@@ -71,14 +71,29 @@ impl Team {
     /// If the inputs do not have one entry per vehicle or an edge names a missing vehicle
     /// (the caller validates scenario data first).
     pub fn step(&mut self, inputs: &TeamInputs<'_>) -> Vec<VehicleStepOutcome> {
+        self.step_observed(inputs, |_, _| {})
+    }
+
+    /// [`step`](Self::step), calling `on_round(ℓ, published)` in every consensus iteration ℓ
+    /// with the maps the vehicles published (indexed by vehicle) before they fuse them. The
+    /// observer only reads: the math and its order are those of `step`, bit for bit.
+    ///
+    /// # Panics
+    /// As [`step`](Self::step).
+    pub fn step_observed(
+        &mut self,
+        inputs: &TeamInputs<'_>,
+        mut on_round: impl FnMut(usize, &[GmMap]),
+    ) -> Vec<VehicleStepOutcome> {
         let n = self.vehicles.len();
         assert_eq!(inputs.controls.len(), n, "one control per vehicle");
         assert_eq!(inputs.scans.len(), n, "one scan per vehicle");
         let weights = metropolis_weights(n, inputs.edges).expect("edges name existing vehicles");
         let mut fusion_seconds = vec![0.0; n];
         let mut sent = vec![0usize; n];
-        for _ in 0..self.consensus_steps {
+        for round in 0..self.consensus_steps {
             let published: Vec<GmMap> = self.vehicles.par_iter().map(Vehicle::broadcast_map).collect();
+            on_round(round, &published);
             let times: Vec<f64> = self
                 .vehicles
                 .par_iter_mut()

@@ -5,9 +5,9 @@
 use crate::report::{OspaParams, Report, Series, Summary, TrialSummary, Truth, VehicleReport, SCHEMA};
 use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
-use dmv_agent::team::{Team, TeamInputs};
-use dmv_agent::Pose;
-use dmv_scenarios::{simulate, Scenario, SimRun};
+use dmv_agent::team::{Team, TeamInputs, VehicleStepOutcome};
+use dmv_agent::{Control, GmMap, Measurement, Pose};
+use dmv_scenarios::{simulate, Scenario, SimRun, SimStep};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
@@ -94,6 +94,43 @@ pub fn truth_sets(run: &SimRun) -> Vec<Vec<usize>> {
 /// Runs one trial of a scenario with the in-process team.
 #[must_use]
 pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Option<fn()>) -> TrialResult {
+    let no_observer: Option<NoObserver> = None;
+    match run_trial_observed(s, trial, consensus_steps, progress, no_observer) {
+        Ok(r) => r,
+        Err(never) => match never {},
+    }
+}
+
+/// The type of "no observer" for [`run_trial_observed`].
+type NoObserver = fn(&StepView<'_>) -> Result<(), std::convert::Infallible>;
+
+/// One finished step of [`run_trial_observed`], everything a run log records of it.
+pub struct StepView<'a> {
+    pub t: u64,
+    pub controls: &'a [Control],
+    pub scans: &'a [Vec<Measurement>],
+    pub edges: &'a [(usize, usize)],
+    /// The maps every vehicle published in every consensus round: `[round][vehicle]`.
+    pub published: &'a [Vec<GmMap>],
+    pub outcomes: &'a [VehicleStepOutcome],
+    /// The team after the step.
+    pub team: &'a Team,
+    /// The scores of the step, by vehicle.
+    pub records: &'a [VehicleStepRecord],
+    /// The simulator's step (truth).
+    pub sim: &'a SimStep,
+}
+
+/// [`run_trial`], calling `on_step` after every step (when given; the published maps are only
+/// collected then). The estimates are the same bit for bit: the observer only reads. An error
+/// of the observer stops the trial.
+pub fn run_trial_observed<E>(
+    s: &Scenario,
+    trial: u64,
+    consensus_steps: usize,
+    progress: Option<fn()>,
+    mut on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
+) -> Result<TrialResult, E> {
     let sim = simulate(s, trial);
     let truths = truth_sets(&sim);
     let mut team = build_team(s, trial, consensus_steps);
@@ -102,9 +139,15 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
     for (st, truth_idx) in sim.steps.iter().zip(&truths) {
         let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
         let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();
-        let out = team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &st.edges });
+        let inputs = TeamInputs { controls: &controls, scans: &scans, edges: &st.edges };
+        let mut published: Vec<Vec<GmMap>> = Vec::new();
+        let out = if on_step.is_some() {
+            team.step_observed(&inputs, |_, maps| published.push(maps.to_vec()))
+        } else {
+            team.step(&inputs)
+        };
         let truth: Vec<Vector2<f64>> = truth_idx.iter().map(|&i| sim.landmarks[i]).collect();
-        let rec = out
+        let rec: Vec<VehicleStepRecord> = out
             .iter()
             .zip(team.vehicles())
             .zip(&st.vehicles)
@@ -125,6 +168,19 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
                 }
             })
             .collect();
+        if let Some(f) = on_step.as_mut() {
+            f(&StepView {
+                t: st.t as u64,
+                controls: &controls,
+                scans: &scans,
+                edges: &st.edges,
+                published: &published,
+                outcomes: &out,
+                team: &team,
+                records: &rec,
+                sim: st,
+            })?;
+        }
         steps.push(rec);
         links.push(st.edges.len());
         if let Some(p) = progress {
@@ -132,7 +188,7 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
         }
     }
     let last = sim.steps.last();
-    TrialResult {
+    Ok(TrialResult {
         trial,
         final_maps: team.vehicles().iter().map(Vehicle::landmarks).collect(),
         final_poses: team.vehicles().iter().map(Vehicle::pose_estimate).collect(),
@@ -141,7 +197,7 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
         steps,
         links,
         team,
-    }
+    })
 }
 
 /// Runs all trials (in parallel) and summarises them.

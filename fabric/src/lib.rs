@@ -3,6 +3,7 @@
 //! and launcher.
 //!
 //! - [`inprocess`], [`report`]: the in-process team (`dmvslam run`) and its report.
+//! - [`recording`]: run logs of the in-process team (`run --record`, `replay`, `report`).
 //! - [`wire`]: the map buffer on the wire, exact conversion and validation of untrusted buffers.
 //! - [`plan`]: what every process of a launch agrees on; the run's iceoryx2 configuration.
 //! - [`topology`]: time-varying adjacency and Metropolis weights of a launch.
@@ -22,6 +23,7 @@ pub mod launch;
 pub mod launch_report;
 pub mod plan;
 pub mod preflight;
+pub mod recording;
 pub mod report;
 pub mod services;
 pub mod supervisor;

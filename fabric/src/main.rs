@@ -4,7 +4,9 @@ mod fabric_cli;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use dmv_fabric::inprocess::{run, RunOptions};
+use dmv_fabric::inprocess::{run, summarise, RunOptions};
+use dmv_fabric::recording::{metric_means, record_trial, replay, summary_table};
+use dmv_replay::{compare_steps, read_log, read_log_lenient, render_all, LogCompression, RecordOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -20,6 +22,11 @@ struct Cli {
 enum Command {
     /// Run a team in one process (the reference execution) and print a Table I-shaped summary.
     Run(RunArgs),
+    /// Re-run a run log (`run --record`) from its recorded inputs and adjacency and check that
+    /// it is reproduced bit for bit (or, with another L, compare the summary metrics).
+    Replay(ReplayArgs),
+    /// The summary table and the plots of a run log.
+    Report(ReportArgs),
     /// List the embedded scenarios.
     Scenarios,
     /// Run a team of processes: the supervisor here and one `dmvslam agent` per vehicle.
@@ -52,9 +59,33 @@ struct RunArgs {
     /// Writes the JSON report here.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Records trial 0 to this MCAP run log (every step flushed as it ends); needs `--trials 1`.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// zstd-compresses the chunks of the `--record` log (uncompressed by default).
+    #[arg(long, requires = "record")]
+    compress: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct ReplayArgs {
+    /// The run log (`dmvslam run --record FILE`).
+    file: PathBuf,
+    /// Replays under another L and compares the summary metrics instead of checking identity.
+    #[arg(long, short = 'L')]
+    consensus_steps: Option<usize>,
+}
+
+#[derive(clap::Args, Debug)]
+struct ReportArgs {
+    /// The run log (`dmvslam run --record FILE`).
+    file: PathBuf,
+    /// Directory for the plots (PNG and SVG), created if missing.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 static PROGRESS: OnceLock<ProgressBar> = OnceLock::new();
@@ -84,15 +115,78 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         )?);
         let _ = PROGRESS.set(bar);
     }
-    let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials: a.trials, progress: Some(tick) };
-    let (report, _) = run(&opts);
+    anyhow::ensure!(
+        a.record.is_none() || a.trials == 1,
+        "--record records one trial: use it with --trials 1 (got --trials {})",
+        a.trials
+    );
+    let (report, recorded) = if let Some(path) = &a.record {
+        let options = RecordOptions {
+            compression: if a.compress { LogCompression::Zstd } else { LogCompression::None },
+            fsync: false,
+        };
+        let (trial, summary) = record_trial(&scenario, a.consensus_steps, path, options, Some(tick))
+            .with_context(|| format!("recording {}", path.display()))?;
+        (summarise(&scenario, a.consensus_steps, "in-process", &[trial]), Some(summary))
+    } else {
+        let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials: a.trials, progress: Some(tick) };
+        (run(&opts).0, None)
+    };
     if let Some(p) = PROGRESS.get() {
         p.finish_and_clear();
     }
     print!("{}", report.table());
+    if let Some(s) = recorded {
+        println!("recorded {} steps to {} ({} bytes, {} messages)", s.steps, s.path.display(), s.bytes, s.messages);
+    }
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, json).with_context(|| format!("writing report {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn cmd_replay(a: ReplayArgs) -> Result<()> {
+    let file = a.file.display().to_string();
+    let log = read_log(&a.file).map_err(|e| anyhow::anyhow!("replay: {e}"))?;
+    let recorded_l = log.header.as_ref().map_or(0, |h| h.consensus_steps);
+    let l = a.consensus_steps.unwrap_or(recorded_l);
+    let replayed = replay(&log, &file, l)?;
+    if l == recorded_l {
+        if let Some(m) = log.steps.iter().zip(&replayed).find_map(|(a, b)| compare_steps(a, b)) {
+            anyhow::bail!("replay: {file}: not bit-identical: first mismatch at {m}");
+        }
+        println!("replay: {} steps bit-identical ({file}, L = {l})", replayed.len());
+    } else {
+        let (r, p) = (metric_means(&log.steps), metric_means(&replayed));
+        println!("replay: {file}: {} steps, L = {recorded_l} recorded, L = {l} replayed", replayed.len());
+        println!("{:<34} {:>12} {:>12} {:>12}", "", "recorded", "replayed", "difference");
+        for (name, x, y) in [
+            ("mean localization error [m]", r.localization_error_m, p.localization_error_m),
+            ("mean OSPA [m]", r.ospa_m, p.ospa_m),
+            ("communication [Byte] (paper)", r.bytes_sent, p.bytes_sent),
+        ] {
+            println!("{name:<34} {x:>12.4} {y:>12.4} {:>+12.4}", y - x);
+        }
+    }
+    Ok(())
+}
+
+fn cmd_report(a: ReportArgs) -> Result<()> {
+    let (log, err) = read_log_lenient(&a.file);
+    if let Some(e) = &err {
+        eprintln!("warning: {e}");
+    }
+    anyhow::ensure!(
+        log.header.is_some() && !log.steps.is_empty(),
+        "report: {}: no complete step to report{}",
+        a.file.display(),
+        err.map(|e| format!(" ({e})")).unwrap_or_default()
+    );
+    print!("{}", summary_table(log.header.as_ref(), &metric_means(&log.steps)));
+    let plots = render_all(&log, &a.out).map_err(|e| anyhow::anyhow!("report: {e}"))?;
+    for p in &plots {
+        println!("wrote {} and {}", p.png.display(), p.svg.display());
     }
     Ok(())
 }
@@ -102,6 +196,8 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Run(a) => cmd_run(a),
+        Command::Replay(a) => cmd_replay(a),
+        Command::Report(a) => cmd_report(a),
         Command::Scenarios => {
             for n in dmv_scenarios::embedded_names() {
                 println!("{n}");

@@ -11,6 +11,9 @@ mod isolation;
 /// A full launch with the stand-in estimator equals the in-process reference bit for bit;
 /// time-varying topologies; a 32-vehicle team; CLI errors; `bench rounds`.
 mod launch;
+/// `dmvslam run --record`, `replay` (bit identity, another L, a changed byte, a truncated log)
+/// and `report` (summary, PNG and SVG plots) through the real binary.
+mod record;
 /// `dmvslam run` (the in-process team) and `dmvslam scenarios` through the real binary.
 mod run;
 /// The PHD-SLAM vehicles of a scenario in processes equal the in-process `Team` bit for bit.

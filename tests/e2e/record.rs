@@ -1,0 +1,142 @@
+//! `dmvslam run --record`, `replay` and `report` through the real binary.
+
+use crate::common::run;
+use std::path::{Path, PathBuf};
+
+fn tmp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("dmvslam-e2e-record-{}-{name}", std::process::id()))
+}
+
+fn args(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Records a 20-step paper-sim run with L = 1 to `name`.
+fn record(name: &str) -> PathBuf {
+    let path = tmp(name);
+    let p = path.display().to_string();
+    let out = run(&args(&["run", "--quiet", "--steps", "20", "--seed", "4", "--record", &p]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("recorded 20 steps to"), "{stdout}");
+    path
+}
+
+fn replay(path: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = args(&["replay", &path.display().to_string()]);
+    a.extend(args(extra));
+    run(&a)
+}
+
+#[test]
+fn a_recorded_run_replays_bit_identically() {
+    let path = record("identical.mcap");
+    let out = replay(&path, &[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("replay: 20 steps bit-identical"), "{}", text(&out.stdout));
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn replay_under_another_l_compares_the_summary_metrics() {
+    let path = record("other-l.mcap");
+    let out = replay(&path, &["--consensus-steps", "2"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("L = 1 recorded, L = 2 replayed"), "{stdout}");
+    assert!(stdout.contains("mean localization error [m]") && stdout.contains("mean OSPA [m]"), "{stdout}");
+    assert!(!stdout.contains("bit-identical"), "{stdout}");
+    let _ = std::fs::remove_file(&path);
+}
+
+/// One digit of a recorded map mean changed in the file: the chunk CRC catches it, or (if the
+/// bytes still checked) the replay names the differing field. Either way the error says which
+/// file and which step.
+#[test]
+fn a_changed_byte_in_a_recorded_map_fails_the_replay_with_a_specific_error() {
+    let path = record("tampered.mcap");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let key = b"\"mx\":";
+    // A map in the middle of the run, not the first one of the file.
+    let hits: Vec<usize> = bytes.windows(key.len()).enumerate().filter(|(_, w)| *w == key).map(|(i, _)| i).collect();
+    assert!(hits.len() > 10, "the log holds /maps messages with components");
+    let start = hits[hits.len() / 2] + key.len();
+    let at = (start..bytes.len()).find(|&i| bytes[i].is_ascii_digit()).unwrap();
+    bytes[at] = if bytes[at] == b'7' { b'3' } else { b'7' };
+    let bad = tmp("tampered-copy.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let out = replay(&bad, &[]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains(&bad.display().to_string()), "{err}");
+    let names_mismatch = err.contains("/maps") && err.contains("vehicle") && err.contains("mx");
+    let names_corruption = err.contains("corrupt") && err.contains("up to and including step");
+    assert!(names_mismatch || names_corruption, "{err}");
+    assert!(err.contains("step"), "{err}");
+    let _ = std::fs::remove_file(&path);
+    let _ = std::fs::remove_file(&bad);
+}
+
+#[test]
+fn a_truncated_log_names_the_last_complete_step() {
+    let path = record("whole.mcap");
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = tmp("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let out = replay(&cut, &[]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains(&cut.display().to_string()), "{err}");
+    let last: u64 = err
+        .split("readable up to and including step ")
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|d| d.parse().ok())
+        .unwrap_or_else(|| panic!("no last complete step in: {err}"));
+    assert!((5..19).contains(&last), "{err}");
+    // The complete steps are still reportable.
+    let dir = tmp("cut-plots");
+    let out = run(&args(&["report", &cut.display().to_string(), "--out", &dir.display().to_string()]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("warning"), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains(&format!("{} of 20 steps", last + 1)), "{}", text(&out.stdout));
+    let _ = std::fs::remove_file(&path);
+    let _ = std::fs::remove_file(&cut);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn report_prints_the_summary_and_writes_png_and_svg() {
+    let path = record("report.mcap");
+    let dir = tmp("plots");
+    let out = run(&args(&["report", &path.display().to_string(), "--out", &dir.display().to_string()]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("Vehicle localization error [m]") && stdout.contains("OSPA [m]"), "{stdout}");
+    let files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    for ext in ["png", "svg"] {
+        let of_ext: Vec<_> = files.iter().filter(|p| p.extension().is_some_and(|e| e == ext)).collect();
+        assert!(!of_ext.is_empty(), "no {ext} in {files:?}");
+        for f in of_ext {
+            assert!(std::fs::metadata(f).unwrap().len() > 100, "{} is empty", f.display());
+            assert!(stdout.contains(&f.display().to_string()), "{} not listed", f.display());
+        }
+    }
+    let _ = std::fs::remove_file(&path);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn record_refuses_several_trials_and_replay_names_a_missing_file() {
+    let p = tmp("never.mcap").display().to_string();
+    let out = run(&args(&["run", "--quiet", "--steps", "3", "--trials", "2", "--record", &p]));
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("--trials 1"), "{}", text(&out.stderr));
+    let out = replay(Path::new("/no/such/log.mcap"), &[]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("/no/such/log.mcap"), "{}", text(&out.stderr));
+}
