@@ -137,7 +137,9 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     }
     print!("{}", report.table());
     if let Some(s) = recorded {
-        println!("recorded {} steps to {} ({} bytes, {} messages)", s.steps, s.path.display(), s.bytes, s.messages);
+        // The size on disk: `LogSummary::bytes` (the writer's stream position) can exceed it.
+        let bytes = std::fs::metadata(&s.path).map_or(s.bytes, |m| m.len());
+        println!("recorded {} steps to {} ({bytes} bytes, {} messages)", s.steps, s.path.display(), s.messages);
     }
     if let Some(path) = &a.report {
         let json = serde_json::to_string_pretty(&report)?;
