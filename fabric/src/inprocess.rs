@@ -14,10 +14,10 @@ use rayon::prelude::*;
 /// OSPA cutoff c [m] and order p used for map scores (Section VII-A).
 pub const OSPA: OspaParams = OspaParams { cutoff_m: 20.0, order: 2 };
 
-/// Bytes of one component in our wire layout (six f64).
-pub const WIRE_BYTES_PER_COMPONENT: usize = 48;
-/// Bytes of the map-buffer header in our wire layout.
-pub const WIRE_HEADER_BYTES: usize = 64;
+/// Bytes of one component in our wire layout ([`crate::wire::WireComponent`], six f64).
+pub const WIRE_BYTES_PER_COMPONENT: usize = std::mem::size_of::<crate::wire::WireComponent>();
+/// Bytes of the map-buffer header in our wire layout ([`crate::wire::MapHeader`]).
+pub const WIRE_HEADER_BYTES: usize = std::mem::size_of::<crate::wire::MapHeader>();
 
 /// What to run.
 #[derive(Clone, Debug)]
