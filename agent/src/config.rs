@@ -36,6 +36,8 @@ pub struct FilterConfig {
     pub particles: usize,
     /// Motion model (54) with control noise.
     pub motion: UnicycleModel,
+    /// The importance distribution of the poses (Algorithm 1, step 2).
+    pub proposal: crate::proposal::ProposalConfig,
     /// Range-bearing sensor (59)-(60).
     pub sensor: RangeBearingModel,
     /// Field of view (15).
@@ -57,6 +59,9 @@ pub struct FilterConfig {
     pub broadcast_threshold: f64,
     /// Fusion gate T_ω of (45), on the powered components.
     pub fusion_gate: f64,
+    /// What fusion does to own components the neighbour does not match: see
+    /// [`crate::fusion::OwnUnmatched`].
+    pub fusion_own_unmatched: crate::fusion::OwnUnmatched,
     /// Which gated pairs are multiplied in (47): see [`crate::fusion::Pairing`].
     pub fusion_pairing: crate::fusion::Pairing,
     /// Remark 4: matched pairs with a distance (45) at or below this are copied, not fused.
@@ -82,6 +87,7 @@ impl Default for FilterConfig {
         Self {
             particles: 100,
             motion: UnicycleModel { dt: 1.0, sigma_speed: 0.025, sigma_turn: 0.02 },
+            proposal: crate::proposal::ProposalConfig::default(),
             sensor: RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.5 * PI / 180.0, bearing_offset: 0.0 },
             fov: FieldOfView { min_range: 0.0, max_range: 150.0, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
             detection_probability: 0.98,
@@ -92,10 +98,11 @@ impl Default for FilterConfig {
             broadcast_threshold: 1e-3,
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
+            fusion_own_unmatched: crate::fusion::OwnUnmatched::Kept,
             consensus_epsilon: 1e-9,
             remark3: false,
             likelihood: LikelihoodKind::SingleCluster,
-            estimate: EstimateKind::Map,
+            estimate: EstimateKind::Eap,
             resample_fraction: 0.5,
             extraction_threshold: 0.02,
         }

@@ -166,8 +166,13 @@ mod tests {
         let reducer = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 100 };
         // Remark 4 off: means converge, and a zero-distance pair would be copied (frozen) rather
         // than fused although weights and covariances still differ.
-        let cfg =
-            FusionConfig { gate: 5.0, consensus_epsilon: -1.0, reducer, pairing: crate::fusion::Pairing::OneToOne };
+        let cfg = FusionConfig {
+            gate: 5.0,
+            consensus_epsilon: -1.0,
+            reducer,
+            pairing: crate::fusion::Pairing::OneToOne,
+            own_unmatched: crate::fusion::OwnUnmatched::Scaled,
+        };
         let delta = 1e-4;
         let start = [
             Component::new(0.8, Vector2::new(10.0, 5.0), Matrix2::new(1.0, 0.2, 0.2, 0.6)),

@@ -32,6 +32,30 @@ pub struct FusionConfig {
     pub reducer: ReducerConfig,
     /// Which gated pairs are multiplied in (47).
     pub pairing: Pairing,
+    /// What becomes of the own components that no neighbour component matches.
+    pub own_unmatched: OwnUnmatched,
+}
+
+/// The fate of an own component with no partner in the neighbour's map.
+///
+/// (40) raises it to π and scales it by `Δ^(1−π)`: the neighbour's density there is the uniform
+/// birth term Δ, and the geometric mean with it pulls a confirmed landmark (weight 1,
+/// P ≈ 0.1 m²) down to about 0.016 for π = ½, again at every step the link persists (towards
+/// the fixed point `Δ κ^(1/(1−π))`, ~0.003). But the neighbour's Δ there mostly means "never
+/// looked", not "looked and saw nothing": its map is blank outside the area it has explored.
+/// GCI thus acts as an intersection of the fields of view and erases what only one vehicle
+/// has seen, which is precisely the memory a vehicle needs to relocalise when it comes back.
+/// `Kept` treats the neighbour as uninformative there (exponent 1 for the own component, as
+/// FoV-aware GCI variants do), so only matched pairs (the product) and the neighbour's
+/// unmatched components (41) change the map. Own clutter remnants are still removed by the
+/// vehicle's own missed-detection updates (48 a).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OwnUnmatched {
+    /// (40): powered and scaled by `Δ^(1−π)` (or its low-density limit, see [`unmatched`]).
+    Scaled,
+    /// Copied unchanged (the default).
+    Kept,
 }
 
 /// Which gated pairs enter the product part of (47).
@@ -59,6 +83,7 @@ impl From<&FilterConfig> for FusionConfig {
             consensus_epsilon: c.consensus_epsilon,
             reducer: c.reducer,
             pairing: c.fusion_pairing,
+            own_unmatched: c.fusion_own_unmatched,
         }
     }
 }
@@ -163,12 +188,13 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
         return GmMap { components: other.components.clone(), delta: own.delta };
     }
     let prepared = PoweredMap::new(other, 1.0 - pi_own);
-    fuse_powered(own, pi_own, &prepared, cfg.gate, cfg.consensus_epsilon, cfg.pairing)
+    fuse_powered(own, pi_own, &prepared, cfg)
 }
 
 /// [`fuse_pair`] against a prepared (powered, x-sorted) other map whose exponent is `1 − π`
 /// (up to rounding in a chain). `π ≤ 0` leaves the other map alone (`A^0 = 1`).
-fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f64, pairing: Pairing) -> GmMap {
+fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig) -> GmMap {
+    let (gate, eps, pairing, own_unmatched) = (cfg.gate, cfg.consensus_epsilon, cfg.pairing, cfg.own_unmatched);
     let delta = own.delta;
     if pi_own.is_nan() || pi_own <= 0.0 {
         // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
@@ -244,7 +270,10 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, gate: f64, eps: f6
     // Step 5: unmatched components, (40) and (41) (see [`unmatched`]).
     for (k, a) in own_pow.iter().enumerate() {
         if !own_copied[k] && !own_fused[k] {
-            out.push(unmatched(&own.components[k], a, pi_own, delta));
+            out.push(match own_unmatched {
+                OwnUnmatched::Scaled => unmatched(&own.components[k], a, pi_own, delta),
+                OwnUnmatched::Kept => own.components[k],
+            });
         }
     }
     for (n, b) in other.unmatched.iter().enumerate() {
@@ -345,11 +374,10 @@ impl Neighbourhood {
         let Some((first, rest)) = self.steps.split_first() else {
             return own.clone();
         };
-        let (gate, eps, pairing) = (self.cfg.gate, self.cfg.consensus_epsilon, self.cfg.pairing);
-        let mut acc = fuse_powered(own, first.own_exponent, &first.other, gate, eps, pairing);
+        let mut acc = fuse_powered(own, first.own_exponent, &first.other, &self.cfg);
         reduce_components(&mut acc.components, &self.cfg.reducer);
         for step in rest {
-            acc = fuse_powered(&acc, step.own_exponent, &step.other, gate, eps, pairing);
+            acc = fuse_powered(&acc, step.own_exponent, &step.other, &self.cfg);
             reduce_components(&mut acc.components, &self.cfg.reducer);
         }
         acc
@@ -404,7 +432,10 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
     }
     let d = own.delta;
     for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
-        out.push(unmatched(&own.components[k], &a[k], pi, d));
+        out.push(match cfg.own_unmatched {
+            OwnUnmatched::Scaled => unmatched(&own.components[k], &a[k], pi, d),
+            OwnUnmatched::Kept => own.components[k],
+        });
     }
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
         out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta));

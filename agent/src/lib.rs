@@ -14,6 +14,7 @@ pub mod gaussian;
 pub mod gm;
 pub mod metrics;
 pub mod models;
+pub mod proposal;
 pub mod resample;
 pub mod slam;
 pub mod team;

@@ -14,6 +14,7 @@ use crate::fusion::{FusionConfig, Neighbourhood};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
 use crate::models::{wrap_angle, Control, Measurement, Pose};
+use crate::proposal;
 use crate::resample::{effective_sample_size, low_variance_resample, normalize_log_weights};
 use crate::update::correct;
 use rand::{Rng, SeedableRng};
@@ -164,10 +165,18 @@ impl Vehicle {
         let components = match self.cfg.estimate {
             EstimateKind::Map => self.particles[self.best].map.to_vec(),
             EstimateKind::Eap => {
+                // Resampled copies share one map (consecutive after resampling and fusion): each
+                // distinct map enters once with the summed weight of its holders.
                 let mut all: Vec<Component> = Vec::new();
-                for (p, lw) in self.particles.iter().zip(&self.log_weights) {
-                    let w = lw.exp();
-                    all.extend(p.map.iter().map(|c| Component { weight: c.weight * w, ..*c }));
+                let mut i = 0;
+                while i < self.particles.len() {
+                    let map = &self.particles[i].map;
+                    let mut w = 0.0;
+                    while i < self.particles.len() && Arc::ptr_eq(&self.particles[i].map, map) {
+                        w += self.log_weights[i].exp();
+                        i += 1;
+                    }
+                    all.extend(map.iter().map(|c| Component { weight: c.weight * w, ..*c }));
                 }
                 reduce_components(&mut all, &self.cfg.reducer);
                 all
@@ -226,28 +235,50 @@ impl Vehicle {
         }
     }
 
+    /// A scan taken before the first motion, at the known initial pose: Algorithm 1's correction
+    /// (48)-(50) without the prediction. Every particle still sits at the initial pose with the
+    /// same map, so the weights stay uniform and the map is anchored to the known frame; without
+    /// it, the heading sampled in the first step is unobservable for the rest of the run.
+    pub fn observe_initial(&mut self, zs: &[Measurement]) {
+        if zs.is_empty() {
+            return;
+        }
+        let cfg = &self.cfg;
+        let first = &self.particles[0];
+        let c = correct(cfg, &first.map, &first.pose, zs);
+        let mut map = c.map;
+        let mut touched = map.split_off(c.untouched);
+        reduce_components(&mut touched, &cfg.reducer);
+        map.append(&mut touched);
+        let map = Arc::new(map);
+        for p in &mut self.particles {
+            p.map = Arc::clone(&map);
+        }
+    }
+
     /// Algorithm 1, steps 2-8: sample each particle's pose from the motion model (54) driven by
     /// the odometry, correct its map with the scan (48)-(50), reweight (6) in log space,
     /// estimate, and resample (low variance) when the ESS falls below the set fraction.
     pub fn step(&mut self, control: &Control, zs: &[Measurement]) -> StepReport {
-        let motion = self.cfg.motion;
-        for p in &mut self.particles {
-            let w0: f64 = self.rng.sample(StandardNormal);
-            let w1: f64 = self.rng.sample(StandardNormal);
-            p.pose = motion.propagate(&p.pose, control, [w0 * motion.sigma_speed, w1 * motion.sigma_turn]);
-        }
+        // the noise draws come first, in particle order, so threading cannot change them
+        let eps: Vec<[f64; 2]> = (0..self.particles.len())
+            .map(|_| [self.rng.sample(StandardNormal), self.rng.sample(StandardNormal)])
+            .collect();
         let cfg = &self.cfg;
         let log_l: Vec<f64> = self
             .particles
             .par_iter_mut()
-            .map(|p| {
+            .zip(eps)
+            .map(|(p, e)| {
+                let s = proposal::sample(&cfg.proposal, &cfg.motion, &cfg.sensor, &p.pose, control, &p.map, zs, e);
+                p.pose = s.pose;
                 let c = correct(cfg, &p.map, &p.pose, zs);
                 let mut map = c.map;
                 let mut touched = map.split_off(c.untouched);
                 reduce_components(&mut touched, &cfg.reducer);
                 map.append(&mut touched);
                 p.map = Arc::new(map);
-                c.log_likelihood
+                c.log_likelihood + s.log_ratio
             })
             .collect();
         for (lw, l) in self.log_weights.iter_mut().zip(&log_l) {

@@ -65,6 +65,11 @@ impl Team {
         self.consensus_steps
     }
 
+    /// Vehicle `i`'s scan at its known initial pose ([`Vehicle::observe_initial`]).
+    pub fn observe_initial(&mut self, i: usize, zs: &[crate::models::Measurement]) {
+        self.vehicles[i].observe_initial(zs);
+    }
+
     /// Runs one time step: L consensus iterations, then the local steps.
     ///
     /// # Panics

@@ -13,7 +13,7 @@ fn bench(c: &mut Criterion) {
     let warm = 300.min(s.steps - 1);
     s.steps = warm + 1;
     let sim = dmv_scenarios::simulate(&s, 0);
-    let mut team = build_team(&s, 0, 1);
+    let mut team = build_team(&s, 0, 1, &dmv_scenarios::simulate(&s, 0).initial_scans);
     for st in &sim.steps[..warm] {
         let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
         let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();

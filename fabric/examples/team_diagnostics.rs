@@ -9,7 +9,7 @@ fn main() {
     let l: usize = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(1);
     let s = dmv_scenarios::load("paper-sim").unwrap();
     let sim = dmv_scenarios::simulate(&s, 0);
-    let mut team = build_team(&s, 0, l);
+    let mut team = build_team(&s, 0, l, &sim.initial_scans);
     for st in &sim.steps[..steps] {
         let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();
         let scans: Vec<_> = st.vehicles.iter().map(|v| v.measurements.clone()).collect();

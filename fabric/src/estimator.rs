@@ -9,7 +9,7 @@
 
 use crate::plan::{EstimatorSpec, Plan};
 use crate::topology::{metropolis_weights, restrict};
-use dmv_agent::slam::{vehicle_seed, Vehicle};
+use dmv_agent::slam::Vehicle;
 use dmv_agent::{Component, Control, GmMap, Measurement};
 use dmv_scenarios::{Scenario, SimRun};
 use nalgebra::{Matrix2, Vector2};
@@ -172,8 +172,7 @@ pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, Estimato
         EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
             let (s, sim) = load_scenario(scenario, Some(*seed), Some(*steps), *trial)?;
             let spec = s.vehicles.get(id).ok_or(EstimatorError::Vehicle { name: scenario.clone(), id })?;
-            let vehicle =
-                Vehicle::new(id, s.filter.clone(), spec.initial_pose, vehicle_seed(s.seed, *trial, id as u64));
+            let vehicle = crate::inprocess::build_vehicle(&s, *trial, id, spec.initial_pose, &sim.initial_scans);
             let inputs =
                 sim.steps.iter().map(|st| (st.vehicles[id].odometry, st.vehicles[id].measurements.clone())).collect();
             Ok(Box::new(VehicleEstimator { vehicle, inputs }))

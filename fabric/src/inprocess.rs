@@ -61,16 +61,23 @@ pub struct TrialResult {
 }
 
 /// Builds the team of a scenario for one trial: each vehicle's RNG seeded from
-/// (scenario seed, trial, vehicle id).
+/// (scenario seed, trial, vehicle id), its map started from its scan at the initial pose
+/// (`initial_scans[i]`, none when missing; [`Vehicle::observe_initial`]).
 #[must_use]
-pub fn build_team(s: &Scenario, trial: u64, consensus_steps: usize) -> Team {
-    let vehicles = s
-        .vehicles
-        .iter()
-        .enumerate()
-        .map(|(i, v)| Vehicle::new(i, s.filter.clone(), v.initial_pose, vehicle_seed(s.seed, trial, i as u64)))
-        .collect();
-    Team::new(vehicles, consensus_steps)
+pub fn build_team(s: &Scenario, trial: u64, consensus_steps: usize, initial_scans: &[Vec<Measurement>]) -> Team {
+    let vehicles =
+        s.vehicles.iter().enumerate().map(|(i, v)| build_vehicle(s, trial, i, v.initial_pose, initial_scans));
+    Team::new(vehicles.collect(), consensus_steps)
+}
+
+/// Vehicle `i` of [`build_team`] (the multi-process agents build theirs with it too).
+#[must_use]
+pub fn build_vehicle(s: &Scenario, trial: u64, i: usize, pose: Pose, initial_scans: &[Vec<Measurement>]) -> Vehicle {
+    let mut v = Vehicle::new(i, s.filter.clone(), pose, vehicle_seed(s.seed, trial, i as u64));
+    if let Some(zs) = initial_scans.get(i) {
+        v.observe_initial(zs);
+    }
+    v
 }
 
 /// The ground-truth map RFS at each step: every landmark that has been in the FoV of some
@@ -133,7 +140,7 @@ pub fn run_trial_observed<E>(
 ) -> Result<TrialResult, E> {
     let sim = simulate(s, trial);
     let truths = truth_sets(&sim);
-    let mut team = build_team(s, trial, consensus_steps);
+    let mut team = build_team(s, trial, consensus_steps, &sim.initial_scans);
     let mut steps = Vec::with_capacity(sim.steps.len());
     let mut links = Vec::with_capacity(sim.steps.len());
     for (st, truth_idx) in sim.steps.iter().zip(&truths) {

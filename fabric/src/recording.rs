@@ -39,9 +39,10 @@ pub enum RecordingError {
     Unreplayable { file: String, detail: String },
 }
 
-/// The header of a log of `s` run in process with L = `consensus_steps`.
+/// The header of a log of `s` run in process with L = `consensus_steps`, whose vehicles first
+/// scanned `initial_scans` at their initial poses.
 #[must_use]
-pub fn run_header(s: &Scenario, consensus_steps: usize) -> RunHeader {
+pub fn run_header(s: &Scenario, consensus_steps: usize, initial_scans: &[Vec<Measurement>]) -> RunHeader {
     RunHeader {
         format_version: FORMAT_VERSION,
         scenario_name: s.name.clone(),
@@ -54,6 +55,7 @@ pub fn run_header(s: &Scenario, consensus_steps: usize) -> RunHeader {
         vehicles: s.vehicles.len(),
         steps: s.steps as u64,
         dt: s.dt,
+        initial_scans: initial_scans.to_vec(),
     }
 }
 
@@ -170,7 +172,8 @@ pub fn record_trial(
     options: RecordOptions,
     progress: Option<fn()>,
 ) -> Result<(TrialResult, LogSummary), RecordingError> {
-    let mut w = LogWriter::create(path, &run_header(s, consensus_steps), Some(&truth_map(s)), options)?;
+    let initial_scans = dmv_scenarios::simulate(s, RECORDED_TRIAL).initial_scans;
+    let mut w = LogWriter::create(path, &run_header(s, consensus_steps, &initial_scans), Some(&truth_map(s)), options)?;
     let result = run_trial_observed(
         s,
         RECORDED_TRIAL,
@@ -211,7 +214,8 @@ pub fn replay(log: &RunLog, file: &str, consensus_steps: usize) -> Result<Vec<St
     let n = s.vehicles.len();
     let truth_map = log.truth_map.as_ref().ok_or_else(|| bad("no /truth_map record".into()))?;
     let landmarks = truth_map.positions();
-    let mut team = build_team(&s, RECORDED_TRIAL, consensus_steps);
+    let header = log.header.as_ref().ok_or_else(|| bad("no /header record".into()))?;
+    let mut team = build_team(&s, RECORDED_TRIAL, consensus_steps, &header.initial_scans);
     let mut seen = vec![false; landmarks.len()];
     let mut out = Vec::with_capacity(log.steps.len());
     for rec in &log.steps {

@@ -16,7 +16,7 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 /// Version of the record layout below; bumped on any incompatible change.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// How the run was executed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -49,6 +49,9 @@ pub struct RunHeader {
     pub steps: u64,
     /// Sampling interval T [s]; the MCAP log time of step `t` is `t · round(dt · 10⁹)` ns.
     pub dt: f64,
+    /// Each vehicle's scan at its initial pose, before step 0 (empty when the scenario has
+    /// none); added in format version 2.
+    pub initial_scans: Vec<Vec<Measurement>>,
 }
 
 /// The inputs of one vehicle in one step.
@@ -309,7 +312,14 @@ fn check_components(path: &str, comps: &[ComponentRecord]) -> Option<(String, f6
 
 impl CheckFinite for RunHeader {
     fn first_non_finite(&self) -> Option<(String, f64)> {
-        check("dt", self.dt)
+        check("dt", self.dt).or_else(|| {
+            self.initial_scans.iter().enumerate().find_map(|(i, zs)| {
+                zs.iter().enumerate().find_map(|(j, z)| {
+                    check(&format!("initial_scans[{i}][{j}].range"), z.range)
+                        .or_else(|| check(&format!("initial_scans[{i}][{j}].bearing"), z.bearing))
+                })
+            })
+        })
     }
 }
 

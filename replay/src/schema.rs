@@ -80,6 +80,10 @@ pub fn schema_for(topic: &str) -> Option<(&'static str, Value)> {
                     "vehicles": int("number of vehicles"),
                     "steps": int("configured number of steps"),
                     "dt": num("sampling interval [s]"),
+                    "initial_scans": { "type": "array", "description": "per vehicle, the scan at its initial pose",
+                        "items": { "type": "array", "items": object("range-bearing", json!({
+                            "range": num("range [m]"), "bearing": num("bearing [rad]"),
+                        })) } },
                 }),
             ),
         ),
@@ -272,6 +276,7 @@ pub(crate) mod tests {
             vehicles: 2,
             steps: 3,
             dt: 1.0,
+            initial_scans: vec![vec![Measurement::new(5.0, 0.1)], vec![]],
         };
         let samples: Vec<(&str, Value)> = vec![
             ("/header", serde_json::to_value(header(None)).unwrap()),

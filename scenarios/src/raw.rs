@@ -91,6 +91,8 @@ pub(crate) struct RawSensor {
     pub bearing_offset: Angle,
     pub detection_probability: f64,
     pub clutter_intensity: f64,
+    #[serde(default)]
+    pub initial_scan: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -11,7 +11,8 @@
 //! area = { x = [0.0, 900.0], y = [0.0, 900.0] }
 //! landmarks = { count = 85, seed = 7 }      # or landmarks = [[x, y], ...]
 //! odometry = { sigma_speed = 0.025, sigma_turn = 0.02 }          # σ_δ [m/s], σ_Ω [rad/s]
-//! # σ_d [m], σ_φ, P_D, κ; optional bearing_offset (default 0)
+//! # σ_d [m], σ_φ, P_D, κ; optional bearing_offset (default 0) and initial_scan (default true:
+//! # every vehicle scans once at its known initial pose before moving)
 //! sensor = { sigma_range = 1.0, sigma_bearing = { deg = 0.5 }, detection_probability = 0.98, clutter_intensity = 0.0075 }
 //! fov = { min_range = 0.0, max_range = 150.0, min_bearing = { deg = -90 }, max_bearing = { deg = 90 } }
 //!
@@ -111,6 +112,9 @@ pub struct WorldModel {
     pub detection_probability: f64,
     /// Clutter intensity κ in measurement space (r, φ).
     pub clutter_intensity: f64,
+    /// Each vehicle scans once at its known initial pose, before the first motion (see
+    /// `dmv_agent::slam::Vehicle::observe_initial`).
+    pub initial_scan: bool,
 }
 
 /// One vehicle: its start and one control per step.
@@ -430,6 +434,7 @@ fn world(ctx: &Ctx, raw: &RawScenario) -> Result<WorldModel, ScenarioError> {
         fov,
         detection_probability: s.detection_probability,
         clutter_intensity: s.clutter_intensity,
+        initial_scan: s.initial_scan.unwrap_or(true),
     })
 }
 

@@ -7,6 +7,10 @@
 //! the odometry `ũ_t = u_t + w`, `w ~ N(0, diag(σ_δ², σ_Ω²))`, so the truth is the filter's
 //! model (54) driven by `ũ_t − w`.
 //!
+//! Before step 0 each vehicle scans once at its known initial pose (`sensor.initial_scan`, on
+//! by default), from its own [`RngPurpose::InitialScan`] stream: it anchors the map to the
+//! known frame (otherwise the heading sampled in the first step is unobservable).
+//!
 //! Detections: every landmark whose true measurement `h(m, x_t)` (59) lies in the FoV (15) is
 //! detected with probability P_D; its measurement is `h + v`, `v ~ N(0, R)`, the bearing
 //! wrapped (the range is left Gaussian, as the filter's likelihood (60) assumes). Clutter:
@@ -42,6 +46,11 @@ pub enum RngPurpose {
     Shuffle = 3,
     /// Reserved for the vehicle's own filter (particle noise, resampling).
     Filter = 4,
+    /// The scan at the initial pose (detections, noise, clutter), so that turning it on or off
+    /// leaves every later scan untouched.
+    InitialScan = 5,
+    /// The clutter of the scan at the initial pose.
+    InitialClutter = 6,
 }
 
 /// The SplitMix64 finaliser (a bijection on u64).
@@ -79,6 +88,9 @@ pub struct SimRun {
     pub landmarks: Vec<Vector2<f64>>,
     /// The poses at t = −1, one per vehicle.
     pub initial_poses: Vec<Pose>,
+    /// The scan each vehicle takes at its initial pose before the first motion (empty when the
+    /// scenario turns `sensor.initial_scan` off).
+    pub initial_scans: Vec<Vec<Measurement>>,
     pub steps: Vec<SimStep>,
 }
 
@@ -145,38 +157,72 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
                 u.speed + gauss(&mut rng.odometry, w.motion.sigma_speed),
                 u.turn_rate + gauss(&mut rng.odometry, w.motion.sigma_turn),
             );
-            let mut in_view = Vec::new();
-            let mut measurements = Vec::new();
-            for (j, m) in s.landmarks.iter().enumerate() {
-                let z = w.sensor.predict(m, &pose);
-                if !w.fov.contains(&z) {
-                    continue;
-                }
-                in_view.push(j);
-                // always draw all three numbers: the stream stays aligned whatever P_D is
-                let detected = unit_f64(&mut rng.detection) < w.detection_probability;
-                let nr = gauss(&mut rng.detection, w.sensor.sigma_range);
-                let nb = gauss(&mut rng.detection, w.sensor.sigma_bearing);
-                if detected {
-                    measurements.push(Measurement::new(z.range + nr, wrap_angle(z.bearing + nb)));
-                }
-            }
-            if let Some(p) = &clutter {
-                let n: f64 = p.sample(&mut rng.clutter);
-                let f = &w.fov;
-                for _ in 0..n as usize {
-                    let r = f.min_range + (f.max_range - f.min_range) * unit_f64(&mut rng.clutter);
-                    let b = f.min_bearing + (f.max_bearing - f.min_bearing) * unit_f64(&mut rng.clutter);
-                    measurements.push(Measurement::new(r, b));
-                }
-            }
+            let (mut measurements, in_view) =
+                scan(s, &pose, &mut rng.detection, clutter.as_ref().map(|p| (p, &mut rng.clutter)));
             measurements.shuffle(&mut rng.shuffle);
             vehicles.push(VehicleStep { true_pose: pose, odometry, measurements, in_view });
         }
         let edges = distance_edges(&poses, s.comm_range);
         steps.push(SimStep { t, vehicles, edges });
     }
-    SimRun { landmarks: s.landmarks.clone(), initial_poses: s.vehicles.iter().map(|v| v.initial_pose).collect(), steps }
+    let initial_scans = s
+        .vehicles
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            if !w.initial_scan {
+                return Vec::new();
+            }
+            let mut rng = rng_for(s.seed, trial, i, RngPurpose::InitialScan);
+            let mut clutter_rng = rng_for(s.seed, trial, i, RngPurpose::InitialClutter);
+            let (mut zs, _) = scan(s, &v.initial_pose, &mut rng, clutter.as_ref().map(|p| (p, &mut clutter_rng)));
+            zs.shuffle(&mut rng);
+            zs
+        })
+        .collect();
+    SimRun {
+        landmarks: s.landmarks.clone(),
+        initial_poses: s.vehicles.iter().map(|v| v.initial_pose).collect(),
+        initial_scans,
+        steps,
+    }
+}
+
+/// One scan at `pose`: detections of the landmarks in the FoV (three draws each from
+/// `detection`, whatever P_D is, so the stream stays aligned) and Poisson clutter. Returns the
+/// measurements, not yet shuffled, and the indices of the landmarks in view.
+fn scan(
+    s: &Scenario,
+    pose: &Pose,
+    detection: &mut ChaCha8Rng,
+    clutter: Option<(&Poisson<f64>, &mut ChaCha8Rng)>,
+) -> (Vec<Measurement>, Vec<usize>) {
+    let w = &s.world;
+    let mut in_view = Vec::new();
+    let mut measurements = Vec::new();
+    for (j, m) in s.landmarks.iter().enumerate() {
+        let z = w.sensor.predict(m, pose);
+        if !w.fov.contains(&z) {
+            continue;
+        }
+        in_view.push(j);
+        let detected = unit_f64(detection) < w.detection_probability;
+        let nr = gauss(detection, w.sensor.sigma_range);
+        let nb = gauss(detection, w.sensor.sigma_bearing);
+        if detected {
+            measurements.push(Measurement::new(z.range + nr, wrap_angle(z.bearing + nb)));
+        }
+    }
+    if let Some((p, rng)) = clutter {
+        let n: f64 = p.sample(rng);
+        let f = &w.fov;
+        for _ in 0..n as usize {
+            let r = f.min_range + (f.max_range - f.min_range) * unit_f64(rng);
+            let b = f.min_bearing + (f.max_bearing - f.min_bearing) * unit_f64(rng);
+            measurements.push(Measurement::new(r, b));
+        }
+    }
+    (measurements, in_view)
 }
 
 /// Links of the distance rule: (a, b), a < b, iff `|p_a − p_b| < range`; sorted.

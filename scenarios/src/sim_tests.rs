@@ -225,6 +225,7 @@ fn stats_on_a_hand_made_run() {
     let run = SimRun {
         landmarks: vec![Vector2::zeros(); 4],
         initial_poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(10.0, 0.0, 0.0)],
+        initial_scans: vec![vec![], vec![]],
         steps: vec![
             SimStep { t: 0, vehicles: vec![vs(1.0, vec![0]), vs(10.0, vec![])], edges: vec![] },
             SimStep { t: 1, vehicles: vec![vs(3.0, vec![0, 1]), vs(10.0, vec![1])], edges: vec![(0, 1)] },

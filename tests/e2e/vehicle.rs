@@ -103,7 +103,7 @@ fn assert_matches_team(
     l: usize,
     edges: &dyn Fn(&dmv_scenarios::SimStep) -> Vec<(usize, usize)>,
 ) {
-    let mut team = build_team(s, 0, l);
+    let mut team = build_team(s, 0, l, &sim.initial_scans);
     let mut sent = vec![0u64; s.vehicles.len()];
     for st in &sim.steps {
         let controls: Vec<_> = st.vehicles.iter().map(|v| v.odometry).collect();

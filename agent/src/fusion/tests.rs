@@ -7,8 +7,13 @@ use proptest::prelude::*;
 use std::f64::consts::PI;
 
 const REDUCER: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 10_000 };
-const CFG: FusionConfig =
-    FusionConfig { gate: 5.0, consensus_epsilon: 1e-9, reducer: REDUCER, pairing: Pairing::AllGated };
+const CFG: FusionConfig = FusionConfig {
+    gate: 5.0,
+    consensus_epsilon: 1e-9,
+    reducer: REDUCER,
+    pairing: Pairing::AllGated,
+    own_unmatched: OwnUnmatched::Scaled,
+};
 /// Remark 4 off, to exercise the products themselves.
 const NO_R4: FusionConfig = FusionConfig { consensus_epsilon: -1.0, ..CFG };
 
@@ -354,4 +359,42 @@ fn one_to_one_pairing_does_not_inflate() {
     let remnant = one.components[1];
     let expect = c(0.01, 1.0).power(0.5).weight * 1e-4f64.powf(0.5);
     assert!((remnant.weight - expect).abs() < 1e-15);
+}
+
+/// `OwnUnmatched::Kept`: an own component with no partner is copied bit for bit, while the
+/// matched product and the neighbour's unmatched component (41) are exactly what the paper's
+/// (40) variant gives; the windowed fusion and the reference agree.
+#[test]
+fn kept_own_unmatched_copies_only_the_unmatched_own_components() {
+    let i = Matrix2::identity();
+    let own = map(1e-4, vec![comp(1.0, 0.0, 0.0, i * 0.2), comp(0.9, 50.0, 0.0, i * 0.1)]);
+    let other = map(1e-4, vec![comp(1.0, 0.1, 0.0, i * 0.2), comp(0.8, -60.0, 0.0, i * 0.3)]);
+    let kept = FusionConfig { own_unmatched: OwnUnmatched::Kept, ..NO_R4 };
+    let a = fuse_pair(&own, 0.5, &other, &NO_R4);
+    let b = fuse_pair(&own, 0.5, &other, &kept);
+    assert_eq!((a.len(), b.len()), (3, 3));
+    // order: products, own unmatched, other unmatched
+    assert_eq!(a.components[0], b.components[0]);
+    assert_eq!(b.components[1], own.components[1]);
+    assert!(a.components[1].weight < 0.05, "(40) scales it by Δ^(1−π): {:?}", a.components[1]);
+    assert_eq!(a.components[2], b.components[2]);
+    assert_eq!(fuse_pair_reference(&own, 0.5, &other, &kept), b);
+}
+
+/// With `Kept`, repeated consensus with a neighbour that has never seen a landmark leaves it at
+/// full weight, while (40) drives it towards the fixed point `Δ κ^(1/(1−π))`.
+#[test]
+fn kept_landmarks_survive_repeated_fusion_with_a_blind_neighbour() {
+    let i = Matrix2::identity() * 0.1;
+    let own = map(1e-4, vec![comp(1.0, 0.0, 0.0, i)]);
+    let blind = map(1e-4, vec![]);
+    let mut scaled = own.clone();
+    let mut kept = own.clone();
+    let kept_cfg = FusionConfig { own_unmatched: OwnUnmatched::Kept, ..CFG };
+    for _ in 0..20 {
+        scaled = fuse_pair(&scaled, 0.5, &blind, &CFG);
+        kept = fuse_pair(&kept, 0.5, &blind, &kept_cfg);
+    }
+    assert_eq!(kept, own);
+    assert!(scaled.total_weight() < 0.01, "{scaled:?}");
 }
