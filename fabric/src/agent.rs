@@ -9,6 +9,7 @@
 
 use crate::estimator::{build, AgentEstimator};
 use crate::plan::{Plan, PlanError};
+use crate::record_wire::{RecordSender, StepData};
 use crate::services::*;
 use crate::wire::{self, Expectation, RejectReason};
 use dmv_agent::GmMap;
@@ -37,6 +38,9 @@ pub enum AgentError {
     /// No command came within the command deadline.
     #[error("no command from the supervisor within {ms} ms (vehicle {id})")]
     CommandTimeout { id: usize, ms: u64 },
+    /// The estimator has no inputs or step report to record (the plan records a stand-in).
+    #[error("vehicle {id}: the estimator has nothing to record for step {step}")]
+    NothingToRecord { id: usize, step: u64 },
     /// The estimator produced a map that cannot be sent.
     #[error("vehicle {id}: {source}")]
     Encode { id: usize, source: wire::EncodeError },
@@ -74,6 +78,11 @@ struct Agent<'a> {
     rejects: [u64; RejectReason::COUNT],
     step: u64,
     components_sent: u64,
+    /// The record service when the run is recorded (`launch --record`), and what the step's
+    /// record needs: the fusion wall time and the broadcast count at the step's start.
+    record: Option<RecordSender>,
+    fusion_seconds: f64,
+    sent_before_step: u64,
 }
 
 /// Entry point of `dmvslam agent`.
@@ -117,6 +126,7 @@ impl<'a> Agent<'a> {
             notifier: port(&sn, sev.notifier_builder().create())?,
             name: sn,
         };
+        let record = if plan.record { Some(RecordSender::open(&node, plan, id)?) } else { None };
         Ok(Self {
             id,
             plan,
@@ -134,10 +144,16 @@ impl<'a> Agent<'a> {
             rejects: [0; RejectReason::COUNT],
             step: 0,
             components_sent: 0,
+            record,
+            fusion_seconds: 0.0,
+            sent_before_step: 0,
         })
     }
 
     fn run(&mut self) -> Result<(), AgentError> {
+        if let Some(r) = &self.record {
+            r.hello(self.map_pub.id().value())?;
+        }
         self.report(Phase::Ready, 0, 0, CODE_OK, 0, None)?;
         loop {
             let cmd = self.next_command()?;
@@ -149,6 +165,8 @@ impl<'a> Agent<'a> {
                 Phase::Ready => {}
                 Phase::Topology => {
                     self.relink(&cmd)?;
+                    self.fusion_seconds = 0.0;
+                    self.sent_before_step = self.components_sent;
                     self.report(Phase::Topology, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Round => {
@@ -163,7 +181,10 @@ impl<'a> Agent<'a> {
                     self.report(Phase::Round, cmd.step, cmd.iteration, CODE_OK, missing, None)?;
                 }
                 Phase::Correct => {
+                    let start = Instant::now();
                     self.est.local_step(cmd.step as usize);
+                    let local_seconds = start.elapsed().as_secs_f64();
+                    self.send_record(cmd.step, local_seconds)?;
                     self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Finish => {
@@ -362,8 +383,31 @@ impl<'a> Agent<'a> {
                 None => own += w,
             }
         }
+        let start = Instant::now();
         self.est.fuse(own, &fused);
+        self.fusion_seconds += start.elapsed().as_secs_f64();
         Ok((nw.len() - fused.len()) as u32)
+    }
+
+    /// The step record for the recorder (when the run is recorded), sent before the vehicle
+    /// reports the correction done: the map estimate `D̂`, inputs, pose and weight summary.
+    fn send_record(&mut self, step: u64, local_seconds: f64) -> Result<(), AgentError> {
+        let Some(r) = &self.record else { return Ok(()) };
+        let missing = AgentError::NothingToRecord { id: self.id, step };
+        let (control, scan) = self.est.inputs(step as usize).ok_or(missing)?;
+        let report = self.est.last_report().ok_or(AgentError::NothingToRecord { id: self.id, step })?;
+        let map = self.est.estimate();
+        let d = StepData {
+            control,
+            scan,
+            report,
+            map: &map,
+            local_ms: 1e3 * local_seconds,
+            fusion_ms: 1e3 * self.fusion_seconds,
+            components_sent: self.components_sent - self.sent_before_step,
+        };
+        r.step(step, self.map_pub.id().value(), &d)?;
+        Ok(())
     }
 
     /// Answers a command; `map` (length and digest) only with the final one, since a map

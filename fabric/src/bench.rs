@@ -143,6 +143,7 @@ fn bench_plan(vehicles: usize, size: usize) -> Plan {
         topology: TopologySpec::Complete,
         limits: Limits { max_components: size, initial_slice_len: size, subscriber_buffer: 4 },
         deadlines: Deadlines::default(),
+        record: false,
     }
 }
 

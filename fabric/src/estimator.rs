@@ -9,7 +9,7 @@
 
 use crate::plan::{EstimatorSpec, Plan};
 use crate::topology::{metropolis_weights, restrict};
-use dmv_agent::slam::{vehicle_seed, Vehicle};
+use dmv_agent::slam::{vehicle_seed, StepReport, Vehicle};
 use dmv_agent::{Component, Control, GmMap, Measurement};
 use dmv_scenarios::{Scenario, SimRun};
 use nalgebra::{Matrix2, Vector2};
@@ -28,6 +28,14 @@ pub trait AgentEstimator {
     fn local_step(&mut self, t: usize);
     /// The pose estimate `(x, y, θ)`.
     fn pose(&self) -> [f64; 3];
+    /// The odometry and scan of time step `t`, for a run log (`None`: the estimator has none).
+    fn inputs(&self, _t: usize) -> Option<(Control, &[Measurement])> {
+        None
+    }
+    /// What the last local step reported (pose, particle weights), for a run log.
+    fn last_report(&self) -> Option<&StepReport> {
+        None
+    }
 }
 
 /// A deterministic stand-in: `k` components per vehicle, consensus is the index-wise convex
@@ -102,6 +110,8 @@ pub struct VehicleEstimator {
     vehicle: Vehicle,
     /// `(odometry, scan)` of each step.
     inputs: Vec<(Control, Vec<Measurement>)>,
+    /// The report of the last local step.
+    last: Option<StepReport>,
 }
 
 impl AgentEstimator for VehicleEstimator {
@@ -119,13 +129,21 @@ impl AgentEstimator for VehicleEstimator {
 
     fn local_step(&mut self, t: usize) {
         if let Some((u, z)) = self.inputs.get(t) {
-            self.vehicle.step(u, z);
+            self.last = Some(self.vehicle.step(u, z));
         }
     }
 
     fn pose(&self) -> [f64; 3] {
         let p = self.vehicle.pose_estimate();
         [p.x, p.y, p.theta]
+    }
+
+    fn inputs(&self, t: usize) -> Option<(Control, &[Measurement])> {
+        self.inputs.get(t).map(|(u, z)| (*u, z.as_slice()))
+    }
+
+    fn last_report(&self) -> Option<&StepReport> {
+        self.last.as_ref()
     }
 }
 
@@ -176,7 +194,7 @@ pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, Estimato
                 Vehicle::new(id, s.filter.clone(), spec.initial_pose, vehicle_seed(s.seed, *trial, id as u64));
             let inputs =
                 sim.steps.iter().map(|st| (st.vehicles[id].odometry, st.vehicles[id].measurements.clone())).collect();
-            Ok(Box::new(VehicleEstimator { vehicle, inputs }))
+            Ok(Box::new(VehicleEstimator { vehicle, inputs, last: None }))
         }
     }
 }

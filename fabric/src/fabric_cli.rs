@@ -5,7 +5,9 @@ use anyhow::Result;
 use clap::{Args, Subcommand};
 use dmv_fabric::launch::{launch, LaunchOptions};
 use dmv_fabric::plan::{Deadlines, Limits};
+use dmv_fabric::recorder::RecordTarget;
 use dmv_fabric::topology::TopologySpec;
+use dmv_replay::{LogCompression, RecordOptions};
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
@@ -70,6 +72,13 @@ pub struct LaunchArgs {
     /// No progress output.
     #[arg(long)]
     quiet: bool,
+    /// Records the run (scenarios only) to this MCAP run log, every step flushed as it ends:
+    /// the same format as `run --record`, for `replay` and `report`.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// zstd-compresses the chunks of the `--record` log (uncompressed by default).
+    #[arg(long, requires = "record")]
+    compress: bool,
 }
 
 #[derive(Args, Debug)]
@@ -120,11 +129,24 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
         },
         exe: None,
         quiet: a.quiet,
+        record: a.record.map(|path| RecordTarget {
+            path,
+            options: RecordOptions {
+                compression: if a.compress { LogCompression::Zstd } else { LogCompression::None },
+                fsync: false,
+            },
+            topology_text: None,
+        }),
     };
     let out = launch(&opts)?;
     print!("{}", out.report.summary());
     if let Some(p) = out.report_path {
         println!("report: {}", p.display());
+    }
+    if let Some(s) = out.recorded {
+        // the size on disk: `LogSummary::bytes` (the writer's stream position) can exceed it
+        let bytes = std::fs::metadata(&s.path).map_or(s.bytes, |m| m.len());
+        println!("recorded {} steps to {} ({bytes} bytes, {} messages)", s.steps, s.path.display(), s.messages);
     }
     Ok(())
 }

@@ -6,8 +6,10 @@ use crate::estimator::load_scenario;
 use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
 use crate::preflight::{clean_stale_runs, preflight, run_dir, run_files, try_lock_run, PreflightError, RUN_LOCK};
+use crate::recorder::{RecordTarget, Recorder, RecorderError};
 use crate::supervisor::{Progress, Supervisor, SupervisorError};
 use crate::topology::TopologySpec;
+use dmv_replay::LogSummary;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -41,6 +43,8 @@ pub struct LaunchOptions {
     pub exe: Option<PathBuf>,
     /// Print progress lines (`step t/T`) on stdout, also when not on a terminal.
     pub quiet: bool,
+    /// Record the run to an MCAP run log ([`crate::recorder`]; scenarios only).
+    pub record: Option<RecordTarget>,
 }
 
 impl Default for LaunchOptions {
@@ -60,6 +64,7 @@ impl Default for LaunchOptions {
             deadlines: Deadlines::default(),
             exe: None,
             quiet: false,
+            record: None,
         }
     }
 }
@@ -69,6 +74,8 @@ impl Default for LaunchOptions {
 pub struct LaunchOutcome {
     pub report: Report,
     pub report_path: Option<PathBuf>,
+    /// The run log of `--record`.
+    pub recorded: Option<LogSummary>,
 }
 
 /// Why a launch failed.
@@ -95,6 +102,10 @@ pub enum LaunchError {
     /// Another launch with the same run id is running.
     #[error("run id {0:016x} is in use by a running launch")]
     RunIdInUse(u64),
+    /// The recorder could not start, or did not record the whole run (the log holds every
+    /// step before; the report is written).
+    #[error(transparent)]
+    Record(#[from] RecorderError),
     /// A file (plan, report) could not be written.
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
@@ -124,6 +135,7 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
             topology: opts.topology.clone(),
             limits: opts.limits.clone(),
             deadlines: opts.deadlines.clone(),
+            record: opts.record.is_some(),
         }
     } else {
         let trial = 0;
@@ -162,6 +174,7 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
             topology: TopologySpec::PerStep(edges),
             limits,
             deadlines: opts.deadlines.clone(),
+            record: opts.record.is_some(),
         }
     };
     plan.validate()?;
@@ -228,18 +241,34 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
     let _ = std::fs::remove_dir_all(&dir);
     drop(lock);
     crate::preflight::remove_run_leftovers(plan.run_id);
-    let mut report = result?;
+    let (mut report, recorded) = result?;
     report.leftover_files = run_files(plan.run_id);
     let report_path = opts.report.clone();
     if let Some(p) = &report_path {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
         std::fs::write(p, text).map_err(io(p))?;
     }
-    Ok(LaunchOutcome { report, report_path })
+    Ok(LaunchOutcome { report, report_path, recorded: recorded.transpose()? })
 }
 
-fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Report, LaunchError> {
+type TeamResult = (Report, Option<Result<LogSummary, RecorderError>>);
+
+fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<TeamResult, LaunchError> {
     let mut sup = Supervisor::open(plan)?;
+    // the recorder subscribes before any agent exists, so it sees every sample
+    let recorder = match &opts.record {
+        Some(target) => {
+            let mut target = target.clone();
+            if let Some(p) = &opts.topology_script {
+                target.topology_text = Some(
+                    std::fs::read_to_string(p)
+                        .map_err(|source| LaunchError::Io { path: p.display().to_string(), source })?,
+                );
+            }
+            Some(Recorder::start(plan, target)?)
+        }
+        None => None,
+    };
     let exe = match &opts.exe {
         Some(e) => e.clone(),
         None => std::env::current_exe().map_err(|source| LaunchError::Io { path: "current_exe".into(), source })?,
@@ -302,6 +331,11 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Repor
     }
     drop(children);
     sup.cleanup_dead();
+    if let (Some(why), false) = (sup.recorder_detached(), opts.quiet) {
+        eprintln!("recorder detached: {why}");
+    }
     drop(sup);
-    Ok(result?)
+    // after the supervisor is gone: a recorder still waiting for a step sees that and stops
+    let recorded = recorder.map(Recorder::finish);
+    Ok((result?, recorded))
 }

@@ -4,6 +4,8 @@
 //!
 //! - [`inprocess`], [`report`]: the in-process team (`dmvslam run`) and its report.
 //! - [`recording`]: run logs of the in-process team (`run --record`, `replay`, `report`).
+//! - [`recorder`]: the recorder of `launch --record`, a participant on iceoryx2;
+//!   [`record_wire`]: the per-vehicle step record it receives.
 //! - [`wire`]: the map buffer on the wire, exact conversion and validation of untrusted buffers.
 //! - [`plan`]: what every process of a launch agrees on; the run's iceoryx2 configuration.
 //! - [`topology`]: time-varying adjacency and Metropolis weights of a launch.
@@ -23,6 +25,8 @@ pub mod launch;
 pub mod launch_report;
 pub mod plan;
 pub mod preflight;
+pub mod record_wire;
+pub mod recorder;
 pub mod recording;
 pub mod report;
 pub mod services;

@@ -83,6 +83,10 @@ pub struct Plan {
     pub topology: TopologySpec,
     pub limits: Limits,
     pub deadlines: Deadlines,
+    /// A recorder (`launch --record`, [`crate::recorder`]) takes part: the agents publish a
+    /// step record each step and the supervisor waits for the recorder's acknowledgements.
+    #[serde(default)]
+    pub record: bool,
 }
 
 /// A plan that cannot run.
@@ -127,6 +131,15 @@ impl Plan {
         }
         if l.subscriber_buffer == 0 {
             return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
+        }
+        if self.record {
+            if !matches!(self.estimator, EstimatorSpec::Scenario { .. }) {
+                return Err(PlanError::Limits("recording needs a scenario (the stand-in has no run-log form)".into()));
+            }
+            // the recorder's map subscriber holds a round's map and the final one (see recorder)
+            if l.subscriber_buffer < 2 {
+                return Err(PlanError::Limits("recording needs subscriber_buffer of at least 2".into()));
+            }
         }
         if let EstimatorSpec::StandIn { components } = self.estimator {
             if components > l.max_components {
@@ -216,6 +229,7 @@ pub(crate) mod tests {
             topology: TopologySpec::Ring,
             limits: Limits::default(),
             deadlines: Deadlines::default(),
+            record: false,
         }
     }
 
@@ -235,6 +249,14 @@ pub(crate) mod tests {
         let mut p = plan();
         p.limits.initial_slice_len = p.limits.max_components + 1;
         assert!(matches!(p.validate(), Err(PlanError::Limits(_))));
+        // the stand-in has no run-log form; a scenario with a one-sample buffer cannot record
+        let e = Plan { record: true, ..plan() }.validate().unwrap_err().to_string();
+        assert!(e.contains("recording needs a scenario"), "{e}");
+        let scenario = EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3 };
+        let mut p = Plan { record: true, estimator: scenario, ..plan() };
+        assert!(p.validate().is_ok());
+        p.limits.subscriber_buffer = 1;
+        assert!(p.validate().unwrap_err().to_string().contains("subscriber_buffer of at least 2"));
     }
 
     #[test]

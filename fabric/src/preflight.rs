@@ -4,7 +4,8 @@
 //! of the run that are still there.
 
 use crate::plan::{iceoryx_config, prefix_for, run_id_of_prefix, Plan, MAX_VEHICLES};
-use crate::services::{status_buffer, Command, Status, Svc, MAP_BORROWED, MAP_LOANED};
+use crate::record_wire::{StepRecordHeader, RECORD_BUFFER};
+use crate::services::{status_buffer, Command, Status, Svc, CMD_SUBSCRIBERS, MAP_BORROWED, MAP_LOANED};
 use crate::wire::{MapHeader, COMPONENT_BYTES};
 use iceoryx2::prelude::*;
 use std::collections::BTreeSet;
@@ -45,10 +46,19 @@ pub fn worst_case_shm_bytes(plan: &Plan) -> u64 {
     let map_sample =
         cap.saturating_mul(COMPONENT_BYTES as u64).saturating_add(std::mem::size_of::<MapHeader>() as u64 + 64);
     let map = publisher_bytes(n + 2, plan.limits.subscriber_buffer, MAP_BORROWED, MAP_LOANED, map_sample);
-    let cmd = publisher_bytes(1, 4, 1, 2, std::mem::size_of::<Command>() as u64 + 64);
+    let cmd = publisher_bytes(CMD_SUBSCRIBERS, 4, 1, 2, std::mem::size_of::<Command>() as u64 + 64);
+    // a recorded run: each vehicle's step-record publisher, its map estimate at full capacity
+    let record = if plan.record {
+        let sample = cap
+            .saturating_mul(COMPONENT_BYTES as u64)
+            .saturating_add(std::mem::size_of::<StepRecordHeader>() as u64 + 64);
+        publisher_bytes(1, RECORD_BUFFER, 1, 1, sample)
+    } else {
+        0
+    };
     let status = publisher_bytes(1, status_buffer(plan), 1, 2, std::mem::size_of::<Status>() as u64 + 64);
     // two map publishers per service are allowed; the spare one is not ours to size, the owner is
-    (map.saturating_add(cmd).saturating_add(status)).saturating_mul(n as u64)
+    (map.saturating_add(cmd).saturating_add(status).saturating_add(record)).saturating_mul(n as u64)
 }
 
 /// Free bytes for an unprivileged user in the file system of `path`.
@@ -303,6 +313,15 @@ mod tests {
         let mut q = p.clone();
         q.limits.max_components = 3000; // rounds up to 4096 like the default
         assert_eq!(worst_case_shm_bytes(&q), small);
+    }
+
+    #[test]
+    fn a_recorded_run_adds_one_record_publisher_per_vehicle() {
+        let p = crate::plan::tests::plan();
+        let q = Plan { record: true, ..p.clone() };
+        let sample = 4096 * COMPONENT_BYTES as u64 + std::mem::size_of::<StepRecordHeader>() as u64 + 64;
+        // per vehicle: 1 subscriber × (2 + 1) + 1 loaned = 4 samples, doubled
+        assert_eq!(worst_case_shm_bytes(&q) - worst_case_shm_bytes(&p), 4 * 8 * sample);
     }
 
     #[test]

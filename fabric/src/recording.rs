@@ -50,6 +50,7 @@ pub fn run_header(s: &Scenario, consensus_steps: usize) -> RunHeader {
         consensus_steps,
         topology_text: None,
         mode: RunMode::InProcess,
+        run_id: None,
         dmvslam_version: env!("CARGO_PKG_VERSION").to_string(),
         vehicles: s.vehicles.len(),
         steps: s.steps as u64,
@@ -189,9 +190,8 @@ pub fn record_trial(
 pub fn scenario_of(log: &RunLog, file: &str) -> Result<Scenario, RecordingError> {
     let bad = |detail: String| RecordingError::Unreplayable { file: file.to_string(), detail };
     let h = log.header.as_ref().ok_or_else(|| bad("no /header record".into()))?;
-    if h.mode != RunMode::InProcess {
-        return Err(bad(format!("recorded in {:?} mode; replay re-runs in-process logs", h.mode)));
-    }
+    // both modes replay: a launch is bit-identical to the in-process team on the same inputs
+    // and adjacency (tests/e2e/vehicle.rs), so its log is re-run by the in-process team too
     let origin = format!("{file}:/header.scenario_text");
     let mut s = dmv_scenarios::parse(&h.scenario_text, &origin)
         .map_err(|source| RecordingError::Scenario { origin, source: Box::new(source) })?;

@@ -5,9 +5,14 @@
 //!
 //! | service | payload | publishers | subscribers |
 //! |---|---|---|---|
-//! | `map/<i>` | `[WireComponent]` + `MapHeader` | vehicle i (+1 spare) | its neighbours, the supervisor |
-//! | `cmd/<i>` | [`Command`] | the supervisor | vehicle i |
-//! | `status` | [`Status`] | every vehicle | the supervisor |
+//! | `map/<i>` | `[WireComponent]` + `MapHeader` | vehicle i (+1 spare) | its neighbours, the supervisor, the recorder (+1 spare) |
+//! | `cmd/<i>` | [`Command`] | the supervisor | vehicle i, the recorder |
+//! | `status` | [`Status`] | every vehicle, the recorder | the supervisor |
+//! | `rec/<i>` | `[WireComponent]` + `StepRecordHeader` ([`crate::record_wire`]) | vehicle i | the recorder |
+//!
+//! The recorder (`launch --record`, [`crate::recorder`]) is a participant like the others: it
+//! subscribes to every map and command service, answers on the status service with agent id
+//! `N` (the team size), and its limits are counted in the numbers below.
 
 use crate::plan::{Plan, MAX_VEHICLES};
 use crate::wire::{MapHeader, RejectReason, WireComponent};
@@ -186,7 +191,7 @@ pub fn port<T, E: core::fmt::Debug>(name: &str, r: Result<T, E>) -> Result<T, Se
     r.map_err(|e| ServiceError::Port { name: name.to_string(), detail: format!("{e:?}") })
 }
 
-fn service_name(plan: &Plan, tail: &str) -> Result<(String, ServiceName), ServiceError> {
+pub(crate) fn service_name(plan: &Plan, tail: &str) -> Result<(String, ServiceName), ServiceError> {
     let s = format!("dmv/{:016x}/{tail}", plan.run_id);
     let n = ServiceName::new(&s).map_err(|_| ServiceError::Name(s.clone()))?;
     Ok((s, n))
@@ -217,7 +222,8 @@ fn event_service(
 }
 
 /// Map service of vehicle `owner`: one owner plus one spare publisher (diagnostics, and the
-/// hostile publisher of the tests), the other vehicles and the supervisor as subscribers.
+/// hostile publisher of the tests); subscribers are the other vehicles, the supervisor, the
+/// recorder and one spare (`N + 2`).
 pub fn map_service(
     node: &Node<Svc>,
     plan: &Plan,
@@ -272,17 +278,22 @@ pub fn cmd_service(
         .service_builder(&name)
         .publish_subscribe::<Command>()
         .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(3)
+        .max_subscribers(CMD_SUBSCRIBERS)
+        .max_nodes(4)
         .subscriber_max_buffer_size(4)
         .subscriber_max_borrowed_samples(1)
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
         .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
-    let ev = event_service(node, &name, &s, 1, 1, 3)?;
+    let ev = event_service(node, &name, &s, 1, 1, 4)?;
     Ok((s, ps, ev))
 }
+
+/// Subscribers of a command service: the vehicle and the recorder. The recorder drains its
+/// command subscriber whenever it wakes (every round), and the supervisor waits for its
+/// acknowledgement each round, so at most two commands queue for it (buffer 4).
+pub const CMD_SUBSCRIBERS: usize = 2;
 
 /// Buffer of the supervisor's status subscriber: a round's answers of the whole team fit.
 #[must_use]
@@ -297,16 +308,16 @@ pub fn status_service(node: &Node<Svc>, plan: &Plan) -> Result<(String, StatusFa
     let ps = node
         .service_builder(&name)
         .publish_subscribe::<Status>()
-        .max_publishers(n + 1)
+        .max_publishers(n + 2)
         .max_subscribers(1)
-        .max_nodes(n + 2)
+        .max_nodes(n + 3)
         .subscriber_max_buffer_size(status_buffer(plan))
         .subscriber_max_borrowed_samples(1)
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
         .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
-    let ev = event_service(node, &name, &s, n + 1, 1, n + 2)?;
+    let ev = event_service(node, &name, &s, n + 2, 1, n + 3)?;
     Ok((s, ps, ev))
 }
 
@@ -369,6 +380,12 @@ pub fn node_liveness(cfg: &Config, names: &[String]) -> Result<Vec<Option<bool>>
 
 /// Name of the supervisor node.
 pub const SUPERVISOR_NODE: &str = "supervisor";
+
+/// Name of the recorder's node (`launch --record`).
+pub const RECORDER_NODE: &str = "recorder";
+
+/// Status code of a recorder that stopped recording (it sends no further answers).
+pub const CODE_RECORDER_STOPPED: u32 = 2;
 
 /// Name of the node of vehicle `i`.
 #[must_use]

@@ -60,6 +60,21 @@ pub struct Supervisor {
     pids: Vec<Option<libc::pid_t>>,
     /// True poses `[step][vehicle]` of a scenario run, for the live error display only.
     truth: Option<Vec<Vec<dmv_agent::Pose>>>,
+    recorder: RecorderLink,
+}
+
+/// The recorder of a recorded run ([`crate::recorder`]): it answers on the status service with
+/// agent id N, and each consensus round and each correction waits for its answer (it has copied
+/// the round's maps; it has written and flushed the step), so it is never more than one round
+/// behind and no buffer holds more than one round of it. A recorder that stops, fails or misses
+/// a deadline is detached and the team goes on.
+#[derive(Debug, Default)]
+struct RecorderLink {
+    attached: bool,
+    /// Answers that arrived during a barrier.
+    answers: Vec<Status>,
+    /// Why the recorder was detached.
+    detached: Option<String>,
 }
 
 impl Supervisor {
@@ -109,6 +124,7 @@ impl Supervisor {
             started: Instant::now(),
             pids: vec![None; n],
             publishers: vec![0; n],
+            recorder: RecorderLink { attached: plan.record, ..RecorderLink::default() },
         })
     }
 
@@ -146,6 +162,10 @@ impl Supervisor {
         let mut pending: Vec<usize> = self.alive_ids();
         loop {
             while let Some(s) = self.status.try_next()? {
+                if self.is_recorder(&s) {
+                    self.recorder.answers.push(s);
+                    continue;
+                }
                 let i = s.agent as usize;
                 if s.version != PROTOCOL_VERSION || s.run_id != self.plan.run_id || i >= self.plan.vehicles {
                     continue;
@@ -220,6 +240,9 @@ impl Supervisor {
         self.command_all(phase, step, iteration)?;
         let budget = Duration::from_millis(self.plan.deadlines.phase_ms);
         self.barrier(phase, step, iteration, budget)?;
+        if matches!(phase, Phase::Round | Phase::Correct) {
+            self.await_recorder(phase, step, iteration)?;
+        }
         let alive = self.alive.iter().filter(|a| **a).count();
         if alive < 2 {
             return Err(SupervisorError::TeamLost { alive, step });
@@ -327,6 +350,66 @@ impl Supervisor {
             elapsed_ms: self.started.elapsed().as_secs_f64() * 1e3,
             leftover_files: Vec::new(),
         }
+    }
+
+    fn is_recorder(&self, s: &Status) -> bool {
+        self.recorder.attached
+            && s.agent as usize == self.plan.vehicles
+            && s.version == PROTOCOL_VERSION
+            && s.run_id == self.plan.run_id
+    }
+
+    fn detach_recorder(&mut self, why: String) {
+        self.recorder.attached = false;
+        self.recorder.answers.clear();
+        self.recorder.detached = Some(why);
+    }
+
+    /// Why the recorder was detached before the end, if it was.
+    #[must_use]
+    pub fn recorder_detached(&self) -> Option<&str> {
+        self.recorder.detached.as_deref()
+    }
+
+    /// Waits until the recorder answered (phase, step, iteration), stopped, or missed the
+    /// deadline (then it is detached). The agents have answered the phase already.
+    fn await_recorder(&mut self, phase: Phase, step: usize, iteration: u32) -> Result<(), SupervisorError> {
+        let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.phase_ms);
+        while self.recorder.attached {
+            let mut done = false;
+            for a in std::mem::take(&mut self.recorder.answers) {
+                if a.code != CODE_OK {
+                    self.detach_recorder(format!("the recorder stopped after {} step(s)", a.step));
+                    return Ok(());
+                }
+                done |= a.phase == phase as u32 && a.step == step as u64 && a.iteration == iteration;
+            }
+            if done {
+                return Ok(());
+            }
+            // the agents' answers to this phase are in; anything else here is stray
+            while let Some(s) = self.status.try_next()? {
+                if self.is_recorder(&s) {
+                    self.recorder.answers.push(s);
+                }
+            }
+            if !self.recorder.answers.is_empty() {
+                continue;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                self.detach_recorder(format!("no answer from the recorder at step {step} before the deadline"));
+                return Ok(());
+            }
+            let woke = self.status.wait(self.plan.deadlines.liveness().min(deadline - now));
+            if self.node.wait(Duration::ZERO).is_err() {
+                return Err(SupervisorError::Interrupted);
+            }
+            if !woke? && node_liveness(&self.cfg, &[RECORDER_NODE.to_string()])?[0] != Some(true) {
+                self.detach_recorder(format!("the recorder is gone (step {step})"));
+            }
+        }
+        Ok(())
     }
 
     /// Tells every live agent to exit (best effort, after a failure or an interrupt).

@@ -42,6 +42,10 @@ pub struct RunHeader {
     /// The topology script, verbatim, when the run used one.
     pub topology_text: Option<String>,
     pub mode: RunMode,
+    /// The run id of a `launch` (16 hex digits); `null` for the in-process team. Absent in
+    /// logs written before it existed, which read as `None`.
+    #[serde(default)]
+    pub run_id: Option<String>,
     pub dmvslam_version: String,
     /// Number of vehicles N; vehicle ids are `0..N`.
     pub vehicles: usize,

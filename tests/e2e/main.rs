@@ -14,6 +14,9 @@ mod launch;
 /// `dmvslam run --record`, `replay` (bit identity, another L, a changed byte, a truncated log)
 /// and `report` (summary, PNG and SVG plots) through the real binary.
 mod record;
+/// `dmvslam launch --record`: replay bit identity, equality with `run --record`, `report`, and
+/// a SIGKILL of a recording launch with every completed step read back.
+mod record_launch;
 /// `dmvslam run` (the in-process team) and `dmvslam scenarios` through the real binary.
 mod run;
 /// The PHD-SLAM vehicles of a scenario in processes equal the in-process `Team` bit for bit.

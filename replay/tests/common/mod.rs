@@ -15,6 +15,7 @@ pub fn header(vehicles: usize, steps: u64, consensus_steps: usize) -> RunHeader 
         consensus_steps,
         topology_text: Some("t = 0: 0-1\n".into()),
         mode: RunMode::InProcess,
+        run_id: None,
         dmvslam_version: "0.1.0-test".into(),
         vehicles,
         steps,
