@@ -204,13 +204,14 @@ pub fn iceoryx_config(run_id: u64, vehicles: usize) -> Config {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix_for(run_id).as_bytes()).expect("prefix is a valid file name");
     let ps = &mut cfg.defaults.publish_subscribe;
+    // the vehicles, the supervisor, the recorder of `launch --record` and a spare (hostile tests)
     ps.max_nodes = vehicles + 4;
     ps.max_subscribers = vehicles + 2;
-    ps.max_publishers = vehicles + 1;
+    ps.max_publishers = vehicles + 2;
     let ev = &mut cfg.defaults.event;
     ev.max_nodes = vehicles + 4;
     ev.max_listeners = vehicles + 2;
-    ev.max_notifiers = vehicles + 1;
+    ev.max_notifiers = vehicles + 2;
     cfg
 }
 

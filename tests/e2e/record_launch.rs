@@ -139,6 +139,42 @@ fn sigkill_of_a_recording_launch_leaves_every_completed_step_readable() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A vehicle killed mid-run: the recorder stops (a log of a team with a dropped vehicle cannot
+/// be replayed), the supervisor detaches it, the others finish, and the launch fails naming
+/// the vehicle and how many steps the log holds.
+#[test]
+fn sigkill_of_an_agent_ends_the_log_and_the_launch_says_so() {
+    let (id, steps) = (run_id(53), 60);
+    let log = tmp("agent-killed.mcap");
+    let mut args = launch_record(id, steps, &log);
+    args.extend(strings(&["--report", &report_path(id).display().to_string()]));
+    let mut child = std::process::Command::new(exe())
+        .args(&args)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = reader(&mut child);
+    let lines = read_until(&mut out, |l| l.starts_with("step 3/"));
+    let pids = agent_pids(&lines);
+    assert_eq!(pids.len(), 4, "{lines:?}");
+    kill9(pids[1]);
+    let rest = read_until(&mut out, |_| false);
+    let output = child.wait_with_output().unwrap();
+    let err = text(&output.stderr);
+    assert!(!output.status.success(), "{rest:?}");
+    assert!(err.contains("recording stopped after") && err.contains("vehicle 1"), "{err}");
+    let r = read_report(id);
+    assert_eq!(r.completed_steps, steps, "the team finished without vehicle 1");
+    let (recovered, _) = read_log_lenient(&log);
+    let k = recovered.steps.len();
+    assert!(k >= 3 && k < steps, "{k} steps");
+    assert!(err.contains(&format!("after {k} complete step(s)")), "{err}");
+    assert_clean(id);
+    let _ = std::fs::remove_file(&log);
+}
+
 #[test]
 fn launch_record_needs_a_scenario() {
     let id = run_id(52);
@@ -149,5 +185,12 @@ fn launch_record_needs_a_scenario() {
     assert!(!out.status.success());
     assert!(text(&out.stderr).contains("recording needs a scenario"), "{}", text(&out.stderr));
     assert!(!log.exists());
+    assert_clean(id);
+    // a log that cannot be created stops the launch before any agent starts
+    let id = run_id(54);
+    let out = run(&launch_record(id, 2, std::path::Path::new("/no/such/dir/run.mcap")));
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("/no/such/dir/run.mcap"), "{}", text(&out.stderr));
+    assert!(!text(&out.stdout).contains(" pid "), "{}", text(&out.stdout));
     assert_clean(id);
 }
