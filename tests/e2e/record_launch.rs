@@ -175,6 +175,36 @@ fn sigkill_of_an_agent_ends_the_log_and_the_launch_says_so() {
     let _ = std::fs::remove_file(&log);
 }
 
+/// `--topology FILE --compress`: the script text is in the header, the chunks are zstd, and the
+/// log replays bit-identically on the scripted adjacency.
+#[test]
+fn a_scripted_compressed_recording_keeps_the_script_and_replays() {
+    let (id, steps) = (run_id(55), 3);
+    let script = tmp("ring.toml");
+    let ring =
+        "vehicles = 4\n[[window]]\nfrom = 0\nto = 1000\nmode = \"replace\"\nedges = [[0, 1], [1, 2], [2, 3], [0, 3]]\n";
+    std::fs::write(&script, ring).unwrap();
+    let log = tmp("scripted.mcap");
+    let mut args = launch_record(id, steps, &log);
+    args.extend(strings(&["--topology", &script.display().to_string(), "--compress"]));
+    let out = run(&args);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_clean(id);
+    let l = read_log(&log).unwrap();
+    assert_eq!(l.header.as_ref().unwrap().topology_text.as_deref(), Some(ring));
+    for s in &l.steps {
+        assert_eq!(s.adjacency.edges, vec![(0, 1), (0, 3), (1, 2), (2, 3)]);
+    }
+    let bytes = std::fs::read(&log).unwrap();
+    // in the clear only the schemas name `mx` (maps and estimates); the records are in zstd
+    assert_eq!(bytes.windows(5).filter(|w| w == b"\"mx\":").count(), 2, "chunks are compressed");
+    let out = run(&strings(&["replay", &log.display().to_string()]));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains(&format!("replay: {steps} steps bit-identical")), "{}", text(&out.stdout));
+    let _ = std::fs::remove_file(&log);
+    let _ = std::fs::remove_file(&script);
+}
+
 #[test]
 fn launch_record_needs_a_scenario() {
     let id = run_id(52);
