@@ -334,7 +334,51 @@ mod tests {
     fn drive(cfg: &FilterConfig, seed: u64, steps: usize) -> (Vehicle, Vec<Pose>, Vec<Vector2<f64>>, Pose) {
         let landmarks: Vec<Vector2<f64>> =
             (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
-        drive_with(cfg, seed, steps, Control::new(2.0, 0.0), landmarks)
+        drive_with(cfg, seed, steps, Control::new(2.0, 0.0), landmarks, false)
+    }
+
+    /// The scan at the initial pose: every particle gets the same map, made of the birth
+    /// components (48 c) of the scan seen from the initial pose, and the weights stay uniform;
+    /// an empty scan changes nothing.
+    #[test]
+    fn initial_scan_gives_every_particle_the_birth_map_of_the_known_pose() {
+        let cfg = small_cfg();
+        let pose = Pose::new(1.0, 2.0, 0.5);
+        let mut v = Vehicle::new(0, cfg.clone(), pose, 3);
+        let before = v.clone();
+        v.observe_initial(&[]);
+        assert_eq!(v.particles(), before.particles());
+        let zs = [Measurement::new(20.0, 0.1), Measurement::new(35.0, -0.4)];
+        v.observe_initial(&zs);
+        let map = &v.particles()[0].map;
+        assert_eq!(map.len(), 2);
+        for (c, z) in map.iter().zip(&zs) {
+            let b = crate::update::birth_component(&cfg, z, &pose);
+            assert!((c.mean - b.mean).norm() < 1e-9, "{c:?} vs {b:?}");
+            assert!((c.cov - b.cov).norm() < 1e-9);
+            assert!(c.weight > 0.5 && c.weight < 1.0, "{c:?}");
+        }
+        assert!(v.particles().iter().all(|p| Arc::ptr_eq(&p.map, map) && p.pose == pose));
+        assert_eq!(v.weights(), before.weights());
+    }
+
+    /// On the straight drive, the scan at the known initial pose anchors the heading: summed
+    /// over four seeds, the final position error is well below the run without it (whose
+    /// first-step heading error is unobservable) and small in absolute terms.
+    #[test]
+    fn initial_scan_anchors_the_heading() {
+        let cfg = small_cfg();
+        let landmarks: Vec<Vector2<f64>> =
+            (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
+        let (mut with, mut without) = (0.0, 0.0);
+        for seed in 0..4 {
+            for (anchored, sum) in [(true, &mut with), (false, &mut without)] {
+                let (v, path, _, _) = drive_with(&cfg, seed, 80, Control::new(2.0, 0.0), landmarks.clone(), anchored);
+                *sum += v.pose_estimate().distance(path.last().unwrap());
+            }
+        }
+        assert!(with < 0.6 * without, "with {with} m, without {without} m");
+        assert!(with / 4.0 < 1.5, "mean final error {} m", with / 4.0);
     }
 
     fn drive_with(
@@ -343,14 +387,24 @@ mod tests {
         steps: usize,
         u: Control,
         landmarks: Vec<Vector2<f64>>,
+        initial_scan: bool,
     ) -> (Vehicle, Vec<Pose>, Vec<Vector2<f64>>, Pose) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
         let mut truth = Pose::new(0.0, 0.0, 0.0);
         let mut v = Vehicle::new(0, cfg.clone(), truth, seed);
-        let mut path = Vec::new();
-        let mut dead_reckoning = truth;
         let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
         let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
+        if initial_scan {
+            let zs: Vec<Measurement> = landmarks
+                .iter()
+                .map(|m| cfg.sensor.predict(m, &truth))
+                .filter(|z| cfg.fov.contains(z))
+                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
+                .collect();
+            v.observe_initial(&zs);
+        }
+        let mut path = Vec::new();
+        let mut dead_reckoning = truth;
         let ns = Normal::new(0.0, cfg.motion.sigma_speed).unwrap();
         let nt = Normal::new(0.0, cfg.motion.sigma_turn).unwrap();
         for _ in 0..steps {
@@ -418,7 +472,7 @@ mod tests {
             .collect();
         let (mut err, mut dr) = (0.0, 0.0);
         for seed in 0..4 {
-            let (v, path, _, dead) = drive_with(&cfg, seed, 252, Control::new(2.0, 0.05), landmarks.clone());
+            let (v, path, _, dead) = drive_with(&cfg, seed, 252, Control::new(2.0, 0.05), landmarks.clone(), false);
             err += v.pose_estimate().distance(path.last().unwrap()) / 4.0;
             dr += dead.distance(path.last().unwrap()) / 4.0;
         }

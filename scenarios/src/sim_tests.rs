@@ -287,3 +287,34 @@ fn paper_sim_design_constraints() {
     // the truth is trial-independent, so these are properties of the design
     assert_eq!(stats(&simulate(&s, 17)).links_per_step, st.links_per_step);
 }
+
+/// The scan at the initial pose sees exactly the landmarks in the FoV there (noiseless sensor),
+/// comes from its own streams (turning it off leaves every later step bit-identical), and is
+/// empty when `sensor.initial_scan = false`.
+#[test]
+fn initial_scan_measures_the_landmarks_in_view_of_the_initial_pose() {
+    let lms = "[[30.0, 5.0], [80.0, -40.0], [-20.0, 0.0], [10.0, 150.0], [200.0, 0.0], [40.0, 70.0]]";
+    let s = world(EXACT, lms, 20, FILTER_OK);
+    let off_sensor =
+        "{ sigma_range = 0.0, sigma_bearing = 0.0, detection_probability = 1.0, clutter_intensity = 0.0, initial_scan = false }";
+    let off = world(off_sensor, lms, 20, FILTER_OK);
+    assert!(s.world.initial_scan && !off.world.initial_scan);
+    let (a, b) = (simulate(&s, 0), simulate(&off, 0));
+    assert_eq!(a.steps, b.steps);
+    assert!(b.initial_scans.iter().all(Vec::is_empty));
+    assert_eq!(a.initial_scans.len(), 2);
+    for (v, zs) in s.vehicles.iter().zip(&a.initial_scans) {
+        let key = |m: &Measurement| (m.range, m.bearing);
+        let mut expect: Vec<Measurement> = s
+            .landmarks
+            .iter()
+            .map(|m| s.world.sensor.predict(m, &v.initial_pose))
+            .filter(|z| s.world.fov.contains(z))
+            .collect();
+        let mut got = zs.clone();
+        expect.sort_by(|x, y| key(x).partial_cmp(&key(y)).unwrap());
+        got.sort_by(|x, y| key(x).partial_cmp(&key(y)).unwrap());
+        assert_eq!(got, expect);
+        assert!(!got.is_empty());
+    }
+}
