@@ -1,6 +1,7 @@
 //! Parameters of one vehicle's DMV-PHD-SLAM filter (Sections V-VII). Defaults are the paper's
 //! simulated experiment (Section VII-A).
 
+use crate::ackermann::AckermannModel;
 use crate::gm::ReducerConfig;
 use crate::models::{FieldOfView, RangeBearingModel, UnicycleModel};
 use serde::{Deserialize, Serialize};
@@ -28,14 +29,33 @@ pub enum EstimateKind {
     Eap,
 }
 
+/// The motion model (1) a vehicle's particles are sampled from.
+///
+/// With [`VehicleModel::Ackermann`] the [`crate::Control`] of a step carries the rear-wheel
+/// encoder speed in `speed` (δ of (56)) and the steering angle in `turn_rate` (Ω of (55)), as
+/// the paper writes `u = [δ Ω]ᵀ` for both models.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum VehicleModel {
+    /// The unicycle (54) with the control noise of `FilterConfig::motion`.
+    #[default]
+    Unicycle,
+    /// The car of (55)-(58) with its additive process noise.
+    Ackermann(AckermannModel),
+}
+
 /// Everything one vehicle's filter needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
     /// Number of particles M_r.
     pub particles: usize,
-    /// Motion model (54) with control noise.
+    /// Motion model (54) with control noise; the model the particles move with unless
+    /// `vehicle_model` names another one.
     pub motion: UnicycleModel,
+    /// Which motion model the particles are sampled from: the unicycle (54) of `motion`
+    /// (simulation, MRCLAM) or the Victoria Park car (55)-(58).
+    pub vehicle_model: VehicleModel,
     /// Range-bearing sensor (59)-(60).
     pub sensor: RangeBearingModel,
     /// Field of view (15).
@@ -67,6 +87,11 @@ pub struct FilterConfig {
     pub likelihood: LikelihoodKind,
     /// MAP or EAP estimates (7)-(12).
     pub estimate: EstimateKind,
+    /// Datasets log no frame without detections (MRCLAM's camera, Victoria Park's tree
+    /// detector), and their filter steps are finer than the sensor's frames, so an empty scan
+    /// there means "no frame": with this set, a step with an empty scan only predicts (no
+    /// missed-detection update). Off in simulation, where an empty scan is a real scan.
+    pub empty_scan_is_no_scan: bool,
     /// Resample when the effective sample size falls below this fraction of M.
     pub resample_fraction: f64,
     /// Components with weight above this are extracted as landmarks. Not Vo & Ma's 0.5: after
@@ -82,6 +107,7 @@ impl Default for FilterConfig {
         Self {
             particles: 100,
             motion: UnicycleModel { dt: 1.0, sigma_speed: 0.025, sigma_turn: 0.02 },
+            vehicle_model: VehicleModel::Unicycle,
             sensor: RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.5 * PI / 180.0, bearing_offset: 0.0 },
             fov: FieldOfView { min_range: 0.0, max_range: 150.0, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
             detection_probability: 0.98,
@@ -96,6 +122,7 @@ impl Default for FilterConfig {
             remark3: false,
             likelihood: LikelihoodKind::SingleCluster,
             estimate: EstimateKind::Map,
+            empty_scan_is_no_scan: false,
             resample_fraction: 0.5,
             extraction_threshold: 0.02,
         }
@@ -124,6 +151,28 @@ impl FilterConfig {
         }
         if !(self.motion.sigma_speed >= 0.0 && self.motion.sigma_turn >= 0.0) {
             return bad("motion.sigma_*", self.motion.sigma_speed.min(self.motion.sigma_turn), "must be non-negative");
+        }
+        if let VehicleModel::Ackermann(a) = &self.vehicle_model {
+            if a.dt != self.motion.dt {
+                return bad("vehicle_model.dt", a.dt, "must equal motion.dt");
+            }
+            for (field, v) in [("vehicle_model.h1", a.h1), ("vehicle_model.a", a.a), ("vehicle_model.b", a.b)] {
+                if !v.is_finite() {
+                    return bad(field, v, "must be finite");
+                }
+            }
+            if !pos(a.h2) {
+                return bad("vehicle_model.h2", a.h2, "must be positive");
+            }
+            for (field, v) in [
+                ("vehicle_model.sigma_x", a.sigma_x),
+                ("vehicle_model.sigma_y", a.sigma_y),
+                ("vehicle_model.sigma_theta", a.sigma_theta),
+            ] {
+                if !(v >= 0.0 && v.is_finite()) {
+                    return bad(field, v, "must be non-negative");
+                }
+            }
         }
         if !pos(self.sensor.sigma_range) || !pos(self.sensor.sigma_bearing) {
             return bad("sensor.sigma_*", self.sensor.sigma_range.min(self.sensor.sigma_bearing), "must be positive");
@@ -188,6 +237,24 @@ mod tests {
         assert_eq!(c.particles, 100);
         assert_eq!(c.fusion_gate, 5.0);
         assert_eq!(c.reducer.merge_threshold, 2.5);
+    }
+
+    #[test]
+    fn ackermann_model_round_trips_through_toml_and_is_validated() {
+        let c = FilterConfig {
+            vehicle_model: VehicleModel::Ackermann(AckermannModel::victoria_park(1.0)),
+            ..Default::default()
+        };
+        assert!(c.validate().is_ok());
+        let text = toml::to_string(&c).unwrap();
+        assert!(text.contains("kind = \"ackermann\""), "{text}");
+        let back: FilterConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        let mut bad = c.clone();
+        bad.vehicle_model = VehicleModel::Ackermann(AckermannModel::victoria_park(0.025));
+        assert_eq!(bad.validate().unwrap_err().field, "vehicle_model.dt");
+        let default: FilterConfig = toml::from_str("").unwrap();
+        assert_eq!(default.vehicle_model, VehicleModel::Unicycle);
     }
 
     #[test]

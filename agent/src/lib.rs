@@ -19,7 +19,7 @@ pub mod slam;
 pub mod team;
 pub mod update;
 
-pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
+pub use config::{EstimateKind, FilterConfig, LikelihoodKind, VehicleModel};
 pub use consensus::{metropolis_weights, ConsensusWeights, TopologyError};
 pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;

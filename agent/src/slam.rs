@@ -9,7 +9,7 @@
 //! 2. [`Vehicle::step`] with the odometry and the scan (Algorithm 2, line 12: Algorithm 1,
 //!    steps 2-8).
 
-use crate::config::{EstimateKind, FilterConfig};
+use crate::config::{EstimateKind, FilterConfig, VehicleModel};
 use crate::fusion::{FusionConfig, Neighbourhood};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
@@ -226,15 +226,41 @@ impl Vehicle {
         }
     }
 
-    /// Algorithm 1, steps 2-8: sample each particle's pose from the motion model (54) driven by
-    /// the odometry, correct its map with the scan (48)-(50), reweight (6) in log space,
+    /// Algorithm 1, steps 2-8: sample each particle's pose from the motion model (54) (or
+    /// (55)-(58), per `vehicle_model`) driven by the odometry, correct its map with the scan (48)-(50), reweight (6) in log space,
     /// estimate, and resample (low variance) when the ESS falls below the set fraction.
     pub fn step(&mut self, control: &Control, zs: &[Measurement]) -> StepReport {
         let motion = self.cfg.motion;
-        for p in &mut self.particles {
-            let w0: f64 = self.rng.sample(StandardNormal);
-            let w1: f64 = self.rng.sample(StandardNormal);
-            p.pose = motion.propagate(&p.pose, control, [w0 * motion.sigma_speed, w1 * motion.sigma_turn]);
+        match self.cfg.vehicle_model {
+            VehicleModel::Unicycle => {
+                for p in &mut self.particles {
+                    let w0: f64 = self.rng.sample(StandardNormal);
+                    let w1: f64 = self.rng.sample(StandardNormal);
+                    p.pose = motion.propagate(&p.pose, control, [w0 * motion.sigma_speed, w1 * motion.sigma_turn]);
+                }
+            }
+            VehicleModel::Ackermann(car) => {
+                for p in &mut self.particles {
+                    let w: [f64; 3] = [
+                        self.rng.sample::<f64, _>(StandardNormal) * car.sigma_x,
+                        self.rng.sample::<f64, _>(StandardNormal) * car.sigma_y,
+                        self.rng.sample::<f64, _>(StandardNormal) * car.sigma_theta,
+                    ];
+                    p.pose = car.propagate(&p.pose, control.speed, control.turn_rate, w);
+                }
+            }
+        }
+        if zs.is_empty() && self.cfg.empty_scan_is_no_scan {
+            // No sensing at this step: prediction only, weights and maps unchanged.
+            self.steps += 1;
+            let weights = self.weights();
+            return StepReport {
+                pose: self.pose_estimate(),
+                ess: effective_sample_size(&weights),
+                resampled: false,
+                max_weight: weights[self.best],
+                components: self.particles[self.best].map.len(),
+            };
         }
         let cfg = &self.cfg;
         let log_l: Vec<f64> = self

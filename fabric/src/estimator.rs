@@ -150,7 +150,19 @@ pub fn load_scenario(
     steps: Option<usize>,
     trial: u64,
 ) -> Result<(Scenario, SimRun), EstimatorError> {
-    let mut s = dmv_scenarios::load(name)
+    load_scenario_with(name, None, seed, steps, trial)
+}
+
+/// [`load_scenario`] with the folder of a dataset scenario replaced by `dataset`; the inputs
+/// are the simulation or the dataset's ([`dmv_scenarios::trial_inputs`]).
+pub fn load_scenario_with(
+    name: &str,
+    dataset: Option<&str>,
+    seed: Option<u64>,
+    steps: Option<usize>,
+    trial: u64,
+) -> Result<(Scenario, SimRun), EstimatorError> {
+    let mut s = dmv_scenarios::load_with(name, dataset.map(std::path::Path::new))
         .map_err(|e| EstimatorError::Scenario { name: name.to_string(), message: e.to_string() })?;
     if let Some(seed) = seed {
         s.seed = seed;
@@ -161,7 +173,7 @@ pub fn load_scenario(
         }
         s.steps = steps;
     }
-    let sim = dmv_scenarios::simulate(&s, trial);
+    let sim = dmv_scenarios::trial_inputs(&s, trial);
     Ok((s, sim))
 }
 
@@ -169,8 +181,8 @@ pub fn load_scenario(
 pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, EstimatorError> {
     match &plan.estimator {
         EstimatorSpec::StandIn { components } => Ok(Box::new(StandIn::new(id, *components, plan.seed))),
-        EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
-            let (s, sim) = load_scenario(scenario, Some(*seed), Some(*steps), *trial)?;
+        EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } => {
+            let (s, sim) = load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)?;
             let spec = s.vehicles.get(id).ok_or(EstimatorError::Vehicle { name: scenario.clone(), id })?;
             let vehicle =
                 Vehicle::new(id, s.filter.clone(), spec.initial_pose, vehicle_seed(s.seed, *trial, id as u64));

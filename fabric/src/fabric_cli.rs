@@ -52,6 +52,9 @@ pub struct LaunchArgs {
     /// the distance rule; without it the distance rule alone.
     #[arg(long)]
     topology: Option<String>,
+    /// The folder of a dataset scenario (`mrclam`, `victoria-park`), replacing the scenario's.
+    #[arg(long)]
+    dataset: Option<PathBuf>,
     /// Write the JSON report here.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -98,6 +101,7 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
     let standin = a.scenario == "standin";
     let opts = LaunchOptions {
         scenario: a.scenario,
+        dataset: a.dataset,
         vehicles: a.vehicles,
         steps: a.steps,
         consensus_steps: a.consensus_steps,

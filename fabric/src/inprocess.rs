@@ -7,12 +7,19 @@ use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
 use dmv_agent::team::{Team, TeamInputs, VehicleStepOutcome};
 use dmv_agent::{Control, GmMap, Measurement, Pose};
-use dmv_scenarios::{simulate, Scenario, SimRun, SimStep};
+use dmv_scenarios::{trial_inputs, Scenario, SimRun, SimStep};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
-/// OSPA cutoff c [m] and order p used for map scores (Section VII-A).
+/// OSPA cutoff c [m] and order p used for map scores (Section VII-A); a scenario may set its
+/// own cutoff (`ospa_cutoff`, see [`ospa_params`]).
 pub const OSPA: OspaParams = OspaParams { cutoff_m: 20.0, order: 2 };
+
+/// The OSPA parameters of scenario `s`: its cutoff, order 2.
+#[must_use]
+pub fn ospa_params(s: &Scenario) -> OspaParams {
+    OspaParams { cutoff_m: s.ospa_cutoff, order: OSPA.order }
+}
 
 /// Bytes of one component in our wire layout ([`crate::wire::WireComponent`], six f64).
 pub const WIRE_BYTES_PER_COMPONENT: usize = std::mem::size_of::<crate::wire::WireComponent>();
@@ -34,7 +41,11 @@ pub struct RunOptions {
 pub struct VehicleStepRecord {
     pub estimate: Pose,
     pub truth: Pose,
+    /// Whether the truth pose exists at this step (datasets: not everywhere); when not,
+    /// `position_error` is NaN and left out of every mean.
+    pub scored: bool,
     pub position_error: f64,
+    /// NaN when the scenario has no landmark truth (Victoria Park).
     pub ospa: f64,
     pub local_seconds: f64,
     pub fusion_seconds: f64,
@@ -131,7 +142,8 @@ pub fn run_trial_observed<E>(
     progress: Option<fn()>,
     mut on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
 ) -> Result<TrialResult, E> {
-    let sim = simulate(s, trial);
+    let sim = trial_inputs(s, trial);
+    let map_truth = s.dataset.as_ref().is_none_or(|d| d.scores_map);
     let truths = truth_sets(&sim);
     let mut team = build_team(s, trial, consensus_steps);
     let mut steps = Vec::with_capacity(sim.steps.len());
@@ -156,8 +168,13 @@ pub fn run_trial_observed<E>(
                 VehicleStepRecord {
                     estimate: o.report.pose,
                     truth: vs.true_pose,
-                    position_error: position_error(&o.report.pose, &vs.true_pose),
-                    ospa: ospa(&est_map, &truth, OSPA.cutoff_m, f64::from(OSPA.order)),
+                    scored: vs.has_truth,
+                    position_error: if vs.has_truth {
+                        position_error(&o.report.pose, &vs.true_pose)
+                    } else {
+                        f64::NAN
+                    },
+                    ospa: if map_truth { ospa(&est_map, &truth, s.ospa_cutoff, f64::from(OSPA.order)) } else { f64::NAN },
                     local_seconds: o.local_seconds,
                     fusion_seconds: o.fusion_seconds,
                     components_sent: o.components_sent,
@@ -219,12 +236,36 @@ fn mean(it: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// The mean of the scored values (NaN marks "not scored": no truth at that step); NaN when
+/// nothing was scored.
+fn mean_scored(it: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = it.filter(|x| !x.is_nan()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
 fn xy(v: &Vector2<f64>) -> [f64; 2] {
     [v.x, v.y]
 }
 
 fn pose3(p: &Pose) -> [f64; 3] {
     [p.x, p.y, p.theta]
+}
+
+/// What the report says about a dataset scenario's scoring (nothing for a simulation).
+fn dataset_notes(s: &Scenario, trials: &[TrialResult]) -> Vec<String> {
+    let Some(d) = &s.dataset else { return Vec::new() };
+    let mut notes = vec![format!("dataset {} from {}", d.kind, d.dir.display())];
+    notes.extend(d.team.notes.iter().cloned());
+    let records = trials.iter().flat_map(|t| t.steps.iter().flatten());
+    let (scored, total) = records.fold((0usize, 0usize), |(s, n), r| (s + usize::from(r.scored), n + 1));
+    if d.scores_pose {
+        notes.push(format!("localization scored at {scored} of {total} vehicle-steps (those with truth)"));
+    }
+    notes
 }
 
 /// Builds the report of a set of trials.
@@ -235,9 +276,9 @@ pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[Tri
         (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64
     };
     let summary = Summary {
-        localization_error_m: mean(all().map(|r| r.position_error)),
-        localization_rmse_m: mean(all().map(|r| r.position_error.powi(2))).sqrt(),
-        ospa_m: mean(all().map(|r| r.ospa)),
+        localization_error_m: mean_scored(all().map(|r| r.position_error)),
+        localization_rmse_m: mean_scored(all().map(|r| r.position_error.powi(2))).sqrt(),
+        ospa_m: mean_scored(all().map(|r| r.ospa)),
         local_slam_ms_per_step: 1e3 * mean(all().map(|r| r.local_seconds)),
         fusion_ms_per_step: 1e3 * mean(all().map(|r| r.fusion_seconds)),
         comm_bytes_per_step: mean(all().map(wire)),
@@ -254,8 +295,8 @@ pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[Tri
             let of = || trials.iter().flat_map(|t| t.steps.iter().map(move |st| &st[i]));
             VehicleReport {
                 id: i,
-                localization_error_m: mean(of().map(|r| r.position_error)),
-                ospa_m: mean(of().map(|r| r.ospa)),
+                localization_error_m: mean_scored(of().map(|r| r.position_error)),
+                ospa_m: mean_scored(of().map(|r| r.ospa)),
                 final_ospa_m: first.and_then(|t| t.steps.last()).map_or(0.0, |st| st[i].ospa),
                 final_map: first.map(|t| t.final_maps[i].iter().map(xy).collect()).unwrap_or_default(),
                 final_pose: first.map_or([0.0; 3], |t| pose3(&t.final_poses[i])),
@@ -279,18 +320,18 @@ pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[Tri
         trials: trials.len(),
         steps: s.steps,
         summary,
-        ospa: OSPA,
+        ospa: ospa_params(s),
         vehicles,
         truth: Truth { final_map: first.map(|t| t.truth_final_map.iter().map(xy).collect()).unwrap_or_default() },
         per_trial: trials
             .iter()
             .map(|t| TrialSummary {
                 trial: t.trial,
-                localization_error_m: mean(t.steps.iter().flatten().map(|r| r.position_error)),
-                ospa_m: mean(t.steps.iter().flatten().map(|r| r.ospa)),
+                localization_error_m: mean_scored(t.steps.iter().flatten().map(|r| r.position_error)),
+                ospa_m: mean_scored(t.steps.iter().flatten().map(|r| r.ospa)),
             })
             .collect(),
         series,
-        notes: Vec::new(),
+        notes: dataset_notes(s, trials),
     }
 }

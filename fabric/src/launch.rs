@@ -2,7 +2,7 @@
 //! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
 //! report, and leaves no process and no shared memory behind.
 
-use crate::estimator::load_scenario;
+use crate::estimator::load_scenario_with;
 use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
 use crate::preflight::{clean_stale_runs, preflight, run_dir, run_files, try_lock_run, PreflightError, RUN_LOCK};
@@ -18,6 +18,8 @@ pub struct LaunchOptions {
     /// `standin` (the stand-in estimator), or a scenario (embedded name or TOML path) whose
     /// vehicles run `dmv_agent::slam::Vehicle` on its simulated trial 0.
     pub scenario: String,
+    /// The folder of a dataset scenario, replacing the scenario's own (`--dataset DIR`).
+    pub dataset: Option<PathBuf>,
     /// Team size of the stand-in (a scenario brings its own).
     pub vehicles: usize,
     /// Time steps: the stand-in's (default 10), or at most the scenario's (default all).
@@ -47,6 +49,7 @@ impl Default for LaunchOptions {
     fn default() -> Self {
         Self {
             scenario: "standin".into(),
+            dataset: None,
             vehicles: 4,
             steps: None,
             consensus_steps: 3,
@@ -127,7 +130,14 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
         }
     } else {
         let trial = 0;
-        let (s, sim) = load_scenario(&opts.scenario, opts.seed, opts.steps, trial)?;
+        let dataset = opts.dataset.as_ref().map(|d| d.display().to_string());
+        let (s, sim) = load_scenario_with(&opts.scenario, dataset.as_deref(), opts.seed, opts.steps, trial)?;
+        if dataset.is_some() && s.dataset.is_none() {
+            return Err(LaunchError::Scenario(crate::estimator::EstimatorError::Scenario {
+                name: opts.scenario.clone(),
+                message: "--dataset applies to dataset scenarios (mrclam, victoria-park); this one is simulated".into(),
+            }));
+        }
         let n = s.vehicles.len();
         let script = match &opts.topology_script {
             Some(p) => {
@@ -158,7 +168,13 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
             steps: s.steps,
             consensus_steps: opts.consensus_steps,
             seed: s.seed,
-            estimator: EstimatorSpec::Scenario { scenario: opts.scenario.clone(), trial, seed: s.seed, steps: s.steps },
+            estimator: EstimatorSpec::Scenario {
+                scenario: opts.scenario.clone(),
+                trial,
+                seed: s.seed,
+                steps: s.steps,
+                dataset,
+            },
             topology: TopologySpec::PerStep(edges),
             limits,
             deadlines: opts.deadlines.clone(),

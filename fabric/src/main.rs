@@ -56,6 +56,9 @@ struct RunArgs {
     /// Overrides the scenario's number of steps (at most the scenario's own).
     #[arg(long)]
     steps: Option<usize>,
+    /// The folder of a dataset scenario (`mrclam`, `victoria-park`), replacing the scenario's.
+    #[arg(long)]
+    dataset: Option<PathBuf>,
     /// Writes the JSON report here.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -97,8 +100,13 @@ fn tick() {
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
-    let mut scenario =
-        dmv_scenarios::load(&a.scenario).with_context(|| format!("loading scenario `{}`", a.scenario))?;
+    let mut scenario = dmv_scenarios::load_with(&a.scenario, a.dataset.as_deref())
+        .with_context(|| format!("loading scenario `{}`", a.scenario))?;
+    anyhow::ensure!(
+        a.dataset.is_none() || scenario.dataset.is_some(),
+        "--dataset applies to dataset scenarios (mrclam, victoria-park); `{}` is simulated",
+        a.scenario
+    );
     if let Some(seed) = a.seed {
         scenario.seed = seed;
     }

@@ -66,7 +66,15 @@ pub enum EstimatorSpec {
     StandIn { components: usize },
     /// `dmv_agent::slam::Vehicle` on trial `trial` of a simulated scenario (embedded name or
     /// TOML path), with its seed and number of steps replaced by these.
-    Scenario { scenario: String, trial: u64, seed: u64, steps: usize },
+    /// `dataset` replaces the folder of a dataset scenario (`--dataset DIR`).
+    Scenario {
+        scenario: String,
+        trial: u64,
+        seed: u64,
+        steps: usize,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        dataset: Option<String>,
+    },
 }
 
 /// One run of a team.

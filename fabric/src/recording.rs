@@ -246,7 +246,7 @@ pub fn replay(log: &RunLog, file: &str, consensus_steps: usize) -> Result<Vec<St
             .map(|((o, veh), p): ((&VehicleStepOutcome, _), &Pose)| {
                 (
                     position_error(&o.report.pose, p),
-                    ospa(&veh.landmarks(), &truth_set, OSPA.cutoff_m, f64::from(OSPA.order)),
+                    ospa(&veh.landmarks(), &truth_set, s.ospa_cutoff, f64::from(OSPA.order)),
                 )
             })
             .collect();

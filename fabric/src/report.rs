@@ -65,9 +65,9 @@ pub struct Series {
     pub links: Vec<usize>,
     /// Landmarks inside the FoV of each vehicle at each step: `[step][vehicle]`.
     pub landmarks_in_view: Vec<Vec<usize>>,
-    /// Position error `[step][vehicle]` [m].
+    /// Position error `[step][vehicle]` [m]; `null` where there is no truth (datasets).
     pub localization_error_m: Vec<Vec<f64>>,
-    /// OSPA `[step][vehicle]` [m].
+    /// OSPA `[step][vehicle]` [m]; `null` without landmark truth (Victoria Park).
     pub ospa_m: Vec<Vec<f64>>,
 }
 
@@ -115,14 +115,31 @@ pub const PAPER_TABLE_I: [PaperColumn; 3] = [
     (0.78, Some(0.68), 2.56, 12.19, Some(3121.5)),
 ];
 
+/// The paper's Table II (UTIAS MRCLAM), DMV-PHD-SLAM, L = 0, 1.
+pub const PAPER_TABLE_II: [PaperColumn; 2] =
+    [(0.07, None, 0.21, 0.60, None), (0.09, Some(0.02), 0.14, 0.19, Some(357.2))];
+
+/// The paper's Table III (Victoria Park), L = 0, 1 (no OSPA: no landmark truth).
+pub const PAPER_TABLE_III: [PaperColumn; 2] =
+    [(1.76, None, 2.44, f64::NAN, None), (2.79, Some(0.27), 1.85, f64::NAN, Some(2748.3))];
+
 impl Report {
     /// The summary as a text table shaped like the paper's Table I, with the paper's
     /// DMV-PHD-SLAM column for the same L beside ours when the scenario is `paper-sim`.
     #[must_use]
     pub fn table(&self) -> String {
         let s = &self.summary;
-        let paper = (self.scenario == "paper-sim").then(|| PAPER_TABLE_I.get(self.consensus_steps)).flatten();
-        let fmt_opt = |v: Option<f64>, scale: f64| v.map_or("—".to_string(), |x| format!("{:.2}", x * scale));
+        let l = self.consensus_steps;
+        let paper = match self.scenario.as_str() {
+            "paper-sim" => PAPER_TABLE_I.get(l),
+            "mrclam" => PAPER_TABLE_II.get(l),
+            "victoria-park" => PAPER_TABLE_III.get(l),
+            _ => None,
+        };
+        let fmt_opt = |v: Option<f64>, scale: f64| {
+            v.filter(|x| x.is_finite()).map_or("—".to_string(), |x| format!("{:.2}", x * scale))
+        };
+        let fmt2 = |x: f64| if x.is_finite() { format!("{x:.2}") } else { "—".to_string() };
         let mut out = String::new();
         out.push_str(&format!(
             "DMV-PHD-SLAM, scenario {}, {} mode, L = {}, {} trial(s) from seed {}, {} steps\n",
@@ -142,10 +159,10 @@ impl Report {
             ),
             (
                 "Vehicle localization error [m]",
-                format!("{:.2}", s.localization_error_m),
+                fmt2(s.localization_error_m),
                 fmt_opt(paper.map(|p| p.2), 1.0),
             ),
-            ("OSPA [m]", format!("{:.2}", s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
+            ("OSPA [m]", fmt2(s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
             (
                 "Communication burden [Byte] (paper)",
                 format!("{:.1}", s.comm_bytes_per_step_paper),

@@ -87,8 +87,10 @@ impl Supervisor {
         };
         let n = plan.vehicles;
         let truth = match &plan.estimator {
-            crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
-                crate::estimator::load_scenario(scenario, Some(*seed), Some(*steps), *trial).ok().map(|(_, sim)| {
+            crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } => {
+                crate::estimator::load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)
+                    .ok()
+                    .map(|(_, sim)| {
                     sim.steps.iter().map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).collect()
                 })
             }

@@ -4,10 +4,13 @@
 //! - [`scenario`]: the scenario format, [`load`] / [`parse`], and the embedded `paper-sim`.
 //! - [`sim`]: [`simulate`] ground truth, noisy odometry, detections and clutter, and the
 //!   distance-based communication graph; [`stats`] summarises a run.
-//! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park.
+//! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park, and the teams built from them.
+//! - [`dataset_source`]: dataset scenarios (`[dataset]`) and [`trial_inputs`], the inputs of
+//!   a trial whether simulated or from a dataset.
 //! - [`topology`]: scripted adjacency (windows, events, partitions, drops).
 
 pub mod controls;
+pub mod dataset_source;
 pub mod datasets;
 mod filter_table;
 mod raw;
@@ -22,8 +25,12 @@ pub mod topology;
 #[cfg(test)]
 mod topology_tests;
 
+pub use dataset_source::{data_root, trial_inputs, DatasetSource};
 pub use scenario::{
-    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel, PAPER_SIM_TOML,
+    embedded_names, load, load_with, parse, parse_with, Area, Scenario, ScenarioError, VehicleSpec, WorldModel,
+    MRCLAM_TOML, PAPER_SIM_TOML, VICTORIA_PARK_TOML,
 };
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
 pub use topology::{Topology, TopologyError};
+#[cfg(test)]
+mod dataset_source_tests;

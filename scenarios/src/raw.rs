@@ -54,11 +54,15 @@ pub(crate) struct RawScenario {
     pub name: Option<String>,
     pub seed: u64,
     pub dt: f64,
-    pub steps: usize,
+    /// Required in simulation; from a dataset, at most what it holds (default: all of it).
+    pub steps: Option<usize>,
     pub comm_range: f64,
+    /// OSPA cutoff c [m] of the map score (default 20, the paper's Section VII-A).
+    pub ospa_cutoff: Option<f64>,
     pub area: RawArea,
-    /// `[[x, y], ...]` or `{ count, seed }`: interpreted by hand for precise errors.
-    pub landmarks: toml::Value,
+    /// `[[x, y], ...]` or `{ count, seed }`: interpreted by hand for precise errors. Required in
+    /// simulation; a dataset brings its own.
+    pub landmarks: Option<toml::Value>,
     pub odometry: RawOdometry,
     pub sensor: RawSensor,
     pub fov: RawFov,
@@ -66,6 +70,26 @@ pub(crate) struct RawScenario {
     pub vehicles: Vec<RawVehicle>,
     /// Merged over the world-derived defaults, then deserialised into `FilterConfig`.
     pub filter: Option<toml::Table>,
+    /// Inputs from a real dataset instead of the simulator (see `dataset_source.rs`).
+    pub dataset: Option<RawDataset>,
+}
+
+/// The `[dataset]` table.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub(crate) enum RawDataset {
+    /// A UTIAS MRCLAM sub-dataset folder; vehicle `i` is robot (subject) `robots[i]`.
+    Mrclam { dir: String, robots: Vec<u32> },
+    /// Victoria Park cut into virtual vehicles.
+    VictoriaPark {
+        dir: String,
+        vehicles: usize,
+        inputs_per_vehicle: usize,
+        /// Steps between map exchanges.
+        exchange_every: usize,
+        /// Per-vehicle initial headings [rad]; default: from the GPS track.
+        initial_headings: Option<Vec<f64>>,
+    },
 }
 
 #[derive(Debug, Deserialize)]

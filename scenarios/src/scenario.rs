@@ -61,7 +61,16 @@ use rand_chacha::ChaCha8Rng;
 /// The text of the embedded paper-sim scenario (Section VII-A).
 pub const PAPER_SIM_TOML: &str = include_str!("../data/paper-sim.toml");
 
-const EMBEDDED: &[(&str, &str)] = &[("paper-sim", PAPER_SIM_TOML)];
+/// The text of the embedded MRCLAM scenario (Section VII-B).
+pub const MRCLAM_TOML: &str = include_str!("../data/mrclam.toml");
+/// The text of the embedded Victoria Park scenario (Section VII-C).
+pub const VICTORIA_PARK_TOML: &str = include_str!("../data/victoria-park.toml");
+
+const EMBEDDED: &[(&str, &str)] =
+    &[("paper-sim", PAPER_SIM_TOML), ("mrclam", MRCLAM_TOML), ("victoria-park", VICTORIA_PARK_TOML)];
+
+/// OSPA cutoff c [m] when a scenario names none (Section VII-A).
+pub const DEFAULT_OSPA_CUTOFF: f64 = 20.0;
 
 /// Longest run a scenario may ask for (controls are expanded up front).
 pub const MAX_STEPS: usize = 10_000_000;
@@ -72,7 +81,7 @@ pub const MAX_CLUTTER_PER_SCAN: f64 = 10_000.0;
 /// Names accepted by [`load`] without a file.
 #[must_use]
 pub fn embedded_names() -> &'static [&'static str] {
-    &["paper-sim"]
+    &["paper-sim", "mrclam", "victoria-park"]
 }
 
 /// The axis-aligned rectangle the world lives in.
@@ -139,7 +148,12 @@ pub struct Scenario {
     pub world: WorldModel,
     /// T_d (m).
     pub comm_range: f64,
+    /// OSPA cutoff c [m] for the map score (`ospa_cutoff`, default 20 as in Section VII-A).
+    pub ospa_cutoff: f64,
     pub filter: FilterConfig,
+    /// The dataset the inputs come from (`[dataset]`), or `None` for the simulator; see
+    /// [`crate::trial_inputs`].
+    pub dataset: Option<std::sync::Arc<crate::dataset_source::DatasetSource>>,
 }
 
 /// Why a scenario could not be loaded. Every variant but `Io` names origin, line and field.
@@ -200,19 +214,30 @@ impl ScenarioError {
 
 /// Loads an embedded scenario by name, or else a file by path.
 pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+    load_with(name_or_path, None)
+}
+
+/// [`load`], with the folder of a dataset scenario replaced by `dataset` (`--dataset DIR`).
+pub fn load_with(name_or_path: &str, dataset: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
     if let Some((name, text)) = EMBEDDED.iter().find(|(n, _)| *n == name_or_path) {
-        return parse(text, &format!("embedded:{name}"));
+        return parse_with(text, &format!("embedded:{name}"), dataset);
     }
     let text = std::fs::read_to_string(name_or_path).map_err(|source| ScenarioError::Io {
         path: name_or_path.to_owned(),
         embedded: embedded_names().join(", "),
         source,
     })?;
-    parse(&text, name_or_path)
+    parse_with(&text, name_or_path, dataset)
 }
 
 /// Parses and validates scenario text; `origin` names it in errors.
 pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+    parse_with(text, origin, None)
+}
+
+/// [`parse`], with the folder of a dataset scenario replaced by `dataset`. A dataset scenario
+/// reads its dataset here.
+pub fn parse_with(text: &str, origin: &str, dataset: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
     let index = SpanIndex::parse(text).map_err(|e| ScenarioError::Syntax {
         origin: origin.to_owned(),
         line: e.at.line,
@@ -222,7 +247,7 @@ pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
     })?;
     let ctx = Ctx { origin, index: &index };
     let raw: RawScenario = toml::from_str(text).map_err(|e| ctx.serde_error(e.span(), e.message()))?;
-    build(&ctx, text, raw)
+    build(&ctx, text, raw, dataset)
 }
 
 /// Error construction with positions.
@@ -257,13 +282,20 @@ impl Ctx<'_> {
     }
 }
 
-fn build(ctx: &Ctx, text: &str, raw: RawScenario) -> Result<Scenario, ScenarioError> {
+fn build(
+    ctx: &Ctx,
+    text: &str,
+    raw: RawScenario,
+    dataset_dir: Option<&std::path::Path>,
+) -> Result<Scenario, ScenarioError> {
     let finite = |v: f64| v.is_finite();
     if !(raw.dt.is_finite() && raw.dt > 0.0) {
         return Err(ctx.invalid("dt", format!("must be positive and finite, got {}", raw.dt)));
     }
-    if raw.steps == 0 || raw.steps > MAX_STEPS {
-        return Err(ctx.invalid("steps", format!("must be in 1..={MAX_STEPS}, got {}", raw.steps)));
+    if let Some(steps) = raw.steps {
+        if steps == 0 || steps > MAX_STEPS {
+            return Err(ctx.invalid("steps", format!("must be in 1..={MAX_STEPS}, got {steps}")));
+        }
     }
     if raw.comm_range.is_nan() || raw.comm_range < 0.0 {
         return Err(ctx.invalid("comm_range", format!("must be non-negative, got {}", raw.comm_range)));
@@ -277,17 +309,52 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario) -> Result<Scenario, ScenarioEr
         return Err(ctx.invalid("area.y", format!("must be [min, max] with min < max, got [{min_y}, {max_y}]")));
     }
     let area = Area { min_x, max_x, min_y, max_y };
-    let landmarks = landmarks(ctx, &raw.landmarks, &area)?;
-    let world = world(ctx, &raw)?;
-    if raw.vehicles.is_empty() {
-        return Err(ctx.invalid("vehicles", "at least one [[vehicles]] entry is required"));
+    let ospa_cutoff = raw.ospa_cutoff.unwrap_or(DEFAULT_OSPA_CUTOFF);
+    if !(ospa_cutoff.is_finite() && ospa_cutoff > 0.0) {
+        return Err(ctx.invalid("ospa_cutoff", format!("must be positive and finite, got {ospa_cutoff}")));
     }
-    let vehicles = raw
-        .vehicles
-        .iter()
-        .enumerate()
-        .map(|(i, v)| vehicle(ctx, i, v, &area, raw.dt, raw.steps))
-        .collect::<Result<Vec<_>, _>>()?;
+    let world = world(ctx, &raw)?;
+    let (steps, landmarks, vehicles, dataset) = match &raw.dataset {
+        None => {
+            let steps = raw.steps.ok_or_else(|| ctx.invalid("steps", "missing: a simulated scenario needs `steps`"))?;
+            let spec = raw
+                .landmarks
+                .as_ref()
+                .ok_or_else(|| ctx.invalid("landmarks", "missing: a simulated scenario needs `landmarks`"))?;
+            let landmarks = landmarks(ctx, spec, &area)?;
+            if raw.vehicles.is_empty() {
+                return Err(ctx.invalid("vehicles", "at least one [[vehicles]] entry is required"));
+            }
+            let vehicles = raw
+                .vehicles
+                .iter()
+                .enumerate()
+                .map(|(i, v)| vehicle(ctx, i, v, &area, raw.dt, steps))
+                .collect::<Result<Vec<_>, _>>()?;
+            (steps, landmarks, vehicles, None)
+        }
+        Some(d) => {
+            if !raw.vehicles.is_empty() {
+                return Err(ctx.invalid("vehicles", "a dataset scenario takes its vehicles from the dataset"));
+            }
+            if raw.landmarks.is_some() {
+                return Err(ctx.invalid("landmarks", "a dataset scenario takes its landmark truth from the dataset"));
+            }
+            let src = crate::dataset_source::load_dataset(ctx, d, raw.dt, raw.comm_range, raw.steps, &world, dataset_dir)?;
+            let run = &src.team.run;
+            let vehicles = run
+                .initial_poses
+                .iter()
+                .enumerate()
+                .map(|(i, p)| VehicleSpec {
+                    id: i,
+                    initial_pose: *p,
+                    controls: run.steps.iter().map(|st| st.vehicles[i].odometry).collect(),
+                })
+                .collect();
+            (run.steps.len(), run.landmarks.clone(), vehicles, Some(std::sync::Arc::new(src)))
+        }
+    };
     let filter = crate::filter_table::filter_config(ctx, raw.filter.as_ref(), &raw, &world, landmarks.len(), &area)?;
     let name = raw.name.clone().unwrap_or_else(|| {
         let stem = ctx.origin.rsplit(['/', '\\']).next().unwrap_or(ctx.origin);
@@ -299,13 +366,15 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario) -> Result<Scenario, ScenarioEr
         origin: ctx.origin.to_owned(),
         seed: raw.seed,
         dt: raw.dt,
-        steps: raw.steps,
+        steps,
         area,
         landmarks,
         vehicles,
         world,
         comm_range: raw.comm_range,
+        ospa_cutoff,
         filter,
+        dataset,
     })
 }
 

@@ -96,6 +96,10 @@ pub struct SimStep {
 pub struct VehicleStep {
     /// The pose after this step's motion.
     pub true_pose: Pose,
+    /// Whether `true_pose` is known at this step. Always true in simulation; from a dataset,
+    /// false where it has no ground truth at this time (MRCLAM Dataset1, Victoria Park between
+    /// GPS fixes): `true_pose` is then the last known one and the step is not scored.
+    pub has_truth: bool,
     /// The noisy control applied during this step (what the filter is told).
     pub odometry: Control,
     /// The scan taken at `true_pose`: detections and clutter, shuffled.
@@ -171,7 +175,7 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
                 }
             }
             measurements.shuffle(&mut rng.shuffle);
-            vehicles.push(VehicleStep { true_pose: pose, odometry, measurements, in_view });
+            vehicles.push(VehicleStep { true_pose: pose, has_truth: true, odometry, measurements, in_view });
         }
         let edges = distance_edges(&poses, s.comm_range);
         steps.push(SimStep { t, vehicles, edges });

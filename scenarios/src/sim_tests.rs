@@ -218,6 +218,7 @@ fn links_follow_the_distance_rule() {
 fn stats_on_a_hand_made_run() {
     let vs = |x: f64, in_view: Vec<usize>| VehicleStep {
         true_pose: Pose::new(x, 0.0, 0.0),
+        has_truth: true,
         odometry: Control::default(),
         measurements: vec![Measurement::default(); in_view.len() + 1],
         in_view,

@@ -2,6 +2,8 @@
 
 /// Helpers: run `dmvslam`, read reports, wait for foreign processes, check /dev/shm.
 mod common;
+/// `mrclam` and `victoria-park` on the real data: `run`, and `launch` equal to `run`.
+mod datasets;
 /// SIGKILL of an agent mid-run, and of the supervisor; SIGINT: detection, report, cleanup.
 mod faults;
 /// A hostile publisher on a vehicle's map service: every defect rejected, counted, never fused.

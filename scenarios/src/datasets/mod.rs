@@ -3,8 +3,10 @@
 //! [`DatasetError`] naming the file, line and column.
 
 pub mod mrclam;
+pub mod mrclam_team;
 pub mod parse;
 pub mod victoria;
+pub mod victoria_team;
 
 pub use mrclam::{load_mrclam, LandmarkTruth, LoadStats, MrclamDataset, RobotLog, StepInput};
 pub use parse::{DatasetError, TIME_BACKWARDS_TOLERANCE};
