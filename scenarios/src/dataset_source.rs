@@ -6,6 +6,7 @@
 //! kind = "mrclam"                    # or "victoria-park"
 //! dir = "mrclam/MRCLAM_Dataset6"     # relative: under the data root (see below)
 //! robots = [2, 3, 4, 5]              # mrclam: vehicle i is robot (subject) robots[i]
+//! exchange_every = 10                # optional: links only every 10th step (default 1)
 //! # victoria-park: vehicles, inputs_per_vehicle, exchange_every, optional initial_headings
 //! ```
 //! A dataset scenario has no `[[vehicles]]` and no `landmarks` (the dataset brings the
@@ -89,12 +90,20 @@ pub(crate) fn load_dataset(
         return Err(bad(&"not a directory (give the dataset folder with --dataset DIR)"));
     }
     let team = match raw {
-        RawDataset::Mrclam { robots, .. } => {
+        RawDataset::Mrclam { robots, exchange_every, .. } => {
             if robots.len() < 2 {
                 return Err(ctx.invalid("dataset.robots", "a team needs at least 2 robots"));
             }
+            let every = exchange_every.unwrap_or(1);
+            if every == 0 {
+                return Err(ctx.invalid("dataset.exchange_every", "must be at least 1"));
+            }
             let ds = load_mrclam(&dir).map_err(|e| bad(&e))?;
-            mrclam_team(&ds, robots, dt, comm_range, &world.fov, steps).map_err(|e| bad(&e))?
+            let mut team = mrclam_team(&ds, robots, dt, comm_range, &world.fov, steps).map_err(|e| bad(&e))?;
+            for st in team.run.steps.iter_mut().filter(|st| st.t % every != 0) {
+                st.edges.clear();
+            }
+            team
         }
         RawDataset::VictoriaPark { vehicles, inputs_per_vehicle, exchange_every, initial_headings, .. } => {
             if *vehicles < 2 {

@@ -17,8 +17,8 @@ fn mrclam_dataset6_team_from_the_ground_truth() {
     assert!(d.scores_map && d.scores_pose);
     assert_eq!(s.vehicles.len(), 4);
     let ds = load_mrclam(&dir).unwrap();
-    // the whole common span at T = 0.2 s
-    assert_eq!(s.steps, ds.step_count(0.2));
+    // the whole common span at T = 0.02 s
+    assert_eq!(s.steps, ds.step_count(0.02));
     let run = trial_inputs(&s, 0);
     assert_eq!(run, trial_inputs(&s, 3), "dataset inputs do not depend on the trial");
     for (i, robot) in [2u32, 3, 4, 5].into_iter().enumerate() {
@@ -26,14 +26,15 @@ fn mrclam_dataset6_team_from_the_ground_truth() {
         assert_eq!(s.vehicles[i].initial_pose, gt);
         assert_eq!(run.initial_poses[i], gt);
     }
-    // every step scored; links exactly where the Vicon positions are closer than T_d = 3.5 m
+    // every step scored; on every 10th step (map exchange) links exactly where the Vicon
+    // positions are closer than T_d = 3.5 m, none in between
     let mut links = 0;
     for st in &run.steps {
         assert!(st.vehicles.iter().all(|v| v.has_truth));
         for a in 0..4 {
             for b in a + 1..4 {
                 let close = st.vehicles[a].true_pose.distance(&st.vehicles[b].true_pose) < 3.5;
-                assert_eq!(close, st.edges.contains(&(a, b)), "step {}", st.t);
+                assert_eq!(close && st.t % 10 == 0, st.edges.contains(&(a, b)), "step {}", st.t);
             }
         }
         links += st.edges.len();
@@ -60,7 +61,7 @@ fn initial_pose_fit_recovers_the_ground_truth_of_dataset6() {
         let gt = log.ground_truth_at(ds.start_time).unwrap();
         let fit = fit_initial_pose(log, &ds.landmarks_xy(), ds.start_time).unwrap();
         let dth = dmv_agent::models::wrap_angle(fit.theta - gt.theta);
-        // robots 2, 3, 5 see 3 landmarks within 8-15 s (fit within ~0.1 m); robot 4 only after
+        // robots 2, 3, 5 see 3 landmarks within 8-15 s; robot 4 only after
         // ~30 s, so its fit carries 30 s of odometry drift (0.41 m, 0.16 rad measured)
         assert!(fit.distance(&gt) < 0.5 && dth.abs() < 0.2, "robot {robot}: fit {fit:?} truth {gt:?}");
     }

@@ -79,7 +79,12 @@ pub(crate) struct RawScenario {
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub(crate) enum RawDataset {
     /// A UTIAS MRCLAM sub-dataset folder; vehicle `i` is robot (subject) `robots[i]`.
-    Mrclam { dir: String, robots: Vec<u32> },
+    Mrclam {
+        dir: String,
+        robots: Vec<u32>,
+        /// Steps between map exchanges (default 1: every step).
+        exchange_every: Option<usize>,
+    },
     /// Victoria Park cut into virtual vehicles.
     VictoriaPark {
         dir: String,
