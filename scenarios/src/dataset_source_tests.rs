@@ -139,3 +139,37 @@ fn dataset_table_errors_name_the_field() {
     // a simulated scenario still needs steps and landmarks
     assert_eq!(field_of(&parse(MINIMAL, "t.toml").unwrap_err()), "steps");
 }
+
+/// A straight drive at 2 m/s with heading 0.7 rad and GPS every 0.2 s, one outlier at t = 10 s.
+fn straight_park() -> crate::datasets::VictoriaPark {
+    use crate::datasets::victoria::{ControlInput, GpsFix};
+    let (th, v) = (0.7_f64, 2.0);
+    let inputs = (0..1200).map(|i| ControlInput { t: 0.025 * f64::from(i), speed_encoder: v, steering: 0.0 }).collect();
+    let mut gps: Vec<GpsFix> = (0..150)
+        .map(|k| {
+            let t = 0.2 * f64::from(k);
+            GpsFix { t, x: 5.0 + v * t * th.cos(), y: 5.0 + v * t * th.sin() }
+        })
+        .collect();
+    gps[50] = GpsFix { t: 10.0, x: 100.0, y: 100.0 };
+    crate::datasets::VictoriaPark { inputs, detections: Vec::new(), scans: Vec::new(), gps }
+}
+
+#[test]
+fn heading_fit_recovers_the_heading_of_a_straight_drive() {
+    use crate::datasets::victoria_team::fit_heading;
+    let vp = straight_park();
+    let th = fit_heading(&vp, 0, 8.0).unwrap();
+    assert!((th - 0.7).abs() <= 0.005, "{th}");
+    // no fix in the span: no heading
+    assert_eq!(fit_heading(&vp, 1199, 0.01), None);
+}
+
+#[test]
+fn gps_outliers_are_not_consistent() {
+    let vp = straight_park();
+    assert!(!vp.gps_consistent(&vp.gps[50]));
+    assert!(vp.gps_consistent(&vp.gps[10]));
+    // the fixes next to the outlier see it, but only the outlier itself is judged here
+    assert!(vp.gps_consistent(&vp.gps[100]));
+}

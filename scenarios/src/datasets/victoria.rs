@@ -27,6 +27,10 @@ pub const CUT_GRID: usize = 40;
 /// A cut's start point must have a GPS fix within this many seconds of its first input [s].
 /// GPS is nominally 5 Hz (0.2 s), so 0.5 s accepts any regular fix and nothing inside a gap.
 pub const CUT_GPS_TOLERANCE: f64 = 0.5;
+/// Neighbourhood of [`VictoriaPark::gps_consistent`] [s].
+pub const GPS_NEIGHBOURHOOD_S: f64 = 3.0;
+/// Speed bound of [`VictoriaPark::gps_consistent`] [m/s].
+pub const GPS_MAX_SPEED: f64 = 10.0;
 /// Default tolerance of [`VictoriaPark::gps_near`] [s]: with it, times inside a GPS gap longer
 /// than 1 s (= 2 × 0.5 s) get `None`.
 pub const GPS_TOLERANCE: f64 = 0.5;
@@ -226,6 +230,18 @@ impl VictoriaPark {
             .map(|g| (g.y - from.y).atan2(g.x - from.x))
     }
 
+    /// Whether `fix` agrees with the fixes around it: every fix within
+    /// [`GPS_NEIGHBOURHOOD_S`] seconds of it is within `GPS_MAX_SPEED · Δt + 2 m` (the car drives
+    /// at most 6.6 m/s), so an outlier (a jump of tens of metres) is not taken as a start point.
+    #[must_use]
+    pub fn gps_consistent(&self, fix: &GpsFix) -> bool {
+        let lo = self.gps.partition_point(|g| g.t < fix.t - GPS_NEIGHBOURHOOD_S);
+        let hi = self.gps.partition_point(|g| g.t <= fix.t + GPS_NEIGHBOURHOOD_S);
+        self.gps[lo..hi.max(lo)]
+            .iter()
+            .all(|g| (g.x - fix.x).hypot(g.y - fix.y) <= GPS_MAX_SPEED * (g.t - fix.t).abs() + 2.0)
+    }
+
     /// The inputs of `vehicle`.
     #[must_use]
     pub fn vehicle_inputs(&self, vehicle: &VirtualVehicle) -> &[ControlInput] {
@@ -249,7 +265,9 @@ impl VictoriaPark {
     /// time order, whose start points are spread as widely as possible over the park.
     ///
     /// Rule: every window starts at an input index that is a multiple of `grid`, and at an input
-    /// with a GPS fix within [`CUT_GPS_TOLERANCE`]; among all such arrangements with
+    /// with a GPS fix within [`CUT_GPS_TOLERANCE`] that agrees with its neighbours
+    /// ([`Self::gps_consistent`]: maximising the spread would otherwise favour GPS outliers, which
+    /// lie far from everything); among all such arrangements with
     /// `start[i+1] >= start[i] + len` and `start[last] + len <= inputs.len()`, take the one that
     /// maximises the smallest pairwise distance between the start GPS positions (ties: the
     /// lexicographically smallest start indices, as the search is in increasing order and only
@@ -271,6 +289,7 @@ impl VictoriaPark {
         let candidates: Vec<(usize, GpsFix)> = (0..=n - len)
             .step_by(grid)
             .filter_map(|i| Some((i, self.gps_near(self.inputs[i].t, CUT_GPS_TOLERANCE)?)))
+            .filter(|(_, fix)| self.gps_consistent(fix))
             .collect();
         let mut search = CutSearch { candidates: &candidates, count, len, n, best: f64::NEG_INFINITY, best_set: None };
         let mut chosen = Vec::with_capacity(count);

@@ -15,17 +15,59 @@
 //!   (40 steps of 25 ms), between vehicles whose GPS positions (linearly interpolated between
 //!   fixes, held beyond the ends) are at most `comm_range` (350 m) apart.
 //! - **Initial poses**: position of the GPS fix at the window's start (the cut only starts
-//!   windows at a fix), heading given per vehicle (from a single-vehicle run, see the scenario
-//!   file) or else the direction of the GPS track ([`VictoriaPark::gps_heading`]).
+//!   windows at a consistent fix), heading given per vehicle or else fitted to the GPS of the
+//!   first [`HEADING_FIT_S`] seconds by dead reckoning ([`fit_heading`]).
 
 use super::mrclam_team::{DatasetTeam, TeamError};
 use super::victoria::{VictoriaPark, CUT_GRID};
 use crate::sim::{SimRun, SimStep, VehicleStep};
 use dmv_agent::{Control, FieldOfView, Pose};
 
-/// Baseline and longest span for the GPS-track heading of a start point ([`VictoriaPark::gps_heading`]).
-pub const HEADING_BASELINE_M: f64 = 3.0;
-pub const HEADING_MAX_SPAN_S: f64 = 15.0;
+/// Seconds of GPS the initial-heading fit ([`fit_heading`]) uses.
+pub const HEADING_FIT_S: f64 = 20.0;
+
+/// The initial heading at input `start` that best explains the GPS of the next `span` seconds:
+/// the car model (55)-(58) without noise is dead-reckoned from the start fix for every heading
+/// on a 0.005 rad grid, and the heading with the least mean distance to the fixes in the span
+/// wins (the lowest on ties). `None` without a fix at the start or in the span.
+#[must_use]
+pub fn fit_heading(vp: &VictoriaPark, start: usize, span: f64) -> Option<f64> {
+    let t0 = vp.inputs.get(start)?.t;
+    let from = vp.gps_near(t0, super::victoria::GPS_TOLERANCE)?;
+    let car = dmv_agent::ackermann::AckermannModel::victoria_park(0.025);
+    let end = vp.inputs.partition_point(|u| u.t < t0 + span).max(start + 1);
+    let inputs = &vp.inputs[start..end];
+    let fixes: Vec<(usize, f64, f64)> = vp
+        .gps
+        .iter()
+        .filter(|g| g.t > t0 && g.t < t0 + span)
+        .map(|g| (inputs.partition_point(|u| u.t <= g.t), g.x, g.y))
+        .collect();
+    if fixes.is_empty() {
+        return None;
+    }
+    let mut best: Option<(f64, f64)> = None;
+    for k in 0..1257 {
+        let th = -std::f64::consts::PI + 0.005 * f64::from(k);
+        let mut pose = Pose::new(from.x, from.y, th);
+        let mut next = 0;
+        let mut err = 0.0;
+        for (i, u) in inputs.iter().enumerate() {
+            while next < fixes.len() && fixes[next].0 <= i {
+                err += (pose.x - fixes[next].1).hypot(pose.y - fixes[next].2);
+                next += 1;
+            }
+            pose = car.propagate(&pose, u.speed_encoder, u.steering, [0.0; 3]);
+        }
+        for f in &fixes[next..] {
+            err += (pose.x - f.1).hypot(pose.y - f.2);
+        }
+        if err.is_finite() && best.is_none_or(|(e, _)| err < e) {
+            best = Some((err, th));
+        }
+    }
+    best.map(|(_, th)| th)
+}
 
 /// How the Victoria Park team is made.
 #[derive(Clone, Debug, PartialEq)]
@@ -88,8 +130,8 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
     for (v, w) in cut.iter().enumerate() {
         let theta = match &spec.initial_headings {
             Some(h) => h[v],
-            None => vp.gps_heading(w.start_gps.t, HEADING_BASELINE_M, HEADING_MAX_SPAN_S).ok_or_else(|| {
-                TeamError::Invalid(format!("vehicle {v}: no GPS track to take an initial heading from"))
+            None => fit_heading(vp, w.start_index, HEADING_FIT_S).ok_or_else(|| {
+                TeamError::Invalid(format!("vehicle {v}: no GPS fixes to fit an initial heading to"))
             })?,
         };
         initial_poses.push(Pose::new(w.start_gps.x, w.start_gps.y, theta));
