@@ -169,12 +169,12 @@ pub fn run_trial_observed<E>(
                     estimate: o.report.pose,
                     truth: vs.true_pose,
                     scored: vs.has_truth,
-                    position_error: if vs.has_truth {
-                        position_error(&o.report.pose, &vs.true_pose)
+                    position_error: if vs.has_truth { position_error(&o.report.pose, &vs.true_pose) } else { f64::NAN },
+                    ospa: if map_truth {
+                        ospa(&est_map, &truth, s.ospa_cutoff, f64::from(OSPA.order))
                     } else {
                         f64::NAN
                     },
-                    ospa: if map_truth { ospa(&est_map, &truth, s.ospa_cutoff, f64::from(OSPA.order)) } else { f64::NAN },
                     local_seconds: o.local_seconds,
                     fusion_seconds: o.fusion_seconds,
                     components_sent: o.components_sent,

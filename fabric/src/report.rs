@@ -157,11 +157,7 @@ impl Report {
                 format!("{:.3}", s.fusion_ms_per_step),
                 fmt_opt(paper.and_then(|p| p.1), 1e3),
             ),
-            (
-                "Vehicle localization error [m]",
-                fmt2(s.localization_error_m),
-                fmt_opt(paper.map(|p| p.2), 1.0),
-            ),
+            ("Vehicle localization error [m]", fmt2(s.localization_error_m), fmt_opt(paper.map(|p| p.2), 1.0)),
             ("OSPA [m]", fmt2(s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
             (
                 "Communication burden [Byte] (paper)",

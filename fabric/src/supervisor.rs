@@ -91,8 +91,8 @@ impl Supervisor {
                 crate::estimator::load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)
                     .ok()
                     .map(|(_, sim)| {
-                    sim.steps.iter().map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).collect()
-                })
+                        sim.steps.iter().map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).collect()
+                    })
             }
             _ => None,
         };

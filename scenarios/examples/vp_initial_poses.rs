@@ -47,7 +47,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             n += 1;
         }
     }
-    println!("single-vehicle run over {} steps: mean error against GPS {:.2} m ({n} fixes)", team.run.steps.len(), err / n.max(1) as f64);
+    println!(
+        "single-vehicle run over {} steps: mean error against GPS {:.2} m ({n} fixes)",
+        team.run.steps.len(),
+        err / n.max(1) as f64
+    );
     let mut poses = Vec::new();
     for (w, window) in cut.iter().enumerate() {
         let p = at_start[w].ok_or("window start not reached")?;

@@ -104,7 +104,10 @@ fn victoria_park_four_virtual_vehicles_spread_over_the_park() {
             assert!(st.edges.is_empty(), "step {}", st.t);
         }
         for v in &st.vehicles {
-            assert!(v.measurements.iter().all(|z| z.range <= 75.0 && (0.0..=std::f64::consts::PI).contains(&z.bearing)));
+            assert!(v
+                .measurements
+                .iter()
+                .all(|z| z.range <= 75.0 && (0.0..=std::f64::consts::PI).contains(&z.bearing)));
             scored += usize::from(v.has_truth);
         }
     }

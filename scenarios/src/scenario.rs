@@ -340,7 +340,8 @@ fn build(
             if raw.landmarks.is_some() {
                 return Err(ctx.invalid("landmarks", "a dataset scenario takes its landmark truth from the dataset"));
             }
-            let src = crate::dataset_source::load_dataset(ctx, d, raw.dt, raw.comm_range, raw.steps, &world, dataset_dir)?;
+            let src =
+                crate::dataset_source::load_dataset(ctx, d, raw.dt, raw.comm_range, raw.steps, &world, dataset_dir)?;
             let run = &src.team.run;
             let vehicles = run
                 .initial_poses

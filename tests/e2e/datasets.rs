@@ -123,7 +123,8 @@ fn victoria_park_prefix_runs_and_launch_equals_run() {
 
 #[test]
 fn dataset_option_errors_are_plain() {
-    let out = run(&strings(&["run", "--quiet", "--scenario", "mrclam", "--dataset", "/no/such/mrclam", "--steps", "2"]));
+    let out =
+        run(&strings(&["run", "--quiet", "--scenario", "mrclam", "--dataset", "/no/such/mrclam", "--steps", "2"]));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/no/such/mrclam") && err.contains("dataset.dir"), "{err}");

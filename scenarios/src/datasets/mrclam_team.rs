@@ -119,8 +119,8 @@ pub fn mrclam_team(
     for k in 0..n {
         let t_end = t0 + (k + 1) as f64 * dt;
         let mut vehicles = Vec::with_capacity(logs.len());
-        for (i, log) in logs.iter().enumerate() {
-            let input = &per_robot[i][k];
+        for (i, (log, robot_steps)) in logs.iter().zip(&per_robot).enumerate() {
+            let input = &robot_steps[k];
             let truth = log.ground_truth_at(t_end);
             if let Some(p) = truth {
                 last_truth[i] = p;
@@ -222,7 +222,8 @@ fn fit_in_window(log: &RobotLog, landmarks: &[(u32, Vector2<f64>)], t0: f64, win
         // position implied by each sighting for this heading, averaged
         let mut acc = Vector2::zeros();
         for (d, m, z) in &obs {
-            let start_rot = |v: Vector2<f64>| Vector2::new(th.cos() * v.x - th.sin() * v.y, th.sin() * v.x + th.cos() * v.y);
+            let start_rot =
+                |v: Vector2<f64>| Vector2::new(th.cos() * v.x - th.sin() * v.y, th.sin() * v.x + th.cos() * v.y);
             let a = d.theta + z.bearing;
             let local = Vector2::new(d.x + z.range * a.cos(), d.y + z.range * a.sin());
             acc += m - start_rot(local);
@@ -287,7 +288,8 @@ fn gauss_newton(mut p: Pose, obs: &[(Pose, Vector2<f64>, Measurement)]) -> Pose 
     for _ in 0..20 {
         let r0 = residuals(&p, obs);
         let h = 1e-6;
-        let shifted = [Pose::new(p.x + h, p.y, p.theta), Pose::new(p.x, p.y + h, p.theta), Pose::new(p.x, p.y, p.theta + h)];
+        let shifted =
+            [Pose::new(p.x + h, p.y, p.theta), Pose::new(p.x, p.y + h, p.theta), Pose::new(p.x, p.y, p.theta + h)];
         let cols: Vec<Vec<f64>> =
             shifted.iter().map(|q| residuals(q, obs).iter().zip(&r0).map(|(a, b)| (a - b) / h).collect()).collect();
         let mut jtj = nalgebra::Matrix3::<f64>::zeros();

@@ -121,18 +121,16 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
     if n == 0 || n > spec.inputs_per_vehicle {
         return Err(TeamError::TooShort { available: spec.inputs_per_vehicle, asked: n, dt: 0.025 });
     }
-    let mut notes = vec![
-        "Victoria Park: no landmark ground truth, OSPA not scored; localization error against GPS at the steps \
+    let mut notes =
+        vec!["Victoria Park: no landmark ground truth, OSPA not scored; localization error against GPS at the steps \
          with a GPS fix inside the step"
-            .to_string(),
-    ];
+            .to_string()];
     let mut initial_poses = Vec::with_capacity(cut.len());
     for (v, w) in cut.iter().enumerate() {
         let theta = match &spec.initial_headings {
             Some(h) => h[v],
-            None => fit_heading(vp, w.start_index, HEADING_FIT_S).ok_or_else(|| {
-                TeamError::Invalid(format!("vehicle {v}: no GPS fixes to fit an initial heading to"))
-            })?,
+            None => fit_heading(vp, w.start_index, HEADING_FIT_S)
+                .ok_or_else(|| TeamError::Invalid(format!("vehicle {v}: no GPS fixes to fit an initial heading to")))?,
         };
         initial_poses.push(Pose::new(w.start_gps.x, w.start_gps.y, theta));
         notes.push(format!(
