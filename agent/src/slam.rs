@@ -9,7 +9,7 @@
 //! 2. [`Vehicle::step`] with the odometry and the scan (Algorithm 2, line 12: Algorithm 1,
 //!    steps 2-8).
 
-use crate::config::{EstimateKind, FilterConfig};
+use crate::config::{EstimateKind, FilterConfig, VehicleModel};
 use crate::fusion::{FusionConfig, Neighbourhood};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
@@ -256,29 +256,70 @@ impl Vehicle {
         }
     }
 
-    /// Algorithm 1, steps 2-8: sample each particle's pose from the motion model (54) driven by
-    /// the odometry, correct its map with the scan (48)-(50), reweight (6) in log space,
-    /// estimate, and resample (low variance) when the ESS falls below the set fraction.
+    /// Algorithm 1, steps 2-8: sample each particle's pose (the unicycle (54) through the
+    /// proposal of [`crate::proposal`], or the car (55)-(58) from its motion prior, per
+    /// `vehicle_model`) driven by the odometry, correct its map with the scan (48)-(50), reweight
+    /// (6) in log space, estimate, and resample (low variance) when the ESS falls below the set
+    /// fraction. With `empty_scan_is_no_scan`, a step without measurements only predicts.
     pub fn step(&mut self, control: &Control, zs: &[Measurement]) -> StepReport {
+        let motion = self.cfg.motion;
         // the noise draws come first, in particle order, so threading cannot change them
-        let eps: Vec<[f64; 2]> = (0..self.particles.len())
-            .map(|_| [self.rng.sample(StandardNormal), self.rng.sample(StandardNormal)])
+        let draws = match self.cfg.vehicle_model {
+            VehicleModel::Unicycle => 2,
+            VehicleModel::Ackermann(_) => 3,
+        };
+        let eps: Vec<[f64; 3]> = (0..self.particles.len())
+            .map(|_| {
+                let mut e = [0.0; 3];
+                for x in e.iter_mut().take(draws) {
+                    *x = self.rng.sample(StandardNormal);
+                }
+                e
+            })
             .collect();
+        let predict_only = zs.is_empty() && self.cfg.empty_scan_is_no_scan;
+        if let VehicleModel::Ackermann(car) = self.cfg.vehicle_model {
+            for (p, e) in self.particles.iter_mut().zip(&eps) {
+                let w = [e[0] * car.sigma_x, e[1] * car.sigma_y, e[2] * car.sigma_theta];
+                p.pose = car.propagate(&p.pose, control.speed, control.turn_rate, w);
+            }
+        } else if predict_only {
+            for (p, e) in self.particles.iter_mut().zip(&eps) {
+                p.pose = motion.propagate(&p.pose, control, [e[0] * motion.sigma_speed, e[1] * motion.sigma_turn]);
+            }
+        }
+        if predict_only {
+            // No sensing at this step: prediction only, weights and maps unchanged.
+            self.steps += 1;
+            let weights = self.weights();
+            return StepReport {
+                pose: self.pose_estimate(),
+                ess: effective_sample_size(&weights),
+                resampled: false,
+                max_weight: weights[self.best],
+                components: self.particles[self.best].map.len(),
+            };
+        }
         let cfg = &self.cfg;
         let log_l: Vec<f64> = self
             .particles
             .par_iter_mut()
             .zip(eps)
             .map(|(p, e)| {
-                let s = proposal::sample(&cfg.proposal, &cfg.motion, &cfg.sensor, &p.pose, control, &p.map, zs, e);
-                p.pose = s.pose;
+                let log_ratio = if let VehicleModel::Unicycle = cfg.vehicle_model {
+                    let s = proposal::sample(&cfg.proposal, &motion, &cfg.sensor, &p.pose, control, &p.map, zs, [e[0], e[1]]);
+                    p.pose = s.pose;
+                    s.log_ratio
+                } else {
+                    0.0
+                };
                 let c = correct(cfg, &p.map, &p.pose, zs);
                 let mut map = c.map;
                 let mut touched = map.split_off(c.untouched);
                 reduce_components(&mut touched, &cfg.reducer);
                 map.append(&mut touched);
                 p.map = Arc::new(map);
-                c.log_likelihood + s.log_ratio
+                c.log_likelihood + log_ratio
             })
             .collect();
         for (lw, l) in self.log_weights.iter_mut().zip(&log_l) {

@@ -66,7 +66,15 @@ pub enum EstimatorSpec {
     StandIn { components: usize },
     /// `dmv_agent::slam::Vehicle` on trial `trial` of a simulated scenario (embedded name or
     /// TOML path), with its seed and number of steps replaced by these.
-    Scenario { scenario: String, trial: u64, seed: u64, steps: usize },
+    /// `dataset` replaces the folder of a dataset scenario (`--dataset DIR`).
+    Scenario {
+        scenario: String,
+        trial: u64,
+        seed: u64,
+        steps: usize,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        dataset: Option<String>,
+    },
 }
 
 /// One run of a team.
@@ -253,7 +261,7 @@ pub(crate) mod tests {
         // the stand-in has no run-log form; a scenario with a one-sample buffer cannot record
         let e = Plan { record: true, ..plan() }.validate().unwrap_err().to_string();
         assert!(e.contains("recording needs a scenario"), "{e}");
-        let scenario = EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3 };
+        let scenario = EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3, dataset: None };
         let mut p = Plan { record: true, estimator: scenario, ..plan() };
         assert!(p.validate().is_ok());
         p.limits.subscriber_buffer = 1;

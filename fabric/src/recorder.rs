@@ -28,7 +28,7 @@
 //! cannot go on (a vehicle dropped or died, a record is rejected, the disk fails) it finishes the
 //! log with the steps it has, says why, and the supervisor detaches it; the team goes on.
 
-use crate::estimator::{load_scenario, EstimatorError};
+use crate::estimator::{load_scenario_with, EstimatorError};
 use crate::plan::{EstimatorSpec, Plan};
 use crate::record_wire::{self, RecordSubscriber, VehicleStep, RECORD_BUFFER, RECORD_HELLO, RECORD_OVER_CAPACITY};
 use crate::recording::{run_header, truth_map, RECORDED_TRIAL};
@@ -152,13 +152,13 @@ struct Ports {
 }
 
 fn setup(plan: &Plan, target: &RecordTarget) -> Result<(Context, LogWriter, Ports), RecorderError> {
-    let EstimatorSpec::Scenario { scenario, trial, seed, steps } = &plan.estimator else {
+    let EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } = &plan.estimator else {
         return Err(RecorderError::NotAScenario);
     };
     if *trial != RECORDED_TRIAL {
         return Err(RecorderError::NotAScenario);
     }
-    let (s, sim) = load_scenario(scenario, Some(*seed), Some(*steps), *trial)?;
+    let (s, sim) = load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)?;
     // the scans at the initial poses come from the simulation, like the truth (the agents take
     // theirs from it too, see `inprocess::build_vehicle`)
     let mut header = run_header(&s, plan.consensus_steps, &sim.initial_scans);

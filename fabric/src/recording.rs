@@ -173,7 +173,7 @@ pub fn record_trial(
     options: RecordOptions,
     progress: Option<fn()>,
 ) -> Result<(TrialResult, LogSummary), RecordingError> {
-    let initial_scans = dmv_scenarios::simulate(s, RECORDED_TRIAL).initial_scans;
+    let initial_scans = dmv_scenarios::trial_inputs(s, RECORDED_TRIAL).initial_scans;
     let mut w = LogWriter::create(path, &run_header(s, consensus_steps, &initial_scans), Some(&truth_map(s)), options)?;
     let result = run_trial_observed(
         s,
@@ -250,7 +250,7 @@ pub fn replay(log: &RunLog, file: &str, consensus_steps: usize) -> Result<Vec<St
             .map(|((o, veh), p): ((&VehicleStepOutcome, _), &Pose)| {
                 (
                     position_error(&o.report.pose, p),
-                    ospa(&veh.landmarks(), &truth_set, OSPA.cutoff_m, f64::from(OSPA.order)),
+                    ospa(&veh.landmarks(), &truth_set, s.ospa_cutoff, f64::from(OSPA.order)),
                 )
             })
             .collect();
