@@ -7,6 +7,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 
 pub mod ackermann;
+pub mod baselines;
 pub mod config;
 pub mod consensus;
 pub mod fusion;

@@ -1,0 +1,152 @@
+//! Parameters of the baseline estimators (Section VII-A). The models, field of view, particle
+//! count and resampling rule come from the DMV-PHD-SLAM [`FilterConfig`] of the same scenario,
+//! so that every algorithm is run on the same world model.
+
+use crate::config::{ConfigError, FilterConfig};
+use crate::models::{FieldOfView, RangeBearingModel, UnicycleModel};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// The 0.99 quantile of the χ² distribution with 2 degrees of freedom, `−2 ln 0.01`: the default
+/// gate on squared Mahalanobis distances of 2-D innovations and of landmark pairs.
+pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
+
+/// The default gate radius of inter-vehicle landmark association [m]: a choice (the paper gives
+/// none), a few times the range noise σ_d = 1 m and a quarter of the OSPA cutoff c = 20 m, so
+/// that landmarks closer than this are taken as one.
+pub const FUSION_RADIUS: f64 = 5.0;
+
+/// How measurements are associated with landmarks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Association {
+    /// Unknown association: nearest neighbour (FastSLAM) or 2-D assignment (EKF-SLAM) under the
+    /// Mahalanobis gate; landmarks across vehicles by 2-D assignment.
+    Unknown,
+    /// Known association (the "KA" setting, Appendix C): each measurement carries the label of
+    /// the landmark that produced it; landmarks across vehicles are matched by label.
+    Known,
+}
+
+/// Everything a baseline estimator needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BaselineConfig {
+    /// Particles per vehicle (FastSLAM).
+    pub particles: usize,
+    /// Motion model (54).
+    pub motion: UnicycleModel,
+    /// Range-bearing sensor (59).
+    pub sensor: RangeBearingModel,
+    /// Field of view (15).
+    pub fov: FieldOfView,
+    /// Resample when the effective sample size falls below this fraction of the particles.
+    pub resample_fraction: f64,
+    /// Measurement-to-landmark association.
+    pub association: Association,
+    /// Gate on the squared Mahalanobis distance of a measurement's innovation.
+    pub association_gate: f64,
+    /// Gate radius [m] on the distance between two vehicles' landmark estimates, for the 2-D
+    /// assignment of map fusion (why not a Mahalanobis gate: [`crate::baselines::map_fusion`]).
+    pub fusion_radius: f64,
+    /// Length of the false-landmark check period in steps (5 s in the paper).
+    pub removal_period: usize,
+    /// A landmark detected no more than this many times during a period is false (2 in the
+    /// paper), provided it was inside the field of view more often than that (see
+    /// [`crate::baselines::tracks`]).
+    pub max_false_detections: u32,
+}
+
+impl BaselineConfig {
+    /// The baseline parameters for a scenario's filter configuration: its models, FoV, particle
+    /// count and resampling fraction, χ²(2) 99 % gates, and a 5 s removal period.
+    #[must_use]
+    pub fn from_filter(cfg: &FilterConfig, association: Association) -> Self {
+        let period = (5.0 / cfg.motion.dt).round().max(1.0) as usize;
+        Self {
+            particles: cfg.particles,
+            motion: cfg.motion,
+            sensor: cfg.sensor,
+            fov: cfg.fov,
+            resample_fraction: cfg.resample_fraction,
+            association,
+            association_gate: CHI2_2DOF_99,
+            fusion_radius: FUSION_RADIUS,
+            removal_period: period,
+            max_false_detections: 2,
+        }
+    }
+
+    /// The likelihood `ln p₀` that FastSLAM gives a measurement that starts a new landmark
+    /// (Montemerlo et al. 2003; Thrun et al., Table 13.3, `p₀`): the density of a 2-D Gaussian
+    /// innovation with covariance R at the edge of the association gate,
+    /// `exp(−gate / 2) / (2π σ_d σ_φ)`. A particle that explains a measurement by a known
+    /// landmark inside the gate is therefore always preferred to one that calls it new.
+    #[must_use]
+    pub fn new_landmark_log_likelihood(&self) -> f64 {
+        -0.5 * self.association_gate - (2.0 * PI * self.sensor.sigma_range * self.sensor.sigma_bearing).ln()
+    }
+
+    /// Checks every field's range, naming the first bad one.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for the first field out of range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field, value: f64, reason| Err(ConfigError { field, value: value.to_string(), reason });
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        if self.particles == 0 {
+            return bad("particles", 0.0, "must be at least 1");
+        }
+        if !pos(self.motion.dt) {
+            return bad("motion.dt", self.motion.dt, "must be positive");
+        }
+        if !(self.motion.sigma_speed >= 0.0 && self.motion.sigma_turn >= 0.0) {
+            return bad("motion.sigma_*", self.motion.sigma_speed.min(self.motion.sigma_turn), "must be non-negative");
+        }
+        if !pos(self.sensor.sigma_range) || !pos(self.sensor.sigma_bearing) {
+            return bad("sensor.sigma_*", self.sensor.sigma_range.min(self.sensor.sigma_bearing), "must be positive");
+        }
+        if !(self.resample_fraction >= 0.0 && self.resample_fraction <= 1.0) {
+            return bad("resample_fraction", self.resample_fraction, "must be in [0, 1]");
+        }
+        if !pos(self.association_gate) {
+            return bad("association_gate", self.association_gate, "must be positive");
+        }
+        if !pos(self.fusion_radius) {
+            return bad("fusion_radius", self.fusion_radius, "must be positive");
+        }
+        if self.removal_period == 0 {
+            return bad("removal_period", 0.0, "must be at least 1 step");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn from_filter_takes_the_world_and_paper_rules() {
+        let f = FilterConfig::default();
+        let c = BaselineConfig::from_filter(&f, Association::Unknown);
+        assert_eq!(c.particles, 100);
+        assert_eq!(c.removal_period, 5);
+        assert_eq!(c.max_false_detections, 2);
+        assert_eq!(c.sensor, f.sensor);
+        assert!(c.validate().is_ok());
+        // χ²(2) quantile: P(χ² > g) = exp(−g/2) = 0.01
+        assert!(((-0.5 * CHI2_2DOF_99).exp() - 0.01).abs() < 1e-15);
+        let e = BaselineConfig { removal_period: 0, ..c.clone() }.validate().unwrap_err();
+        assert_eq!(e.field, "removal_period");
+    }
+
+    #[test]
+    fn new_landmark_likelihood_is_the_gate_edge_density() {
+        let mut c = BaselineConfig::from_filter(&FilterConfig::default(), Association::Known);
+        c.sensor.sigma_range = 2.0;
+        c.sensor.sigma_bearing = 0.5;
+        c.association_gate = 4.0;
+        // exp(−2) / (2π · 2 · 0.5) = exp(−2) / (2π)
+        assert!((c.new_landmark_log_likelihood() - (-2.0 - (2.0 * PI).ln())).abs() < 1e-14);
+    }
+}

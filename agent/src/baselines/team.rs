@@ -1,0 +1,181 @@
+//! The in-process team loop of [`crate::team::Team`] for any [`DistributedEstimator`]: per
+//! step, L consensus iterations with Metropolis weights over the step's links (every vehicle
+//! broadcasts, then fuses exactly the neighbours' messages of the same iteration), then every
+//! vehicle's local step. Vehicles run in parallel (rayon); the math of each is sequential and
+//! its inputs are fixed before the parallel part, so the result does not depend on scheduling.
+
+use super::estimator::{DistributedEstimator, TeamEstimator};
+use super::{BaselineError, Scan};
+use crate::consensus::metropolis_weights;
+use crate::models::{Control, Pose};
+use crate::team::VehicleStepOutcome;
+use nalgebra::Vector2;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// A distributed team of estimators of one kind.
+#[derive(Clone, Debug)]
+pub struct DistributedTeam<E> {
+    members: Vec<E>,
+    consensus_steps: usize,
+}
+
+impl<E: DistributedEstimator> DistributedTeam<E> {
+    /// `members[i].id()` must equal `i`.
+    #[must_use]
+    pub fn new(members: Vec<E>, consensus_steps: usize) -> Self {
+        debug_assert!(members.iter().enumerate().all(|(i, v)| v.id() == i));
+        Self { members, consensus_steps }
+    }
+
+    #[must_use]
+    pub fn members(&self) -> &[E] {
+        &self.members
+    }
+
+    #[must_use]
+    pub fn consensus_steps(&self) -> usize {
+        self.consensus_steps
+    }
+}
+
+impl<E: DistributedEstimator> TeamEstimator for DistributedTeam<E> {
+    fn vehicle_count(&self) -> usize {
+        self.members.len()
+    }
+
+    fn step(
+        &mut self,
+        controls: &[Control],
+        scans: &[Scan<'_>],
+        edges: &[(usize, usize)],
+    ) -> Result<Vec<VehicleStepOutcome>, BaselineError> {
+        let n = self.members.len();
+        for (what, got) in [("controls", controls.len()), ("scans", scans.len())] {
+            if got != n {
+                return Err(BaselineError::TeamInputs { what, got, vehicles: n });
+            }
+        }
+        let weights = metropolis_weights(n, edges)?;
+        let mut fusion_seconds = vec![0.0; n];
+        let mut sent = vec![0usize; n];
+        for _ in 0..self.consensus_steps {
+            let published: Vec<E::Message> = self.members.par_iter().map(E::broadcast).collect();
+            let times: Vec<f64> = self
+                .members
+                .par_iter_mut()
+                .enumerate()
+                .map(|(r, v)| {
+                    let nbs: Vec<(f64, &E::Message)> =
+                        weights.neighbours[r].iter().map(|&(s, w)| (w, &published[s])).collect();
+                    let start = Instant::now();
+                    v.fuse(weights.own[r], &nbs);
+                    start.elapsed().as_secs_f64()
+                })
+                .collect();
+            for r in 0..n {
+                fusion_seconds[r] += times[r];
+                if !weights.neighbours[r].is_empty() {
+                    sent[r] += E::message_len(&published[r]);
+                }
+            }
+        }
+        self.members
+            .par_iter_mut()
+            .enumerate()
+            .map(|(r, v)| {
+                let start = Instant::now();
+                let report = v.local_step(&controls[r], &scans[r])?;
+                Ok(VehicleStepOutcome {
+                    report,
+                    local_seconds: start.elapsed().as_secs_f64(),
+                    fusion_seconds: fusion_seconds[r],
+                    components_sent: sent[r],
+                    neighbours: weights.neighbours[r].len(),
+                })
+            })
+            .collect()
+    }
+
+    fn pose_estimate(&self, vehicle: usize) -> Pose {
+        self.members[vehicle].pose_estimate()
+    }
+
+    fn landmarks(&self, vehicle: usize) -> Vec<Vector2<f64>> {
+        self.members[vehicle].landmarks()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::FilterConfig;
+    use crate::models::{wrap_angle, Measurement};
+    use crate::slam::Vehicle;
+    use crate::team::{Team, TeamInputs};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    /// DMV-PHD-SLAM behind the trait: `DistributedTeam<Vehicle>` and `Team` give the same
+    /// particles, weights and outcomes bit for bit on a two-vehicle drive with a link.
+    #[test]
+    fn vehicle_behind_the_trait_is_bit_identical_to_team() {
+        let mut cfg = FilterConfig { particles: 20, ..FilterConfig::default() };
+        cfg.fov.max_range = 60.0;
+        let starts = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 20.0, 0.0)];
+        let mk = || -> Vec<Vehicle> {
+            starts.iter().enumerate().map(|(i, p)| Vehicle::new(i, cfg.clone(), *p, 7 + i as u64)).collect()
+        };
+        let mut team = Team::new(mk(), 1);
+        let mut generic = DistributedTeam::new(mk(), 1);
+        let landmarks: Vec<Vector2<f64>> =
+            (0..6).map(|i| Vector2::new(15.0 * i as f64, 40.0 - 60.0 * (i % 2) as f64)).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
+        let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
+        let mut truth = starts;
+        let u = Control::new(2.0, 0.0);
+        for _ in 0..15 {
+            let scans: Vec<Vec<Measurement>> = truth
+                .iter_mut()
+                .map(|t| {
+                    *t = cfg.motion.propagate(t, &u, [0.0, 0.0]);
+                    landmarks
+                        .iter()
+                        .map(|m| cfg.sensor.predict(m, t))
+                        .filter(|z| cfg.fov.contains(z))
+                        .map(|z| {
+                            Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng)))
+                        })
+                        .collect()
+                })
+                .collect();
+            let controls = [u, u];
+            let edges = [(0, 1)];
+            let a = team.step(&TeamInputs { controls: &controls, scans: &scans, edges: &edges });
+            let wrapped: Vec<Scan<'_>> = scans.iter().map(|s| Scan::unlabelled(s)).collect();
+            let b = generic.step(&controls, &wrapped, &edges).unwrap();
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!(x.report, y.report);
+                assert_eq!(x.components_sent, y.components_sent);
+                assert_eq!(x.neighbours, y.neighbours);
+            }
+        }
+        for (x, y) in team.vehicles().iter().zip(generic.members()) {
+            assert_eq!(x.particles(), y.particles());
+            assert_eq!(x.weights(), y.weights());
+        }
+        assert_eq!(generic.landmarks(0), team.vehicles()[0].landmarks());
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let cfg = FilterConfig { particles: 2, ..FilterConfig::default() };
+        let mut t = DistributedTeam::new(vec![Vehicle::new(0, cfg, Pose::default(), 1)], 1);
+        let e = t.step(&[], &[Scan::unlabelled(&[])], &[]).unwrap_err();
+        assert_eq!(e, BaselineError::TeamInputs { what: "controls", got: 0, vehicles: 1 });
+        let e = t.step(&[Control::default()], &[Scan::unlabelled(&[])], &[(0, 3)]).unwrap_err();
+        assert!(e.to_string().contains("vehicle 3"), "{e}");
+    }
+}
