@@ -102,6 +102,11 @@ pub struct VehicleStep {
     pub measurements: Vec<Measurement>,
     /// Indices of the landmarks inside the FoV at `true_pose` (detected or not).
     pub in_view: Vec<usize>,
+    /// For each measurement, the index of the landmark that produced it (`None` for clutter):
+    /// the labels of known association (the baselines' KA setting). Shuffled with the
+    /// measurements by the same permutation, so the measurements are those of an unlabelled
+    /// simulation bit for bit.
+    pub labels: Vec<Option<usize>>,
 }
 
 /// Per-vehicle random streams.
@@ -158,7 +163,7 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
                 let nr = gauss(&mut rng.detection, w.sensor.sigma_range);
                 let nb = gauss(&mut rng.detection, w.sensor.sigma_bearing);
                 if detected {
-                    measurements.push(Measurement::new(z.range + nr, wrap_angle(z.bearing + nb)));
+                    measurements.push((Measurement::new(z.range + nr, wrap_angle(z.bearing + nb)), Some(j)));
                 }
             }
             if let Some(p) = &clutter {
@@ -167,11 +172,13 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
                 for _ in 0..n as usize {
                     let r = f.min_range + (f.max_range - f.min_range) * unit_f64(&mut rng.clutter);
                     let b = f.min_bearing + (f.max_bearing - f.min_bearing) * unit_f64(&mut rng.clutter);
-                    measurements.push(Measurement::new(r, b));
+                    measurements.push((Measurement::new(r, b), None));
                 }
             }
+            // the permutation depends only on the length and the stream, not the element type
             measurements.shuffle(&mut rng.shuffle);
-            vehicles.push(VehicleStep { true_pose: pose, odometry, measurements, in_view });
+            let (measurements, labels) = measurements.into_iter().unzip();
+            vehicles.push(VehicleStep { true_pose: pose, odometry, measurements, in_view, labels });
         }
         let edges = distance_edges(&poses, s.comm_range);
         steps.push(SimStep { t, vehicles, edges });

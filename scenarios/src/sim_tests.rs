@@ -182,6 +182,14 @@ fn clutter_is_poisson_uniform_in_the_fov_and_shuffled() {
         let is_detection = |z: &Measurement| truth.contains(z);
         let clutter: Vec<&Measurement> = v.measurements.iter().filter(|z| !is_detection(z)).collect();
         assert_eq!(v.measurements.len() - clutter.len(), truth.len());
+        // the labels follow the shuffle: a detection carries its landmark, clutter none
+        assert_eq!(v.labels.len(), v.measurements.len());
+        for (z, l) in v.measurements.iter().zip(&v.labels) {
+            match l {
+                Some(j) => assert_eq!(*z, s.world.sensor.predict(&s.landmarks[*j], &v.true_pose)),
+                None => assert!(!is_detection(z)),
+            }
+        }
         count += clutter.len();
         r_sum += clutter.iter().map(|z| z.range).sum::<f64>();
         assert!(clutter.iter().all(|z| f.contains(z)));
@@ -220,6 +228,7 @@ fn stats_on_a_hand_made_run() {
         true_pose: Pose::new(x, 0.0, 0.0),
         odometry: Control::default(),
         measurements: vec![Measurement::default(); in_view.len() + 1],
+        labels: vec![None; in_view.len() + 1],
         in_view,
     };
     let run = SimRun {
