@@ -118,7 +118,7 @@ impl DistributedEstimator for FastSlam {
     }
 
     fn broadcast(&self) -> Vec<LandmarkEstimate> {
-        self.map_estimate()
+        self.broadcast_map()
     }
 
     fn message_len(message: &Vec<LandmarkEstimate>) -> usize {

@@ -102,10 +102,19 @@ impl FastSlam {
         self.particles[self.best].pose
     }
 
-    /// The MAP particle's map (Appendix C, step 2): what the vehicle broadcasts.
+    /// The MAP particle's map (Appendix C, step 2).
     #[must_use]
     pub fn map_estimate(&self) -> Vec<LandmarkEstimate> {
         self.particles[self.best].map.iter().map(|t| t.estimate).collect()
+    }
+
+    /// What the vehicle broadcasts: the MAP map without its tentative landmarks (those that
+    /// have not passed their first false-landmark check, [`super::tracks`]). Sent, a
+    /// clutter-born landmark would be taken by the neighbours as confirmed and kept wherever
+    /// they cannot see it; on paper-sim with L = 1 that multiplied the maps about tenfold.
+    #[must_use]
+    pub fn broadcast_map(&self) -> Vec<LandmarkEstimate> {
+        self.particles[self.best].map.iter().filter(|t| t.confirmed).map(|t| t.estimate).collect()
     }
 
     /// The landmark positions of the MAP map.

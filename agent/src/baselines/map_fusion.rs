@@ -92,10 +92,18 @@ pub fn fuse_maps(
             }
             MapMatching::Assignment { radius } => {
                 let gate = radius * radius;
+                // clusters sorted by x: each landmark looks only at the window |Δx| < radius
+                let mut by_x: Vec<(f64, usize)> =
+                    clusters.iter().enumerate().map(|(c, m)| (m[0].1.mean.x, c)).collect();
+                by_x.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let mut pairs = Vec::new();
                 for (j, l) in map.iter().enumerate() {
-                    for (c, m) in clusters.iter().enumerate() {
-                        let d = (l.mean - m[0].1.mean).norm_squared();
+                    let lo = by_x.partition_point(|e| e.0 <= l.mean.x - radius);
+                    for &(x, c) in &by_x[lo..] {
+                        if x >= l.mean.x + radius {
+                            break;
+                        }
+                        let d = (l.mean - clusters[c][0].1.mean).norm_squared();
                         if d < gate {
                             pairs.push((j, c, d));
                         }
