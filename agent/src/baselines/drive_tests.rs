@@ -167,3 +167,18 @@ fn clutter_born_landmarks_are_removed() {
         assert!(lms.len() < o.clutter / 3, "{what}: {} landmarks left from {} clutter points", lms.len(), o.clutter);
     }
 }
+
+/// Determinism: the same seeds give the same estimates bit for bit (rayon runs the particles
+/// and vehicles in parallel; every draw is made before the parallel part).
+#[test]
+fn runs_are_deterministic() {
+    let starts = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 10.0, 0.0)];
+    let a = drive(&mut fastslam_team(Association::Unknown, &starts, 1), &starts, 4, 2.0);
+    let b = drive(&mut fastslam_team(Association::Unknown, &starts, 1), &starts, 4, 2.0);
+    assert_eq!(a.landmarks, b.landmarks);
+    assert_eq!(a.pose_errors, b.pose_errors);
+    let c = drive(&mut ekf_team(Association::Unknown, &starts), &starts, 4, 2.0);
+    let d = drive(&mut ekf_team(Association::Unknown, &starts), &starts, 4, 2.0);
+    assert_eq!(c.landmarks, d.landmarks);
+    assert_eq!(c.pose_errors, d.pose_errors);
+}
