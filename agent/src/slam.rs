@@ -307,7 +307,16 @@ impl Vehicle {
             .zip(eps)
             .map(|(p, e)| {
                 let log_ratio = if let VehicleModel::Unicycle = cfg.vehicle_model {
-                    let s = proposal::sample(&cfg.proposal, &motion, &cfg.sensor, &p.pose, control, &p.map, zs, [e[0], e[1]]);
+                    let s = proposal::sample(
+                        &cfg.proposal,
+                        &motion,
+                        &cfg.sensor,
+                        &p.pose,
+                        control,
+                        &p.map,
+                        zs,
+                        [e[0], e[1]],
+                    );
                     p.pose = s.pose;
                     s.log_ratio
                 } else {

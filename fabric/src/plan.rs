@@ -261,7 +261,8 @@ pub(crate) mod tests {
         // the stand-in has no run-log form; a scenario with a one-sample buffer cannot record
         let e = Plan { record: true, ..plan() }.validate().unwrap_err().to_string();
         assert!(e.contains("recording needs a scenario"), "{e}");
-        let scenario = EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3, dataset: None };
+        let scenario =
+            EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3, dataset: None };
         let mut p = Plan { record: true, estimator: scenario, ..plan() };
         assert!(p.validate().is_ok());
         p.limits.subscriber_buffer = 1;

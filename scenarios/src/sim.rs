@@ -118,6 +118,11 @@ pub struct VehicleStep {
     pub measurements: Vec<Measurement>,
     /// Indices of the landmarks inside the FoV at `true_pose` (detected or not).
     pub in_view: Vec<usize>,
+    /// For each measurement, the index of the landmark that produced it (`None` for clutter):
+    /// the labels of known association (the baselines' KA setting). Shuffled with the
+    /// measurements by the same permutation, so the measurements are those of an unlabelled
+    /// simulation bit for bit.
+    pub labels: Vec<Option<usize>>,
 }
 
 /// Per-vehicle random streams.
@@ -163,8 +168,10 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
             );
             let (mut measurements, in_view) =
                 scan(s, &pose, &mut rng.detection, clutter.as_ref().map(|p| (p, &mut rng.clutter)));
+            // the permutation depends only on the length and the stream, not the element type
             measurements.shuffle(&mut rng.shuffle);
-            vehicles.push(VehicleStep { true_pose: pose, has_truth: true, odometry, measurements, in_view });
+            let (measurements, labels) = measurements.into_iter().unzip();
+            vehicles.push(VehicleStep { true_pose: pose, has_truth: true, odometry, measurements, in_view, labels });
         }
         let edges = distance_edges(&poses, s.comm_range);
         steps.push(SimStep { t, vehicles, edges });
@@ -181,7 +188,7 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
             let mut clutter_rng = rng_for(s.seed, trial, i, RngPurpose::InitialClutter);
             let (mut zs, _) = scan(s, &v.initial_pose, &mut rng, clutter.as_ref().map(|p| (p, &mut clutter_rng)));
             zs.shuffle(&mut rng);
-            zs
+            zs.into_iter().map(|(z, _)| z).collect()
         })
         .collect();
     SimRun {
@@ -194,13 +201,14 @@ pub fn simulate(s: &Scenario, trial: u64) -> SimRun {
 
 /// One scan at `pose`: detections of the landmarks in the FoV (three draws each from
 /// `detection`, whatever P_D is, so the stream stays aligned) and Poisson clutter. Returns the
-/// measurements, not yet shuffled, and the indices of the landmarks in view.
+/// measurements, not yet shuffled, each with the landmark behind it (`None` for clutter), and
+/// the indices of the landmarks in view.
 fn scan(
     s: &Scenario,
     pose: &Pose,
     detection: &mut ChaCha8Rng,
     clutter: Option<(&Poisson<f64>, &mut ChaCha8Rng)>,
-) -> (Vec<Measurement>, Vec<usize>) {
+) -> (Vec<(Measurement, Option<usize>)>, Vec<usize>) {
     let w = &s.world;
     let mut in_view = Vec::new();
     let mut measurements = Vec::new();
@@ -214,7 +222,7 @@ fn scan(
         let nr = gauss(detection, w.sensor.sigma_range);
         let nb = gauss(detection, w.sensor.sigma_bearing);
         if detected {
-            measurements.push(Measurement::new(z.range + nr, wrap_angle(z.bearing + nb)));
+            measurements.push((Measurement::new(z.range + nr, wrap_angle(z.bearing + nb)), Some(j)));
         }
     }
     if let Some((p, rng)) = clutter {
@@ -223,7 +231,7 @@ fn scan(
         for _ in 0..n as usize {
             let r = f.min_range + (f.max_range - f.min_range) * unit_f64(rng);
             let b = f.min_bearing + (f.max_bearing - f.min_bearing) * unit_f64(rng);
-            measurements.push(Measurement::new(r, b));
+            measurements.push((Measurement::new(r, b), None));
         }
     }
     (measurements, in_view)

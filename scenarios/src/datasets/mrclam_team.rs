@@ -136,12 +136,15 @@ pub fn mrclam_team(
             let mut in_view: Vec<usize> = kept.iter().filter_map(|(s, _)| index_of(*s)).collect();
             in_view.sort_unstable();
             in_view.dedup();
+            // the barcode's landmark is the label a known-association baseline uses
+            let labels = kept.iter().map(|(s, _)| index_of(*s)).collect();
             vehicles.push(VehicleStep {
                 true_pose: last_truth[i],
                 has_truth: truth.is_some(),
                 odometry: input.control,
                 measurements: kept.into_iter().map(|(_, z)| z).collect(),
                 in_view,
+                labels,
             });
         }
         let edges = if vehicles.iter().all(|v| v.has_truth) {
@@ -152,7 +155,10 @@ pub fn mrclam_team(
         };
         out.push(SimStep { t: k, vehicles, edges });
     }
-    Ok(DatasetTeam { run: SimRun { landmarks, initial_scans: vec![Vec::new(); initial_poses.len()], initial_poses, steps: out }, notes })
+    Ok(DatasetTeam {
+        run: SimRun { landmarks, initial_scans: vec![Vec::new(); initial_poses.len()], initial_poses, steps: out },
+        notes,
+    })
 }
 
 /// Links from sightings: (a, b), a < b, iff robot a saw robot b or b saw a at a range below

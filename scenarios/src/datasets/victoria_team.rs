@@ -21,7 +21,7 @@
 use super::mrclam_team::{DatasetTeam, TeamError};
 use super::victoria::{VictoriaPark, CUT_GRID};
 use crate::sim::{SimRun, SimStep, VehicleStep};
-use dmv_agent::{Control, FieldOfView, Pose};
+use dmv_agent::{Control, FieldOfView, Measurement, Pose};
 
 /// Seconds of GPS the initial-heading fit ([`fit_heading`]) uses.
 pub const HEADING_FIT_S: f64 = 20.0;
@@ -153,7 +153,7 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
             let i = w.start_index + k;
             let input = vp.inputs[i];
             let t1 = vp.inputs.get(i + 1).map_or(input.t + 0.025, |x| x.t);
-            let measurements = vp
+            let measurements: Vec<Measurement> = vp
                 .scans_between(input.t, t1)
                 .iter()
                 .flat_map(|s| vp.scan_detections(s))
@@ -169,6 +169,8 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
                 true_pose: last_truth[v],
                 has_truth: fix.is_some(),
                 odometry: Control::new(input.speed_encoder, input.steering),
+                // no landmark labels in this dataset
+                labels: vec![None; measurements.len()],
                 measurements,
                 in_view: Vec::new(),
             });
@@ -186,5 +188,13 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
         }
         steps.push(SimStep { t: k, vehicles, edges });
     }
-    Ok(DatasetTeam { run: SimRun { landmarks: Vec::new(), initial_scans: vec![Vec::new(); initial_poses.len()], initial_poses, steps }, notes })
+    Ok(DatasetTeam {
+        run: SimRun {
+            landmarks: Vec::new(),
+            initial_scans: vec![Vec::new(); initial_poses.len()],
+            initial_poses,
+            steps,
+        },
+        notes,
+    })
 }
