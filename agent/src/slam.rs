@@ -185,10 +185,14 @@ impl Vehicle {
         GmMap { components, delta: self.cfg.delta }
     }
 
-    /// Landmark estimates extracted from `D̂` (Algorithm 1, step 7).
+    /// Landmark estimates (Algorithm 1, step 7), extracted from the MAP particle's map (12)
+    /// whatever [`EstimateKind`] the broadcast `D̂` uses: the EAP mixture (9) spreads one
+    /// landmark over the particles' slightly different maps (further apart than T_M when the
+    /// covariances are tight), and extracting from it would count the landmark several times.
     #[must_use]
     pub fn landmarks(&self) -> Vec<nalgebra::Vector2<f64>> {
-        self.map_estimate().extract(self.cfg.extraction_threshold)
+        let map = GmMap { components: self.particles[self.best].map.to_vec(), delta: self.cfg.delta };
+        map.extract(self.cfg.extraction_threshold)
     }
 
     /// One consensus iteration (30): every particle's conditional map raised to `own_weight`
@@ -402,11 +406,13 @@ mod tests {
         v.observe_initial(&zs);
         let map = &v.particles()[0].map;
         assert_eq!(map.len(), 2);
-        for (c, z) in map.iter().zip(&zs) {
+        for z in &zs {
             let b = crate::update::birth_component(&cfg, z, &pose);
-            assert!((c.mean - b.mean).norm() < 1e-9, "{c:?} vs {b:?}");
+            let c = map.iter().find(|c| (c.mean - b.mean).norm() < 1e-9).expect("a birth at g(z, x0)");
             assert!((c.cov - b.cov).norm() < 1e-9);
-            assert!(c.weight > 0.5 && c.weight < 1.0, "{c:?}");
+            // empty map: w = P_D Δ r / (κ + P_D Δ r)
+            let expect = b.weight / (cfg.clutter_intensity + b.weight);
+            assert!((c.weight - expect).abs() < 1e-12, "{c:?}, expected weight {expect}");
         }
         assert!(v.particles().iter().all(|p| Arc::ptr_eq(&p.map, map) && p.pose == pose));
         assert_eq!(v.weights(), before.weights());
@@ -552,6 +558,9 @@ mod tests {
     #[test]
     fn fusing_with_itself_changes_nothing_much() {
         let cfg = small_cfg();
+        // the identity holds for the MAP estimate: every particle holding the MAP map fuses
+        // with itself (the EAP mixture differs from each particle's own map)
+        let cfg = FilterConfig { estimate: EstimateKind::Map, ..cfg };
         let (mut v, _, _, _) = drive(&cfg, 5, 30);
         // fuse(a, a) = a up to the reducer, which also runs after a fusion
         let mut before = v.map_estimate();
