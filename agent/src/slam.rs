@@ -191,8 +191,13 @@ impl Vehicle {
     /// covariances are tight), and extracting from it would count the landmark several times.
     #[must_use]
     pub fn landmarks(&self) -> Vec<nalgebra::Vector2<f64>> {
-        let map = GmMap { components: self.particles[self.best].map.to_vec(), delta: self.cfg.delta };
-        map.extract(self.cfg.extraction_threshold)
+        self.landmark_map().extract(self.cfg.extraction_threshold)
+    }
+
+    /// The map the landmark estimates are extracted from: the MAP particle's (12).
+    #[must_use]
+    pub fn landmark_map(&self) -> GmMap {
+        GmMap { components: self.particles[self.best].map.to_vec(), delta: self.cfg.delta }
     }
 
     /// One consensus iteration (30): every particle's conditional map raised to `own_weight`

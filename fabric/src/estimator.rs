@@ -18,7 +18,8 @@ use nalgebra::{Matrix2, Vector2};
 pub trait AgentEstimator {
     /// The map to broadcast this round (for the vehicle: D̂ without the light components).
     fn publish(&self) -> GmMap;
-    /// The map estimate D̂ (the final result); the broadcast map unless the estimator differs.
+    /// The map the final landmarks come from (for the vehicle: the MAP particle's); the broadcast
+    /// map unless the estimator differs.
     fn estimate(&self) -> GmMap {
         self.publish()
     }
@@ -120,7 +121,7 @@ impl AgentEstimator for VehicleEstimator {
     }
 
     fn estimate(&self) -> GmMap {
-        self.vehicle.map_estimate()
+        self.vehicle.landmark_map()
     }
 
     fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {

@@ -591,7 +591,7 @@ mod tests {
                 ess: o.report.ess,
                 max_weight: o.report.max_weight,
                 resampled: o.report.resampled,
-                map: v.team.vehicles()[i].map_estimate(),
+                map: v.team.vehicles()[i].landmark_map(),
                 local_ms: 1e3 * o.local_seconds,
                 fusion_ms: 1e3 * o.fusion_seconds,
                 components_sent: o.components_sent as u64,

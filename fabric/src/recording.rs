@@ -96,7 +96,7 @@ pub fn step_record(r: &StepResult<'_>) -> Result<StepRecord, RecordingError> {
     }
     let mut estimates = Vec::with_capacity(n);
     for (v, (o, veh)) in r.outcomes.iter().zip(r.team.vehicles()).enumerate() {
-        let map = veh.map_estimate();
+        let map = veh.landmark_map();
         estimates.push(Estimate {
             t,
             vehicle: v,

@@ -167,7 +167,8 @@ impl MapMessage {
     }
 }
 
-/// `/estimates`: the estimate of `vehicle` after step `t` (pose (10)/(7) and map PHD (11)/(9)).
+/// `/estimates`: the estimate of `vehicle` after step `t`: the pose (10)/(7) and the map its
+/// landmarks are extracted from (the MAP particle's, (12); the broadcast `D̂` is on `/maps`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Estimate {
     pub t: u64,

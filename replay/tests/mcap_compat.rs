@@ -73,7 +73,7 @@ fn the_standard_reader_sees_channels_schemas_and_counts() {
         for c in summary.channels.values() {
             let schema = c.schema.as_ref().unwrap();
             assert!(schema.name.starts_with("dmvslam."), "{}", schema.name);
-            assert_eq!(c.metadata.get("format_version").map(String::as_str), Some("1"));
+            assert_eq!(c.metadata.get("format_version"), Some(&FORMAT_VERSION.to_string()));
         }
     }
 }

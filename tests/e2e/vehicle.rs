@@ -118,7 +118,7 @@ fn assert_matches_team(
     assert!(sent.iter().sum::<u64>() > 0);
     assert_eq!(r.agents.len(), team.vehicles().len());
     for (a, v) in r.agents.iter().zip(team.vehicles()) {
-        let want = v.map_estimate();
+        let want = v.landmark_map();
         assert!(!want.is_empty(), "vehicle {} mapped nothing", a.id);
         assert_eq!(a.final_map.as_ref(), Some(&want), "vehicle {} map", a.id);
         let p = v.pose_estimate();
