@@ -124,7 +124,7 @@ impl Default for FilterConfig {
             broadcast_threshold: 1e-3,
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
-            fusion_own_unmatched: crate::fusion::OwnUnmatched::Kept,
+            fusion_own_unmatched: crate::fusion::OwnUnmatched::Scaled,
             consensus_epsilon: 1e-9,
             remark3: false,
             likelihood: LikelihoodKind::SingleCluster,

@@ -47,14 +47,17 @@ pub struct FusionConfig {
 /// has seen, which is precisely the memory a vehicle needs to relocalise when it comes back.
 /// `Kept` treats the neighbour as uninformative there (exponent 1 for the own component, as
 /// FoV-aware GCI variants do), so only matched pairs (the product) and the neighbour's
-/// unmatched components (41) change the map. Own clutter remnants are still removed by the
+/// unmatched components (41) change the map; own clutter remnants are then left to the
 /// vehicle's own missed-detection updates (48 a).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum OwnUnmatched {
-    /// (40): powered and scaled by `Δ^(1−π)` (or its low-density limit, see [`unmatched`]).
+    /// (40): powered and scaled by `Δ^(1−π)` (or its low-density limit, see [`unmatched`]); the
+    /// default.
     Scaled,
-    /// Copied unchanged (the default).
+    /// Copied unchanged. Measured on paper-sim (4 trials, L = 1, EAP broadcast): nothing then
+    /// decays, the maps grow to ~1 600 components and fusion to ~180 ms per step, and the
+    /// localization error was 4.74 m against 2.80 m at L = 0; so it is an option, not the default.
     Kept,
 }
 
