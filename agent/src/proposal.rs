@@ -144,6 +144,8 @@ pub fn apply(motion: &UnicycleModel, pose: &Pose, u: &Control, w: &Vector2<f64>)
 
 /// Samples one particle's new pose from the proposal, using the standard-normal pair `eps`
 /// (drawn by the caller in a fixed order, so the result does not depend on threading).
+// the eight inputs are the particle's state and the step's data; a bundle would only rename them
+#[allow(clippy::too_many_arguments)]
 #[must_use]
 pub fn sample(
     cfg: &ProposalConfig,

@@ -22,7 +22,7 @@ fn motion_prior_is_the_motion_model_with_zero_log_ratio() {
     let u = Control::new(3.0, 0.1);
     let map = [landmark(5.0, 3.0, 0.1)];
     let out = sample(&cfg, &m, &s, &pose, &u, &map, &[Measurement::new(2.0, 0.1)], [0.5, -1.0]);
-    assert_eq!(out.pose, m.propagate(&pose, &u, [0.5 * 0.2, -1.0 * 0.05]));
+    assert_eq!(out.pose, m.propagate(&pose, &u, [0.5 * 0.2, -0.05]));
     assert_eq!(out.log_ratio, 0.0);
 }
 
