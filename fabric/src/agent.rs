@@ -74,6 +74,17 @@ struct Agent<'a> {
     rejects: [u64; RejectReason::COUNT],
     step: u64,
     components_sent: u64,
+    /// This time step's counters and scores, reported with `Correct`.
+    this_step: StepCounters,
+}
+
+/// What an agent measured of the current time step.
+#[derive(Clone, Copy, Debug, Default)]
+struct StepCounters {
+    components_sent: u64,
+    messages: u32,
+    fusion: Duration,
+    score: Option<crate::estimator::StepScore>,
 }
 
 /// Entry point of `dmvslam agent`.
@@ -134,6 +145,7 @@ impl<'a> Agent<'a> {
             rejects: [0; RejectReason::COUNT],
             step: 0,
             components_sent: 0,
+            this_step: StepCounters::default(),
         })
     }
 
@@ -148,6 +160,7 @@ impl<'a> Agent<'a> {
             match phase {
                 Phase::Ready => {}
                 Phase::Topology => {
+                    self.this_step = StepCounters::default();
                     self.relink(&cmd)?;
                     self.report(Phase::Topology, cmd.step, 0, CODE_OK, 0, None)?;
                 }
@@ -163,7 +176,7 @@ impl<'a> Agent<'a> {
                     self.report(Phase::Round, cmd.step, cmd.iteration, CODE_OK, missing, None)?;
                 }
                 Phase::Correct => {
-                    self.est.local_step(cmd.step as usize);
+                    self.this_step.score = self.est.local_step(cmd.step as usize);
                     self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Finish => {
@@ -275,6 +288,8 @@ impl<'a> Agent<'a> {
         let nw = cmd.neighbour_weights().unwrap_or_default();
         if !nw.is_empty() {
             self.components_sent += map.components.len() as u64;
+            self.this_step.components_sent += map.components.len() as u64;
+            self.this_step.messages += 1;
         }
         let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
         let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
@@ -362,12 +377,15 @@ impl<'a> Agent<'a> {
                 None => own += w,
             }
         }
+        let start = Instant::now();
         self.est.fuse(own, &fused);
+        self.this_step.fusion += start.elapsed();
         Ok((nw.len() - fused.len()) as u32)
     }
 
     /// Answers a command; `map` (length and digest) only with the final one, since a map
-    /// estimate costs a reduction for some estimators.
+    /// estimate costs a reduction for some estimators. `Correct` carries the step's counters and
+    /// scores, `Finish` the process's memory.
     fn report(
         &self,
         phase: Phase,
@@ -377,6 +395,9 @@ impl<'a> Agent<'a> {
         missing: u32,
         map: Option<&GmMap>,
     ) -> Result<(), AgentError> {
+        let correct = phase == Phase::Correct;
+        let score = self.this_step.score.filter(|_| correct);
+        let memory = if phase == Phase::Finish { crate::memory::own_rss_kib() } else { (0, 0) };
         self.status.send(Status {
             version: PROTOCOL_VERSION,
             agent: self.id as u32,
@@ -392,6 +413,18 @@ impl<'a> Agent<'a> {
             digest: map.map_or(0, wire::map_digest),
             publisher: self.map_pub.id().value(),
             components_sent: self.components_sent,
+            scored: u32::from(correct && score.is_some()),
+            in_view: score.map_or(0, |s| s.in_view as u32),
+            map_components: score.map_or(0, |s| s.map_components as u64),
+            resampled: score.map_or(0, |s| u32::from(s.resampled)),
+            step_messages: if correct { self.this_step.messages } else { 0 },
+            position_error: score.map_or(0.0, |s| s.position_error),
+            ospa: score.map_or(0.0, |s| s.ospa),
+            local_ns: score.map_or(0, |s| (s.local_seconds * 1e9) as u64),
+            fusion_ns: if correct { self.this_step.fusion.as_nanos() as u64 } else { 0 },
+            step_components_sent: if correct { self.this_step.components_sent } else { 0 },
+            vm_hwm_kib: memory.0,
+            vm_rss_kib: memory.1,
         })?;
         Ok(())
     }

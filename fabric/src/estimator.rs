@@ -10,7 +10,7 @@
 use crate::plan::{EstimatorSpec, Plan};
 use crate::topology::{metropolis_weights, restrict};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
-use dmv_agent::{Component, Control, GmMap, Measurement};
+use dmv_agent::{Component, Control, GmMap, Measurement, Pose};
 use dmv_scenarios::{Scenario, SimRun};
 use nalgebra::{Matrix2, Vector2};
 
@@ -24,8 +24,9 @@ pub trait AgentEstimator {
     }
     /// One consensus iteration with the neighbours' maps (sorted by vehicle id).
     fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]);
-    /// The local correction of time step `t`.
-    fn local_step(&mut self, t: usize);
+    /// The local correction of time step `t`; its scores against the simulated truth when the
+    /// estimator has one (the stand-in has none).
+    fn local_step(&mut self, t: usize) -> Option<StepScore>;
     /// The pose estimate `(x, y, θ)`.
     fn pose(&self) -> [f64; 3];
 }
@@ -79,7 +80,7 @@ impl AgentEstimator for StandIn {
         self.map = out;
     }
 
-    fn local_step(&mut self, t: usize) {
+    fn local_step(&mut self, t: usize) -> Option<StepScore> {
         let f = 1.0 + 0.01 * ((t + self.id) % 3) as f64;
         let shift = Vector2::new(0.1 * (t % 4) as f64, -0.05 * self.id as f64);
         for c in &mut self.map.components {
@@ -89,10 +90,66 @@ impl AgentEstimator for StandIn {
         self.pose[0] += 1.0;
         self.pose[1] += 0.5 * self.id as f64;
         self.pose[2] = (t as f64 * 0.1).sin();
+        None
     }
 
     fn pose(&self) -> [f64; 3] {
         self.pose
+    }
+}
+
+/// A vehicle's scores at one time step, as `crate::inprocess::run_trial` computes them: the
+/// pose of the step's report and the landmarks extracted after the step, against the truth.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepScore {
+    /// Position error of the pose estimate [m].
+    pub position_error: f64,
+    /// OSPA of the extracted landmarks against the landmarks seen by the team so far [m].
+    pub ospa: f64,
+    /// Landmarks inside this vehicle's FoV (truth).
+    pub in_view: usize,
+    /// Components of the MAP particle's map.
+    pub map_components: usize,
+    pub resampled: bool,
+    /// Wall time of the vehicle's step alone (informative, as the in-process team times it).
+    pub local_seconds: f64,
+}
+
+/// The truth a vehicle process scores itself against (the agents compute the per-step metrics
+/// themselves and send them in their `Correct` status, so the supervisor needs no map per step).
+struct TruthTrack {
+    landmarks: Vec<Vector2<f64>>,
+    /// Per step: the vehicle's true pose, its landmarks in view, and the landmarks the team sees
+    /// for the first time (so the truth map RFS of `crate::inprocess::truth_sets` builds up).
+    steps: Vec<(Pose, usize, Vec<usize>)>,
+    seen: Vec<bool>,
+}
+
+impl TruthTrack {
+    fn new(sim: &SimRun, id: usize) -> Self {
+        let truths = crate::inprocess::truth_sets(sim);
+        let mut prev: &[usize] = &[];
+        let steps = sim
+            .steps
+            .iter()
+            .zip(&truths)
+            .map(|(st, now)| {
+                let new = now.iter().copied().filter(|i| prev.binary_search(i).is_err()).collect();
+                prev = now;
+                (st.vehicles[id].true_pose, st.vehicles[id].in_view.len(), new)
+            })
+            .collect();
+        Self { landmarks: sim.landmarks.clone(), steps, seen: vec![false; sim.landmarks.len()] }
+    }
+
+    /// Marks step `t` seen; the truth map after it, in landmark order.
+    fn advance(&mut self, t: usize) -> Option<(Pose, usize, Vec<Vector2<f64>>)> {
+        let (pose, in_view, new) = self.steps.get(t)?;
+        for &i in new {
+            self.seen[i] = true;
+        }
+        let map = (0..self.seen.len()).filter(|&i| self.seen[i]).map(|i| self.landmarks[i]).collect();
+        Some((*pose, *in_view, map))
     }
 }
 
@@ -102,6 +159,7 @@ pub struct VehicleEstimator {
     vehicle: Vehicle,
     /// `(odometry, scan)` of each step.
     inputs: Vec<(Control, Vec<Measurement>)>,
+    truth: TruthTrack,
 }
 
 impl AgentEstimator for VehicleEstimator {
@@ -117,10 +175,22 @@ impl AgentEstimator for VehicleEstimator {
         self.vehicle.fuse(own_weight, neighbours);
     }
 
-    fn local_step(&mut self, t: usize) {
-        if let Some((u, z)) = self.inputs.get(t) {
-            self.vehicle.step(u, z);
-        }
+    fn local_step(&mut self, t: usize) -> Option<StepScore> {
+        let (u, z) = self.inputs.get(t)?;
+        let start = std::time::Instant::now();
+        let report = self.vehicle.step(u, z);
+        let local_seconds = start.elapsed().as_secs_f64();
+        let (truth, in_view, truth_map) = self.truth.advance(t)?;
+        let (position_error, ospa) =
+            crate::inprocess::score(&report.pose, &truth, &self.vehicle.landmarks(), &truth_map);
+        Some(StepScore {
+            position_error,
+            ospa,
+            in_view,
+            map_components: report.components,
+            resampled: report.resampled,
+            local_seconds,
+        })
     }
 
     fn pose(&self) -> [f64; 3] {
@@ -176,7 +246,7 @@ pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, Estimato
                 Vehicle::new(id, s.filter.clone(), spec.initial_pose, vehicle_seed(s.seed, *trial, id as u64));
             let inputs =
                 sim.steps.iter().map(|st| (st.vehicles[id].odometry, st.vehicles[id].measurements.clone())).collect();
-            Ok(Box::new(VehicleEstimator { vehicle, inputs }))
+            Ok(Box::new(VehicleEstimator { vehicle, inputs, truth: TruthTrack::new(&sim, id) }))
         }
     }
 }

@@ -32,9 +32,10 @@ pub struct LaunchArgs {
     /// `dmvslam scenarios`) or TOML file: its vehicles run the PHD-SLAM filter.
     #[arg(long, default_value = "paper-sim")]
     scenario: String,
-    /// Number of vehicles of the stand-in (2..=32); a scenario brings its own.
-    #[arg(long, default_value_t = 4)]
-    vehicles: usize,
+    /// Team size (2..=32): of the stand-in (default 4), or with the default scenario a generated
+    /// team of N vehicles in the world of paper-sim (the scenario `team-N`).
+    #[arg(long)]
+    vehicles: Option<usize>,
     /// Number of time steps (stand-in: default 10; scenario: at most its own, default all).
     #[arg(long)]
     steps: Option<usize>,
@@ -97,8 +98,8 @@ fn topology(s: &str) -> Result<TopologySpec> {
 pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
     let standin = a.scenario == "standin";
     let opts = LaunchOptions {
-        scenario: a.scenario,
-        vehicles: a.vehicles,
+        scenario: if standin { a.scenario } else { team_scenario(&a.scenario, a.vehicles)? },
+        vehicles: a.vehicles.unwrap_or(4),
         steps: a.steps,
         consensus_steps: a.consensus_steps,
         seed: a.seed,
@@ -127,6 +128,17 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
         println!("report: {}", p.display());
     }
     Ok(())
+}
+
+/// The scenario of `--scenario NAME --vehicles N`: `team-N` for the default scenario.
+pub fn team_scenario(scenario: &str, vehicles: Option<usize>) -> Result<String> {
+    match vehicles {
+        None => Ok(scenario.to_string()),
+        Some(n) if scenario == "paper-sim" => Ok(format!("{}{n}", dmv_scenarios::generator::TEAM_PREFIX)),
+        Some(_) => anyhow::bail!(
+            "--vehicles N generates a team in the world of paper-sim (`team-N`); scenario `{scenario}` brings its own vehicles"
+        ),
+    }
 }
 
 /// `dmvslam agent` (started by `launch`).

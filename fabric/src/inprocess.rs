@@ -7,7 +7,7 @@ use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
 use dmv_agent::team::{Team, TeamInputs, VehicleStepOutcome};
 use dmv_agent::{Control, GmMap, Measurement, Pose};
-use dmv_scenarios::{simulate, Scenario, SimRun, SimStep};
+use dmv_scenarios::{simulate, Scenario, SimRun, SimStep, Topology};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
@@ -101,6 +101,14 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
     }
 }
 
+/// The scores of one vehicle at one step: the position error of its pose estimate and the OSPA
+/// distance of its extracted landmarks to the truth map RFS ([`OSPA`] parameters). Both runners
+/// score with this function (`launch` in each agent process, see `crate::estimator`).
+#[must_use]
+pub fn score(estimate: &Pose, truth: &Pose, landmarks: &[Vector2<f64>], truth_map: &[Vector2<f64>]) -> (f64, f64) {
+    (position_error(estimate, truth), ospa(landmarks, truth_map, OSPA.cutoff_m, f64::from(OSPA.order)))
+}
+
 /// The type of "no observer" for [`run_trial_observed`].
 type NoObserver = fn(&StepView<'_>) -> Result<(), std::convert::Infallible>;
 
@@ -129,9 +137,44 @@ pub fn run_trial_observed<E>(
     trial: u64,
     consensus_steps: usize,
     progress: Option<fn()>,
+    on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
+) -> Result<TrialResult, E> {
+    run_trial_scripted(s, trial, consensus_steps, None, progress, on_step)
+}
+
+/// Runs one trial with a topology script applied on top of the distance rule (the adjacency of
+/// `launch --topology`): [`run_trial`] with `topology`.
+#[must_use]
+pub fn run_trial_with_topology(
+    s: &Scenario,
+    trial: u64,
+    consensus_steps: usize,
+    topology: Option<&Topology>,
+    progress: Option<fn()>,
+) -> TrialResult {
+    let no_observer: Option<NoObserver> = None;
+    match run_trial_scripted(s, trial, consensus_steps, topology, progress, no_observer) {
+        Ok(r) => r,
+        Err(never) => match never {},
+    }
+}
+
+/// [`run_trial_observed`] with the adjacency of each step passed through `topology` (when given).
+pub fn run_trial_scripted<E>(
+    s: &Scenario,
+    trial: u64,
+    consensus_steps: usize,
+    topology: Option<&Topology>,
+    progress: Option<fn()>,
     mut on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
 ) -> Result<TrialResult, E> {
-    let sim = simulate(s, trial);
+    let mut sim = simulate(s, trial);
+    if let Some(t) = topology {
+        let n = s.vehicles.len();
+        for st in &mut sim.steps {
+            st.edges = t.edges(st.t, &st.edges, n);
+        }
+    }
     let truths = truth_sets(&sim);
     let mut team = build_team(s, trial, consensus_steps);
     let mut steps = Vec::with_capacity(sim.steps.len());
@@ -152,12 +195,12 @@ pub fn run_trial_observed<E>(
             .zip(team.vehicles())
             .zip(&st.vehicles)
             .map(|((o, veh), vs)| {
-                let est_map = veh.landmarks();
+                let (position_error, ospa) = score(&o.report.pose, &vs.true_pose, &veh.landmarks(), &truth);
                 VehicleStepRecord {
                     estimate: o.report.pose,
                     truth: vs.true_pose,
-                    position_error: position_error(&o.report.pose, &vs.true_pose),
-                    ospa: ospa(&est_map, &truth, OSPA.cutoff_m, f64::from(OSPA.order)),
+                    position_error,
+                    ospa,
                     local_seconds: o.local_seconds,
                     fusion_seconds: o.fusion_seconds,
                     components_sent: o.components_sent,
@@ -203,9 +246,15 @@ pub fn run_trial_observed<E>(
 /// Runs all trials (in parallel) and summarises them.
 #[must_use]
 pub fn run(opts: &RunOptions) -> (Report, Vec<TrialResult>) {
+    run_with_topology(opts, None)
+}
+
+/// [`run`] with a topology script applied on top of the distance rule in every trial.
+#[must_use]
+pub fn run_with_topology(opts: &RunOptions, topology: Option<&Topology>) -> (Report, Vec<TrialResult>) {
     let trials: Vec<TrialResult> = (0..opts.trials as u64)
         .into_par_iter()
-        .map(|t| run_trial(&opts.scenario, t, opts.consensus_steps, opts.progress))
+        .map(|t| run_trial_with_topology(&opts.scenario, t, opts.consensus_steps, topology, opts.progress))
         .collect();
     (summarise(&opts.scenario, opts.consensus_steps, "in-process", &trials), trials)
 }
@@ -227,9 +276,46 @@ fn pose3(p: &Pose) -> [f64; 3] {
     [p.x, p.y, p.theta]
 }
 
+/// What a report is built from, per trial: borrowed from a [`TrialResult`] (`run`) or assembled
+/// from the agents' status messages (`launch`, `crate::launch_report`).
+#[derive(Clone, Copy, Debug)]
+pub struct TrialScores<'a> {
+    pub trial: u64,
+    /// `[step][vehicle]`.
+    pub steps: &'a [Vec<VehicleStepRecord>],
+    pub links: &'a [usize],
+    pub final_maps: &'a [Vec<Vector2<f64>>],
+    pub final_poses: &'a [Pose],
+    pub truth_final_poses: &'a [Pose],
+    pub truth_final_map: &'a [Vector2<f64>],
+}
+
+impl TrialResult {
+    /// The scores of this trial.
+    #[must_use]
+    pub fn scores(&self) -> TrialScores<'_> {
+        TrialScores {
+            trial: self.trial,
+            steps: &self.steps,
+            links: &self.links,
+            final_maps: &self.final_maps,
+            final_poses: &self.final_poses,
+            truth_final_poses: &self.truth_final_poses,
+            truth_final_map: &self.truth_final_map,
+        }
+    }
+}
+
 /// Builds the report of a set of trials.
 #[must_use]
 pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialResult]) -> Report {
+    let scores: Vec<TrialScores<'_>> = trials.iter().map(TrialResult::scores).collect();
+    summarise_scores(s, consensus_steps, mode, &scores)
+}
+
+/// Builds the report of a set of trials from their scores (`run` and `launch` alike).
+#[must_use]
+pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialScores<'_>]) -> Report {
     let all = || trials.iter().flat_map(|t| t.steps.iter().flatten());
     let wire = |r: &VehicleStepRecord| {
         (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64
@@ -257,15 +343,18 @@ pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[Tri
                 localization_error_m: mean(of().map(|r| r.position_error)),
                 ospa_m: mean(of().map(|r| r.ospa)),
                 final_ospa_m: first.and_then(|t| t.steps.last()).map_or(0.0, |st| st[i].ospa),
-                final_map: first.map(|t| t.final_maps[i].iter().map(xy).collect()).unwrap_or_default(),
-                final_pose: first.map_or([0.0; 3], |t| pose3(&t.final_poses[i])),
+                final_map: first
+                    .and_then(|t| t.final_maps.get(i))
+                    .map(|m| m.iter().map(xy).collect())
+                    .unwrap_or_default(),
+                final_pose: first.and_then(|t| t.final_poses.get(i)).map_or([0.0; 3], pose3),
                 true_final_pose: first.and_then(|t| t.truth_final_poses.get(i)).map_or([0.0; 3], pose3),
                 died_at_step: None,
             }
         })
         .collect();
     let series = first.map_or_else(Series::default, |t| Series {
-        links: t.links.clone(),
+        links: t.links.to_vec(),
         landmarks_in_view: t.steps.iter().map(|st| st.iter().map(|r| r.in_view).collect()).collect(),
         localization_error_m: t.steps.iter().map(|st| st.iter().map(|r| r.position_error).collect()).collect(),
         ospa_m: t.steps.iter().map(|st| st.iter().map(|r| r.ospa).collect()).collect(),

@@ -21,6 +21,7 @@ pub mod estimator;
 pub mod inprocess;
 pub mod launch;
 pub mod launch_report;
+pub mod memory;
 pub mod plan;
 pub mod preflight;
 pub mod recording;

@@ -4,7 +4,7 @@ mod fabric_cli;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use dmv_fabric::inprocess::{run, summarise, RunOptions};
+use dmv_fabric::inprocess::{run_with_topology, summarise, RunOptions};
 use dmv_fabric::recording::{metric_means, record_trial, replay, summary_table};
 use dmv_replay::{compare_steps, read_log, read_log_lenient, render_all, LogCompression, RecordOptions};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -47,6 +47,13 @@ struct RunArgs {
     /// Consensus iterations L per time step.
     #[arg(long, short = 'L', default_value_t = 1)]
     consensus_steps: usize,
+    /// A generated team of N vehicles in the world of paper-sim (the scenario `team-N`).
+    #[arg(long)]
+    vehicles: Option<usize>,
+    /// A topology script (TOML, `dmv_scenarios::Topology`) applied on top of the distance rule,
+    /// as `launch --topology` applies it.
+    #[arg(long)]
+    topology: Option<PathBuf>,
     /// Overrides the scenario's seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -97,8 +104,8 @@ fn tick() {
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
-    let mut scenario =
-        dmv_scenarios::load(&a.scenario).with_context(|| format!("loading scenario `{}`", a.scenario))?;
+    let name = fabric_cli::team_scenario(&a.scenario, a.vehicles)?;
+    let mut scenario = dmv_scenarios::load(&name).with_context(|| format!("loading scenario `{name}`"))?;
     if let Some(seed) = a.seed {
         scenario.seed = seed;
     }
@@ -107,6 +114,15 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         scenario.steps = steps;
     }
     anyhow::ensure!(a.trials >= 1, "--trials must be at least 1");
+    let topology = match &a.topology {
+        Some(p) => {
+            anyhow::ensure!(a.record.is_none(), "--topology cannot be recorded yet: use it without --record");
+            let t = dmv_scenarios::Topology::load(&p.display().to_string())?;
+            t.check_vehicles(scenario.vehicles.len())?;
+            Some(t)
+        }
+        None => None,
+    };
     let total = (scenario.steps * a.trials) as u64;
     if !a.quiet {
         let bar = ProgressBar::new(total);
@@ -130,7 +146,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         (summarise(&scenario, a.consensus_steps, "in-process", &[trial]), Some(summary))
     } else {
         let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials: a.trials, progress: Some(tick) };
-        (run(&opts).0, None)
+        (run_with_topology(&opts, topology.as_ref()).0, None)
     };
     if let Some(p) = PROGRESS.get() {
         p.finish_and_clear();
@@ -204,6 +220,10 @@ fn main() -> Result<()> {
             for n in dmv_scenarios::embedded_names() {
                 println!("{n}");
             }
+            println!(
+                "team-<N>    generated: N = 1..={} vehicles in the world of paper-sim (also `--vehicles N`)",
+                dmv_scenarios::generator::MAX_TEAM
+            );
             Ok(())
         }
         Command::Launch(a) => fabric_cli::cmd_launch(a),

@@ -30,7 +30,7 @@ pub type StatusFactory = publish_subscribe::PortFactory<Svc, Status, ()>;
 pub type EventFactory = event::PortFactory<Svc>;
 
 /// Version of the command and status layouts.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// What a command asks for, and which phase a status reports on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -137,7 +137,7 @@ pub const CODE_ENCODE: u32 = 1;
 /// A vehicle's answer to a command (also its `Ready` announcement).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.Status.v2")]
+#[type_name("dmvslam.Status.v3")]
 pub struct Status {
     pub version: u32,
     pub agent: u32,
@@ -162,6 +162,30 @@ pub struct Status {
     /// Components broadcast so far in rounds with at least one neighbour (as the in-process
     /// team counts them).
     pub components_sent: u64,
+    /// The step's scores ([`crate::estimator::StepScore`], `Correct` only): 1 when present.
+    pub scored: u32,
+    /// Landmarks in the vehicle's FoV (truth).
+    pub in_view: u32,
+    /// Components of the MAP particle's map after the step.
+    pub map_components: u64,
+    /// 1 when the vehicle resampled in this step.
+    pub resampled: u32,
+    /// Map messages broadcast in this step (rounds with at least one neighbour).
+    pub step_messages: u32,
+    /// Position error of the pose estimate against the simulated truth [m].
+    pub position_error: f64,
+    /// OSPA of the extracted landmarks against the truth map [m].
+    pub ospa: f64,
+    /// Wall time of the local step [ns] (informative).
+    pub local_ns: u64,
+    /// Wall time of this step's fusions, all L rounds [ns] (informative).
+    pub fusion_ns: u64,
+    /// Components broadcast in this step (`Correct` only).
+    pub step_components_sent: u64,
+    /// Peak resident set size of the process, VmHWM [KiB] (`Finish` only; 0 if unknown).
+    pub vm_hwm_kib: u64,
+    /// Resident set size at the time of the status, VmRSS [KiB] (`Finish` only).
+    pub vm_rss_kib: u64,
 }
 
 /// A failure to create or open a service or port.

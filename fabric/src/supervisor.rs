@@ -3,11 +3,15 @@
 //! found dead (Node::list) or silent past the deadline are dropped from the adjacency, and the
 //! run goes on with the others; the report names each such vehicle and the step.
 
-use crate::launch_report::{AgentReport, Fault, Report};
+use crate::inprocess::{summarise_scores, truth_sets, TrialScores, VehicleStepRecord};
+use crate::launch_report::{AgentReport, Fault, MultiProcess, PhaseTiming, Report, Unscored};
+use crate::memory::{own_rss_kib, shm_usage, MemoryReport, ShmUsage};
 use crate::plan::Plan;
 use crate::services::*;
 use crate::topology::{metropolis_weights, neighbours, restrict};
 use crate::wire::{self, RejectReason};
+use dmv_agent::Pose;
+use dmv_scenarios::{Scenario, SimRun};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -58,8 +62,18 @@ pub struct Supervisor {
     publishers: Vec<u128>,
     /// Process ids of the agents when they are children of this process.
     pids: Vec<Option<libc::pid_t>>,
-    /// True poses `[step][vehicle]` of a scenario run, for the live error display only.
-    truth: Option<Vec<Vec<dmv_agent::Pose>>>,
+    /// The scenario and its simulated trial (a scenario run): the truth of the report.
+    world: Option<(Scenario, SimRun)>,
+    /// Scores `[step][vehicle]` from the agents' `Correct` statuses, while the whole team answers.
+    rows: Vec<Vec<VehicleStepRecord>>,
+    /// Links of each scored step.
+    links: Vec<usize>,
+    /// False from the first step some vehicle did not score on.
+    scoring: bool,
+    /// Summed wall time and count of (time steps, rounds, corrections).
+    timing: [(Duration, u32); 3],
+    /// The run's shared memory sampled after `Finish`.
+    shm: ShmUsage,
 }
 
 impl Supervisor {
@@ -86,16 +100,19 @@ impl Supervisor {
             name: sn,
         };
         let n = plan.vehicles;
-        let truth = match &plan.estimator {
+        let world = match &plan.estimator {
             crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
-                crate::estimator::load_scenario(scenario, Some(*seed), Some(*steps), *trial).ok().map(|(_, sim)| {
-                    sim.steps.iter().map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).collect()
-                })
+                crate::estimator::load_scenario(scenario, Some(*seed), Some(*steps), *trial).ok()
             }
             _ => None,
         };
         Ok(Self {
-            truth,
+            scoring: world.is_some(),
+            world,
+            rows: Vec::new(),
+            links: Vec::new(),
+            timing: [(Duration::ZERO, 0); 3],
+            shm: ShmUsage::default(),
             plan: plan.clone(),
             cfg,
             node,
@@ -238,18 +255,25 @@ impl Supervisor {
         }
         let mut completed = 0;
         for t in 0..self.plan.steps {
+            let step_start = Instant::now();
             self.phase(Phase::Topology, t, 0)?;
+            let links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
             for l in 0..self.plan.consensus_steps {
+                let start = Instant::now();
                 self.phase(Phase::Round, t, l as u32)?;
+                self.add_time(1, start);
             }
+            let start = Instant::now();
             self.phase(Phase::Correct, t, 0)?;
+            self.add_time(2, start);
+            self.add_time(0, step_start);
             completed = t + 1;
+            self.score_step(t, links);
             let links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
             let errors = (0..self.plan.vehicles)
                 .map(|i| {
-                    let truth = self.truth.as_ref()?.get(t)?.get(i)?;
-                    let s = self.last[i].filter(|_| self.alive[i])?;
-                    Some((s.pose[0] - truth.x).hypot(s.pose[1] - truth.y))
+                    let s = self.last[i].filter(|s| self.alive[i] && s.scored == 1 && s.step == t as u64)?;
+                    Some(s.position_error)
                 })
                 .collect();
             progress(Progress {
@@ -262,6 +286,8 @@ impl Supervisor {
         }
         self.phase(Phase::Finish, self.plan.steps, 0)?;
         let finals = self.collect_final_maps()?;
+        // every segment of the run exists now and the agents are still attached
+        self.shm = shm_usage(self.plan.run_id);
         for i in self.alive_ids() {
             let c = Command::new(Phase::Exit, self.plan.run_id, self.plan.steps as u64, 0, 1.0, &[]);
             self.cmds[i].send(c)?;
@@ -288,7 +314,79 @@ impl Supervisor {
         Ok(out)
     }
 
+    fn add_time(&mut self, k: usize, since: Instant) {
+        self.timing[k].0 += since.elapsed();
+        self.timing[k].1 += 1;
+    }
+
+    /// Adds the scores of step `t` from the `Correct` statuses, while every vehicle has them.
+    fn score_step(&mut self, t: usize, links: usize) {
+        let Some((_, sim)) = &self.world else { return };
+        let Some(st) = sim.steps.get(t) else { return };
+        let row: Option<Vec<VehicleStepRecord>> = (0..self.plan.vehicles)
+            .map(|i| {
+                let s = self.last[i].filter(|s| {
+                    self.alive[i] && s.scored == 1 && s.step == t as u64 && s.phase == Phase::Correct as u32
+                })?;
+                Some(VehicleStepRecord {
+                    estimate: Pose::new(s.pose[0], s.pose[1], s.pose[2]),
+                    truth: st.vehicles[i].true_pose,
+                    position_error: s.position_error,
+                    ospa: s.ospa,
+                    local_seconds: s.local_ns as f64 * 1e-9,
+                    fusion_seconds: s.fusion_ns as f64 * 1e-9,
+                    components_sent: s.step_components_sent as usize,
+                    messages_sent: s.step_messages as usize,
+                    map_components: s.map_components as usize,
+                    resampled: s.resampled != 0,
+                    in_view: s.in_view as usize,
+                })
+            })
+            .collect();
+        match row {
+            Some(r) if self.scoring => {
+                self.rows.push(r);
+                self.links.push(links);
+            }
+            _ => self.scoring = false,
+        }
+    }
+
+    /// The run-shaped report of the scored steps (see [`Report::assemble`]).
+    fn scores(&self, finals: &BTreeMap<usize, dmv_agent::GmMap>) -> Result<(crate::report::Report, usize), Unscored> {
+        let Some((s, sim)) = &self.world else {
+            let (scenario, seed, steps) = match &self.plan.estimator {
+                crate::plan::EstimatorSpec::StandIn { .. } => ("standin".to_string(), self.plan.seed, self.plan.steps),
+                crate::plan::EstimatorSpec::Scenario { scenario, seed, steps, .. } => (scenario.clone(), *seed, *steps),
+            };
+            return Err(Unscored { scenario, seed, consensus_steps: self.plan.consensus_steps, steps });
+        };
+        let n = self.plan.vehicles;
+        let thr = s.filter.extraction_threshold;
+        let final_maps: Vec<_> = (0..n).map(|i| finals.get(&i).map(|m| m.extract(thr)).unwrap_or_default()).collect();
+        let final_poses: Vec<Pose> = (0..n)
+            .map(|i| {
+                self.last[i].map_or_else(|| s.vehicles[i].initial_pose, |x| Pose::new(x.pose[0], x.pose[1], x.pose[2]))
+            })
+            .collect();
+        let truth_final_poses: Vec<Pose> =
+            sim.steps.last().map(|st| st.vehicles.iter().map(|v| v.true_pose).collect()).unwrap_or_default();
+        let truth_final_map: Vec<_> =
+            truth_sets(sim).last().map(|t| t.iter().map(|&i| sim.landmarks[i]).collect()).unwrap_or_default();
+        let scores = TrialScores {
+            trial: 0,
+            steps: &self.rows,
+            links: &self.links,
+            final_maps: &final_maps,
+            final_poses: &final_poses,
+            truth_final_poses: &truth_final_poses,
+            truth_final_map: &truth_final_map,
+        };
+        Ok((summarise_scores(s, self.plan.consensus_steps, crate::launch_report::MODE, &[scores]), self.rows.len()))
+    }
+
     fn report(&self, completed: usize, mut finals: BTreeMap<usize, dmv_agent::GmMap>) -> Report {
+        let scored = self.scores(&finals);
         let agents = (0..self.plan.vehicles)
             .map(|i| {
                 let last = self.last[i];
@@ -309,24 +407,34 @@ impl Supervisor {
                 }
             })
             .collect::<Vec<_>>();
-        let mut total: BTreeMap<String, u64> = BTreeMap::new();
-        for a in &agents {
-            for (k, v) in &a.rejected {
-                *total.entry(k.clone()).or_default() += v;
-            }
-        }
-        Report {
+        let peaks: Vec<Option<u64>> = (0..self.plan.vehicles)
+            .map(|i| {
+                self.last[i]
+                    .filter(|s| self.alive[i] && s.phase == Phase::Finish as u32 && s.vm_hwm_kib > 0)
+                    .map(|s| s.vm_hwm_kib)
+            })
+            .collect();
+        let mean_ms = |(d, k): (Duration, u32)| if k == 0 { 0.0 } else { d.as_secs_f64() * 1e3 / f64::from(k) };
+        let mp = MultiProcess {
             run_id: format!("{:016x}", self.plan.run_id),
-            vehicles: self.plan.vehicles,
-            steps: self.plan.steps,
-            consensus_steps: self.plan.consensus_steps,
+            team_size: self.plan.vehicles,
             completed_steps: completed,
             faults: self.faults.clone(),
-            rejected_total: total,
             agents,
             elapsed_ms: self.started.elapsed().as_secs_f64() * 1e3,
-            leftover_files: Vec::new(),
-        }
+            timing: PhaseTiming {
+                step_ms: mean_ms(self.timing[0]),
+                round_ms: mean_ms(self.timing[1]),
+                correct_ms: mean_ms(self.timing[2]),
+            },
+            memory: MemoryReport {
+                max_agent_peak_rss_kib: peaks.iter().flatten().copied().max(),
+                agent_peak_rss_kib: peaks,
+                supervisor_peak_rss_kib: own_rss_kib().0,
+                shm: self.shm.clone(),
+            },
+        };
+        Report::assemble(scored, mp)
     }
 
     /// Tells every live agent to exit (best effort, after a failure or an interrupt).

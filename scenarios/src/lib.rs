@@ -4,12 +4,14 @@
 //! - [`scenario`]: the scenario format, [`load`] / [`parse`], and the embedded `paper-sim`.
 //! - [`sim`]: [`simulate`] ground truth, noisy odometry, detections and clutter, and the
 //!   distance-based communication graph; [`stats`] summarises a run.
+//! - [`generator`]: `team-<N>`, N vehicles laid out in the world of paper-sim.
 //! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park.
 //! - [`topology`]: scripted adjacency (windows, events, partitions, drops).
 
 pub mod controls;
 pub mod datasets;
 mod filter_table;
+pub mod generator;
 mod raw;
 pub mod scenario;
 #[cfg(test)]

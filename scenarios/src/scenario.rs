@@ -198,8 +198,14 @@ impl ScenarioError {
     }
 }
 
-/// Loads an embedded scenario by name, or else a file by path.
+/// Loads an embedded scenario by name, a generated team `team-<N>` ([`crate::generator`]), or
+/// else a file by path.
 pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+    if let Some(n) = crate::generator::team_size_of(name_or_path) {
+        if !std::path::Path::new(name_or_path).exists() {
+            return crate::generator::team(n);
+        }
+    }
     if let Some((name, text)) = EMBEDDED.iter().find(|(n, _)| *n == name_or_path) {
         return parse(text, &format!("embedded:{name}"));
     }

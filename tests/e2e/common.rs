@@ -67,10 +67,15 @@ pub fn spawn(args: &[String]) -> Child {
 }
 
 pub fn read_report(run_id: u64) -> Report {
+    read_report_json(run_id).0
+}
+
+/// The report of a launch, parsed and as text (the file is removed).
+pub fn read_report_json(run_id: u64) -> (Report, String) {
     let p = report_path(run_id);
     let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     let _ = std::fs::remove_file(&p);
-    serde_json::from_str(&text).unwrap()
+    (serde_json::from_str(&text).unwrap(), text)
 }
 
 /// Asserts that the report's final maps and poses equal the in-process reference bit for bit.

@@ -9,7 +9,22 @@ fn launch_equals_in_process_reference() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(agent_pids(&stdout.lines().map(String::from).collect::<Vec<_>>()).len(), 4);
     assert!(stdout.contains("step 6/6"), "{stdout}");
-    let r = read_report(id);
+    assert!(stdout.contains(dmv_fabric::launch_report::NO_TRUTH_NOTE), "{stdout}");
+    assert!(stdout.contains("memory: agent peak RSS max"), "{stdout}");
+    let (r, json) = read_report_json(id);
+    // the report schema of `run`; without simulated truth its scores are null, and it says so
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!((v["schema"].as_str(), v["mode"].as_str()), (Some("dmvslam.report.v1"), Some("multi-process")));
+    assert_eq!(
+        (v["scenario"].as_str(), v["trials"].as_u64(), v["steps"].as_u64()),
+        (Some("standin"), Some(1), Some(6))
+    );
+    for k in ["summary", "ospa", "vehicles", "truth", "series"] {
+        assert!(v[k].is_null(), "{k}: {}", v[k]);
+    }
+    assert!(r.notes.iter().any(|n| n == dmv_fabric::launch_report::NO_TRUTH_NOTE), "{:?}", r.notes);
+    assert!(r.memory.agent_peak_rss_kib.iter().all(|k| k.is_some_and(|k| k > 0)), "{:?}", r.memory);
+    assert!(r.memory.shm.files > 0 && r.memory.shm.touched_bytes > 0, "{:?}", r.memory);
     assert_eq!(r.completed_steps, 6);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     assert_eq!(r.rejected_total.values().sum::<u64>(), 0);
