@@ -423,6 +423,6 @@ mod tests {
     #[test]
     fn message_type_names_are_explicit() {
         assert_eq!(unsafe { <Command as ZeroCopySend>::type_name() }, "dmvslam.Command.v2");
-        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v2");
+        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v3");
     }
 }
