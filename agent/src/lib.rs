@@ -7,6 +7,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 
 pub mod ackermann;
+pub mod baselines;
 pub mod config;
 pub mod consensus;
 pub mod fusion;
@@ -14,12 +15,13 @@ pub mod gaussian;
 pub mod gm;
 pub mod metrics;
 pub mod models;
+pub mod proposal;
 pub mod resample;
 pub mod slam;
 pub mod team;
 pub mod update;
 
-pub use config::{EstimateKind, FilterConfig, LikelihoodKind};
+pub use config::{EstimateKind, FilterConfig, LikelihoodKind, VehicleModel};
 pub use consensus::{metropolis_weights, ConsensusWeights, TopologyError};
 pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;

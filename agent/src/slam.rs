@@ -9,11 +9,12 @@
 //! 2. [`Vehicle::step`] with the odometry and the scan (Algorithm 2, line 12: Algorithm 1,
 //!    steps 2-8).
 
-use crate::config::{EstimateKind, FilterConfig};
+use crate::config::{EstimateKind, FilterConfig, VehicleModel};
 use crate::fusion::{FusionConfig, Neighbourhood};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
 use crate::models::{wrap_angle, Control, Measurement, Pose};
+use crate::proposal;
 use crate::resample::{effective_sample_size, low_variance_resample, normalize_log_weights};
 use crate::update::correct;
 use rand::{Rng, SeedableRng};
@@ -164,10 +165,18 @@ impl Vehicle {
         let components = match self.cfg.estimate {
             EstimateKind::Map => self.particles[self.best].map.to_vec(),
             EstimateKind::Eap => {
+                // Resampled copies share one map (consecutive after resampling and fusion): each
+                // distinct map enters once with the summed weight of its holders.
                 let mut all: Vec<Component> = Vec::new();
-                for (p, lw) in self.particles.iter().zip(&self.log_weights) {
-                    let w = lw.exp();
-                    all.extend(p.map.iter().map(|c| Component { weight: c.weight * w, ..*c }));
+                let mut i = 0;
+                while i < self.particles.len() {
+                    let map = &self.particles[i].map;
+                    let mut w = 0.0;
+                    while i < self.particles.len() && Arc::ptr_eq(&self.particles[i].map, map) {
+                        w += self.log_weights[i].exp();
+                        i += 1;
+                    }
+                    all.extend(map.iter().map(|c| Component { weight: c.weight * w, ..*c }));
                 }
                 reduce_components(&mut all, &self.cfg.reducer);
                 all
@@ -176,10 +185,14 @@ impl Vehicle {
         GmMap { components, delta: self.cfg.delta }
     }
 
-    /// Landmark estimates extracted from `D̂` (Algorithm 1, step 7).
+    /// Landmark estimates (Algorithm 1, step 7), extracted from the MAP particle's map (12)
+    /// whatever [`EstimateKind`] the broadcast `D̂` uses: the EAP mixture (9) spreads one
+    /// landmark over the particles' slightly different maps (further apart than T_M when the
+    /// covariances are tight), and extracting from it would count the landmark several times.
     #[must_use]
     pub fn landmarks(&self) -> Vec<nalgebra::Vector2<f64>> {
-        self.map_estimate().extract(self.cfg.extraction_threshold)
+        let map = GmMap { components: self.particles[self.best].map.to_vec(), delta: self.cfg.delta };
+        map.extract(self.cfg.extraction_threshold)
     }
 
     /// One consensus iteration (30): every particle's conditional map raised to `own_weight`
@@ -226,28 +239,100 @@ impl Vehicle {
         }
     }
 
-    /// Algorithm 1, steps 2-8: sample each particle's pose from the motion model (54) driven by
-    /// the odometry, correct its map with the scan (48)-(50), reweight (6) in log space,
-    /// estimate, and resample (low variance) when the ESS falls below the set fraction.
+    /// A scan taken before the first motion, at the known initial pose: Algorithm 1's correction
+    /// (48)-(50) without the prediction. Every particle still sits at the initial pose with the
+    /// same map, so the weights stay uniform and the map is anchored to the known frame; without
+    /// it, the heading sampled in the first step is unobservable for the rest of the run.
+    pub fn observe_initial(&mut self, zs: &[Measurement]) {
+        if zs.is_empty() {
+            return;
+        }
+        let cfg = &self.cfg;
+        let first = &self.particles[0];
+        let c = correct(cfg, &first.map, &first.pose, zs);
+        let mut map = c.map;
+        let mut touched = map.split_off(c.untouched);
+        reduce_components(&mut touched, &cfg.reducer);
+        map.append(&mut touched);
+        let map = Arc::new(map);
+        for p in &mut self.particles {
+            p.map = Arc::clone(&map);
+        }
+    }
+
+    /// Algorithm 1, steps 2-8: sample each particle's pose (the unicycle (54) through the
+    /// proposal of [`crate::proposal`], or the car (55)-(58) from its motion prior, per
+    /// `vehicle_model`) driven by the odometry, correct its map with the scan (48)-(50), reweight
+    /// (6) in log space, estimate, and resample (low variance) when the ESS falls below the set
+    /// fraction. With `empty_scan_is_no_scan`, a step without measurements only predicts.
     pub fn step(&mut self, control: &Control, zs: &[Measurement]) -> StepReport {
         let motion = self.cfg.motion;
-        for p in &mut self.particles {
-            let w0: f64 = self.rng.sample(StandardNormal);
-            let w1: f64 = self.rng.sample(StandardNormal);
-            p.pose = motion.propagate(&p.pose, control, [w0 * motion.sigma_speed, w1 * motion.sigma_turn]);
+        // the noise draws come first, in particle order, so threading cannot change them
+        let draws = match self.cfg.vehicle_model {
+            VehicleModel::Unicycle => 2,
+            VehicleModel::Ackermann(_) => 3,
+        };
+        let eps: Vec<[f64; 3]> = (0..self.particles.len())
+            .map(|_| {
+                let mut e = [0.0; 3];
+                for x in e.iter_mut().take(draws) {
+                    *x = self.rng.sample(StandardNormal);
+                }
+                e
+            })
+            .collect();
+        let predict_only = zs.is_empty() && self.cfg.empty_scan_is_no_scan;
+        if let VehicleModel::Ackermann(car) = self.cfg.vehicle_model {
+            for (p, e) in self.particles.iter_mut().zip(&eps) {
+                let w = [e[0] * car.sigma_x, e[1] * car.sigma_y, e[2] * car.sigma_theta];
+                p.pose = car.propagate(&p.pose, control.speed, control.turn_rate, w);
+            }
+        } else if predict_only {
+            for (p, e) in self.particles.iter_mut().zip(&eps) {
+                p.pose = motion.propagate(&p.pose, control, [e[0] * motion.sigma_speed, e[1] * motion.sigma_turn]);
+            }
+        }
+        if predict_only {
+            // No sensing at this step: prediction only, weights and maps unchanged.
+            self.steps += 1;
+            let weights = self.weights();
+            return StepReport {
+                pose: self.pose_estimate(),
+                ess: effective_sample_size(&weights),
+                resampled: false,
+                max_weight: weights[self.best],
+                components: self.particles[self.best].map.len(),
+            };
         }
         let cfg = &self.cfg;
         let log_l: Vec<f64> = self
             .particles
             .par_iter_mut()
-            .map(|p| {
+            .zip(eps)
+            .map(|(p, e)| {
+                let log_ratio = if let VehicleModel::Unicycle = cfg.vehicle_model {
+                    let s = proposal::sample(
+                        &cfg.proposal,
+                        &motion,
+                        &cfg.sensor,
+                        &p.pose,
+                        control,
+                        &p.map,
+                        zs,
+                        [e[0], e[1]],
+                    );
+                    p.pose = s.pose;
+                    s.log_ratio
+                } else {
+                    0.0
+                };
                 let c = correct(cfg, &p.map, &p.pose, zs);
                 let mut map = c.map;
                 let mut touched = map.split_off(c.untouched);
                 reduce_components(&mut touched, &cfg.reducer);
                 map.append(&mut touched);
                 p.map = Arc::new(map);
-                c.log_likelihood
+                c.log_likelihood + log_ratio
             })
             .collect();
         for (lw, l) in self.log_weights.iter_mut().zip(&log_l) {
@@ -303,7 +388,53 @@ mod tests {
     fn drive(cfg: &FilterConfig, seed: u64, steps: usize) -> (Vehicle, Vec<Pose>, Vec<Vector2<f64>>, Pose) {
         let landmarks: Vec<Vector2<f64>> =
             (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
-        drive_with(cfg, seed, steps, Control::new(2.0, 0.0), landmarks)
+        drive_with(cfg, seed, steps, Control::new(2.0, 0.0), landmarks, false)
+    }
+
+    /// The scan at the initial pose: every particle gets the same map, made of the birth
+    /// components (48 c) of the scan seen from the initial pose, and the weights stay uniform;
+    /// an empty scan changes nothing.
+    #[test]
+    fn initial_scan_gives_every_particle_the_birth_map_of_the_known_pose() {
+        let cfg = small_cfg();
+        let pose = Pose::new(1.0, 2.0, 0.5);
+        let mut v = Vehicle::new(0, cfg.clone(), pose, 3);
+        let before = v.clone();
+        v.observe_initial(&[]);
+        assert_eq!(v.particles(), before.particles());
+        let zs = [Measurement::new(20.0, 0.1), Measurement::new(35.0, -0.4)];
+        v.observe_initial(&zs);
+        let map = &v.particles()[0].map;
+        assert_eq!(map.len(), 2);
+        for z in &zs {
+            let b = crate::update::birth_component(&cfg, z, &pose);
+            let c = map.iter().find(|c| (c.mean - b.mean).norm() < 1e-9).expect("a birth at g(z, x0)");
+            assert!((c.cov - b.cov).norm() < 1e-9);
+            // empty map: w = P_D Δ r / (κ + P_D Δ r)
+            let expect = b.weight / (cfg.clutter_intensity + b.weight);
+            assert!((c.weight - expect).abs() < 1e-12, "{c:?}, expected weight {expect}");
+        }
+        assert!(v.particles().iter().all(|p| Arc::ptr_eq(&p.map, map) && p.pose == pose));
+        assert_eq!(v.weights(), before.weights());
+    }
+
+    /// On the straight drive, the scan at the known initial pose anchors the heading: summed
+    /// over four seeds, the final position error is well below the run without it (whose
+    /// first-step heading error is unobservable) and small in absolute terms.
+    #[test]
+    fn initial_scan_anchors_the_heading() {
+        let cfg = small_cfg();
+        let landmarks: Vec<Vector2<f64>> =
+            (0..12).map(|i| Vector2::new(20.0 * i as f64, if i % 2 == 0 { 30.0 } else { -25.0 })).collect();
+        let (mut with, mut without) = (0.0, 0.0);
+        for seed in 0..4 {
+            for (anchored, sum) in [(true, &mut with), (false, &mut without)] {
+                let (v, path, _, _) = drive_with(&cfg, seed, 80, Control::new(2.0, 0.0), landmarks.clone(), anchored);
+                *sum += v.pose_estimate().distance(path.last().unwrap());
+            }
+        }
+        assert!(with < 0.6 * without, "with {with} m, without {without} m");
+        assert!(with / 4.0 < 1.5, "mean final error {} m", with / 4.0);
     }
 
     fn drive_with(
@@ -312,14 +443,24 @@ mod tests {
         steps: usize,
         u: Control,
         landmarks: Vec<Vector2<f64>>,
+        initial_scan: bool,
     ) -> (Vehicle, Vec<Pose>, Vec<Vector2<f64>>, Pose) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
         let mut truth = Pose::new(0.0, 0.0, 0.0);
         let mut v = Vehicle::new(0, cfg.clone(), truth, seed);
-        let mut path = Vec::new();
-        let mut dead_reckoning = truth;
         let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
         let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
+        if initial_scan {
+            let zs: Vec<Measurement> = landmarks
+                .iter()
+                .map(|m| cfg.sensor.predict(m, &truth))
+                .filter(|z| cfg.fov.contains(z))
+                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
+                .collect();
+            v.observe_initial(&zs);
+        }
+        let mut path = Vec::new();
+        let mut dead_reckoning = truth;
         let ns = Normal::new(0.0, cfg.motion.sigma_speed).unwrap();
         let nt = Normal::new(0.0, cfg.motion.sigma_turn).unwrap();
         for _ in 0..steps {
@@ -387,7 +528,7 @@ mod tests {
             .collect();
         let (mut err, mut dr) = (0.0, 0.0);
         for seed in 0..4 {
-            let (v, path, _, dead) = drive_with(&cfg, seed, 252, Control::new(2.0, 0.05), landmarks.clone());
+            let (v, path, _, dead) = drive_with(&cfg, seed, 252, Control::new(2.0, 0.05), landmarks.clone(), false);
             err += v.pose_estimate().distance(path.last().unwrap()) / 4.0;
             dr += dead.distance(path.last().unwrap()) / 4.0;
         }
@@ -417,6 +558,9 @@ mod tests {
     #[test]
     fn fusing_with_itself_changes_nothing_much() {
         let cfg = small_cfg();
+        // the identity holds for the MAP estimate: every particle holding the MAP map fuses
+        // with itself (the EAP mixture differs from each particle's own map)
+        let cfg = FilterConfig { estimate: EstimateKind::Map, ..cfg };
         let (mut v, _, _, _) = drive(&cfg, 5, 30);
         // fuse(a, a) = a up to the reducer, which also runs after a fusion
         let mut before = v.map_estimate();

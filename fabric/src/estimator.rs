@@ -9,7 +9,7 @@
 
 use crate::plan::{EstimatorSpec, Plan};
 use crate::topology::{metropolis_weights, restrict};
-use dmv_agent::slam::{vehicle_seed, Vehicle};
+use dmv_agent::slam::{StepReport, Vehicle};
 use dmv_agent::{Component, Control, GmMap, Measurement, Pose};
 use dmv_scenarios::{Scenario, SimRun};
 use nalgebra::{Matrix2, Vector2};
@@ -29,6 +29,14 @@ pub trait AgentEstimator {
     fn local_step(&mut self, t: usize) -> Option<StepScore>;
     /// The pose estimate `(x, y, θ)`.
     fn pose(&self) -> [f64; 3];
+    /// The odometry and scan of time step `t`, for a run log (`None`: the estimator has none).
+    fn inputs(&self, _t: usize) -> Option<(Control, &[Measurement])> {
+        None
+    }
+    /// What the last local step reported (pose, particle weights), for a run log.
+    fn last_report(&self) -> Option<&StepReport> {
+        None
+    }
 }
 
 /// A deterministic stand-in: `k` components per vehicle, consensus is the index-wise convex
@@ -102,9 +110,10 @@ impl AgentEstimator for StandIn {
 /// pose of the step's report and the landmarks extracted after the step, against the truth.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepScore {
-    /// Position error of the pose estimate [m].
+    /// Position error of the pose estimate [m]; NaN when the step has no truth pose.
     pub position_error: f64,
-    /// OSPA of the extracted landmarks against the landmarks seen by the team so far [m].
+    /// OSPA of the extracted landmarks against the landmarks seen by the team so far [m]; NaN
+    /// when the scenario scores no map.
     pub ospa: f64,
     /// Landmarks inside this vehicle's FoV (truth).
     pub in_view: usize,
@@ -118,15 +127,17 @@ pub struct StepScore {
 /// The truth a vehicle process scores itself against (the agents compute the per-step metrics
 /// themselves and send them in their `Correct` status, so the supervisor needs no map per step).
 struct TruthTrack {
+    rules: crate::inprocess::Scoring,
     landmarks: Vec<Vector2<f64>>,
-    /// Per step: the vehicle's true pose, its landmarks in view, and the landmarks the team sees
-    /// for the first time (so the truth map RFS of `crate::inprocess::truth_sets` builds up).
-    steps: Vec<(Pose, usize, Vec<usize>)>,
+    /// Per step: the vehicle's true pose, whether it has one, its landmarks in view, and the
+    /// landmarks the team sees for the first time (so the truth map RFS of
+    /// `crate::inprocess::truth_sets` builds up).
+    steps: Vec<(Pose, bool, usize, Vec<usize>)>,
     seen: Vec<bool>,
 }
 
 impl TruthTrack {
-    fn new(sim: &SimRun, id: usize) -> Self {
+    fn new(s: &Scenario, sim: &SimRun, id: usize) -> Self {
         let truths = crate::inprocess::truth_sets(sim);
         let mut prev: &[usize] = &[];
         let steps = sim
@@ -136,20 +147,22 @@ impl TruthTrack {
             .map(|(st, now)| {
                 let new = now.iter().copied().filter(|i| prev.binary_search(i).is_err()).collect();
                 prev = now;
-                (st.vehicles[id].true_pose, st.vehicles[id].in_view.len(), new)
+                let v = &st.vehicles[id];
+                (v.true_pose, v.has_truth, v.in_view.len(), new)
             })
             .collect();
-        Self { landmarks: sim.landmarks.clone(), steps, seen: vec![false; sim.landmarks.len()] }
+        let rules = crate::inprocess::Scoring::of(s);
+        Self { rules, landmarks: sim.landmarks.clone(), steps, seen: vec![false; sim.landmarks.len()] }
     }
 
     /// Marks step `t` seen; the truth map after it, in landmark order.
-    fn advance(&mut self, t: usize) -> Option<(Pose, usize, Vec<Vector2<f64>>)> {
-        let (pose, in_view, new) = self.steps.get(t)?;
+    fn advance(&mut self, t: usize) -> Option<(Pose, bool, usize, Vec<Vector2<f64>>)> {
+        let (pose, has_truth, in_view, new) = self.steps.get(t)?;
         for &i in new {
             self.seen[i] = true;
         }
         let map = (0..self.seen.len()).filter(|&i| self.seen[i]).map(|i| self.landmarks[i]).collect();
-        Some((*pose, *in_view, map))
+        Some((*pose, *has_truth, *in_view, map))
     }
 }
 
@@ -160,6 +173,8 @@ pub struct VehicleEstimator {
     /// `(odometry, scan)` of each step.
     inputs: Vec<(Control, Vec<Measurement>)>,
     truth: TruthTrack,
+    /// The report of the last local step.
+    last: Option<StepReport>,
 }
 
 impl AgentEstimator for VehicleEstimator {
@@ -180,9 +195,16 @@ impl AgentEstimator for VehicleEstimator {
         let start = std::time::Instant::now();
         let report = self.vehicle.step(u, z);
         let local_seconds = start.elapsed().as_secs_f64();
-        let (truth, in_view, truth_map) = self.truth.advance(t)?;
-        let (position_error, ospa) =
-            crate::inprocess::score(&report.pose, &truth, &self.vehicle.landmarks(), &truth_map);
+        let report = self.last.insert(report);
+        let (truth, has_truth, in_view, truth_map) = self.truth.advance(t)?;
+        let (position_error, ospa) = crate::inprocess::score(
+            self.truth.rules,
+            has_truth,
+            &report.pose,
+            &truth,
+            &self.vehicle.landmarks(),
+            &truth_map,
+        );
         Some(StepScore {
             position_error,
             ospa,
@@ -196,6 +218,14 @@ impl AgentEstimator for VehicleEstimator {
     fn pose(&self) -> [f64; 3] {
         let p = self.vehicle.pose_estimate();
         [p.x, p.y, p.theta]
+    }
+
+    fn inputs(&self, t: usize) -> Option<(Control, &[Measurement])> {
+        self.inputs.get(t).map(|(u, z)| (*u, z.as_slice()))
+    }
+
+    fn last_report(&self) -> Option<&StepReport> {
+        self.last.as_ref()
     }
 }
 
@@ -220,7 +250,19 @@ pub fn load_scenario(
     steps: Option<usize>,
     trial: u64,
 ) -> Result<(Scenario, SimRun), EstimatorError> {
-    let mut s = dmv_scenarios::load(name)
+    load_scenario_with(name, None, seed, steps, trial)
+}
+
+/// [`load_scenario`] with the folder of a dataset scenario replaced by `dataset`; the inputs
+/// are the simulation or the dataset's ([`dmv_scenarios::trial_inputs`]).
+pub fn load_scenario_with(
+    name: &str,
+    dataset: Option<&str>,
+    seed: Option<u64>,
+    steps: Option<usize>,
+    trial: u64,
+) -> Result<(Scenario, SimRun), EstimatorError> {
+    let mut s = dmv_scenarios::load_with(name, dataset.map(std::path::Path::new))
         .map_err(|e| EstimatorError::Scenario { name: name.to_string(), message: e.to_string() })?;
     if let Some(seed) = seed {
         s.seed = seed;
@@ -231,7 +273,7 @@ pub fn load_scenario(
         }
         s.steps = steps;
     }
-    let sim = dmv_scenarios::simulate(&s, trial);
+    let sim = dmv_scenarios::trial_inputs(&s, trial);
     Ok((s, sim))
 }
 
@@ -239,14 +281,13 @@ pub fn load_scenario(
 pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, EstimatorError> {
     match &plan.estimator {
         EstimatorSpec::StandIn { components } => Ok(Box::new(StandIn::new(id, *components, plan.seed))),
-        EstimatorSpec::Scenario { scenario, trial, seed, steps } => {
-            let (s, sim) = load_scenario(scenario, Some(*seed), Some(*steps), *trial)?;
+        EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } => {
+            let (s, sim) = load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)?;
             let spec = s.vehicles.get(id).ok_or(EstimatorError::Vehicle { name: scenario.clone(), id })?;
-            let vehicle =
-                Vehicle::new(id, s.filter.clone(), spec.initial_pose, vehicle_seed(s.seed, *trial, id as u64));
+            let vehicle = crate::inprocess::build_vehicle(&s, *trial, id, spec.initial_pose, &sim.initial_scans);
             let inputs =
                 sim.steps.iter().map(|st| (st.vehicles[id].odometry, st.vehicles[id].measurements.clone())).collect();
-            Ok(Box::new(VehicleEstimator { vehicle, inputs, truth: TruthTrack::new(&sim, id) }))
+            Ok(Box::new(VehicleEstimator { vehicle, inputs, truth: TruthTrack::new(&s, &sim, id), last: None }))
         }
     }
 }

@@ -7,12 +7,19 @@ use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
 use dmv_agent::team::{Team, TeamInputs, VehicleStepOutcome};
 use dmv_agent::{Control, GmMap, Measurement, Pose};
-use dmv_scenarios::{simulate, Scenario, SimRun, SimStep, Topology};
+use dmv_scenarios::{trial_inputs, Scenario, SimRun, SimStep, Topology};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
-/// OSPA cutoff c [m] and order p used for map scores (Section VII-A).
+/// OSPA cutoff c [m] and order p used for map scores (Section VII-A); a scenario may set its
+/// own cutoff (`ospa_cutoff`, see [`ospa_params`]).
 pub const OSPA: OspaParams = OspaParams { cutoff_m: 20.0, order: 2 };
+
+/// The OSPA parameters of scenario `s`: its cutoff, order 2.
+#[must_use]
+pub fn ospa_params(s: &Scenario) -> OspaParams {
+    OspaParams { cutoff_m: s.ospa_cutoff, order: OSPA.order }
+}
 
 /// Bytes of one component in our wire layout ([`crate::wire::WireComponent`], six f64).
 pub const WIRE_BYTES_PER_COMPONENT: usize = std::mem::size_of::<crate::wire::WireComponent>();
@@ -34,7 +41,11 @@ pub struct RunOptions {
 pub struct VehicleStepRecord {
     pub estimate: Pose,
     pub truth: Pose,
+    /// Whether the truth pose exists at this step (datasets: not everywhere); when not,
+    /// `position_error` is NaN and left out of every mean.
+    pub scored: bool,
     pub position_error: f64,
+    /// NaN when the scenario has no landmark truth (Victoria Park).
     pub ospa: f64,
     pub local_seconds: f64,
     pub fusion_seconds: f64,
@@ -61,16 +72,23 @@ pub struct TrialResult {
 }
 
 /// Builds the team of a scenario for one trial: each vehicle's RNG seeded from
-/// (scenario seed, trial, vehicle id).
+/// (scenario seed, trial, vehicle id), its map started from its scan at the initial pose
+/// (`initial_scans[i]`, none when missing; [`Vehicle::observe_initial`]).
 #[must_use]
-pub fn build_team(s: &Scenario, trial: u64, consensus_steps: usize) -> Team {
-    let vehicles = s
-        .vehicles
-        .iter()
-        .enumerate()
-        .map(|(i, v)| Vehicle::new(i, s.filter.clone(), v.initial_pose, vehicle_seed(s.seed, trial, i as u64)))
-        .collect();
-    Team::new(vehicles, consensus_steps)
+pub fn build_team(s: &Scenario, trial: u64, consensus_steps: usize, initial_scans: &[Vec<Measurement>]) -> Team {
+    let vehicles =
+        s.vehicles.iter().enumerate().map(|(i, v)| build_vehicle(s, trial, i, v.initial_pose, initial_scans));
+    Team::new(vehicles.collect(), consensus_steps)
+}
+
+/// Vehicle `i` of [`build_team`] (the multi-process agents build theirs with it too).
+#[must_use]
+pub fn build_vehicle(s: &Scenario, trial: u64, i: usize, pose: Pose, initial_scans: &[Vec<Measurement>]) -> Vehicle {
+    let mut v = Vehicle::new(i, s.filter.clone(), pose, vehicle_seed(s.seed, trial, i as u64));
+    if let Some(zs) = initial_scans.get(i) {
+        v.observe_initial(zs);
+    }
+    v
 }
 
 /// The ground-truth map RFS at each step: every landmark that has been in the FoV of some
@@ -101,12 +119,42 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
     }
 }
 
-/// The scores of one vehicle at one step: the position error of its pose estimate and the OSPA
-/// distance of its extracted landmarks to the truth map RFS ([`OSPA`] parameters). Both runners
-/// score with this function (`launch` in each agent process, see `crate::estimator`).
+/// What a scenario scores: the OSPA cutoff, and whether there is a truth map (a dataset
+/// scenario may have none; a simulation always has one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scoring {
+    pub ospa_cutoff_m: f64,
+    pub scores_map: bool,
+}
+
+impl Scoring {
+    /// The scoring rules of scenario `s`.
+    #[must_use]
+    pub fn of(s: &Scenario) -> Self {
+        Self { ospa_cutoff_m: s.ospa_cutoff, scores_map: s.dataset.as_ref().is_none_or(|d| d.scores_map) }
+    }
+}
+
+/// The scores of one vehicle at one step: the position error of its pose estimate (NaN when
+/// the step has no truth pose, `has_truth` false) and the OSPA distance of its extracted
+/// landmarks to the truth map RFS (NaN when the scenario scores no map). Both runners score
+/// with this function (`launch` in each agent process, see `crate::estimator`).
 #[must_use]
-pub fn score(estimate: &Pose, truth: &Pose, landmarks: &[Vector2<f64>], truth_map: &[Vector2<f64>]) -> (f64, f64) {
-    (position_error(estimate, truth), ospa(landmarks, truth_map, OSPA.cutoff_m, f64::from(OSPA.order)))
+pub fn score(
+    rules: Scoring,
+    has_truth: bool,
+    estimate: &Pose,
+    truth: &Pose,
+    landmarks: &[Vector2<f64>],
+    truth_map: &[Vector2<f64>],
+) -> (f64, f64) {
+    let err = if has_truth { position_error(estimate, truth) } else { f64::NAN };
+    let d = if rules.scores_map {
+        ospa(landmarks, truth_map, rules.ospa_cutoff_m, f64::from(OSPA.order))
+    } else {
+        f64::NAN
+    };
+    (err, d)
 }
 
 /// The type of "no observer" for [`run_trial_observed`].
@@ -168,15 +216,16 @@ pub fn run_trial_scripted<E>(
     progress: Option<fn()>,
     mut on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
 ) -> Result<TrialResult, E> {
-    let mut sim = simulate(s, trial);
+    let mut sim = trial_inputs(s, trial);
     if let Some(t) = topology {
         let n = s.vehicles.len();
         for st in &mut sim.steps {
             st.edges = t.edges(st.t, &st.edges, n);
         }
     }
+    let rules = Scoring::of(s);
     let truths = truth_sets(&sim);
-    let mut team = build_team(s, trial, consensus_steps);
+    let mut team = build_team(s, trial, consensus_steps, &sim.initial_scans);
     let mut steps = Vec::with_capacity(sim.steps.len());
     let mut links = Vec::with_capacity(sim.steps.len());
     for (st, truth_idx) in sim.steps.iter().zip(&truths) {
@@ -195,10 +244,12 @@ pub fn run_trial_scripted<E>(
             .zip(team.vehicles())
             .zip(&st.vehicles)
             .map(|((o, veh), vs)| {
-                let (position_error, ospa) = score(&o.report.pose, &vs.true_pose, &veh.landmarks(), &truth);
+                let (position_error, ospa) =
+                    score(rules, vs.has_truth, &o.report.pose, &vs.true_pose, &veh.landmarks(), &truth);
                 VehicleStepRecord {
                     estimate: o.report.pose,
                     truth: vs.true_pose,
+                    scored: vs.has_truth,
                     position_error,
                     ospa,
                     local_seconds: o.local_seconds,
@@ -268,6 +319,17 @@ fn mean(it: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// The mean of the scored values (NaN marks "not scored": no truth at that step); NaN when
+/// nothing was scored.
+fn mean_scored(it: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = it.filter(|x| !x.is_nan()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
 fn xy(v: &Vector2<f64>) -> [f64; 2] {
     [v.x, v.y]
 }
@@ -306,6 +368,19 @@ impl TrialResult {
     }
 }
 
+/// What the report says about a dataset scenario's scoring (nothing for a simulation).
+fn dataset_notes(s: &Scenario, trials: &[TrialScores<'_>]) -> Vec<String> {
+    let Some(d) = &s.dataset else { return Vec::new() };
+    let mut notes = vec![format!("dataset {} from {}", d.kind, d.dir.display())];
+    notes.extend(d.team.notes.iter().cloned());
+    let records = trials.iter().flat_map(|t| t.steps.iter().flatten());
+    let (scored, total) = records.fold((0usize, 0usize), |(s, n), r| (s + usize::from(r.scored), n + 1));
+    if d.scores_pose {
+        notes.push(format!("localization scored at {scored} of {total} vehicle-steps (those with truth)"));
+    }
+    notes
+}
+
 /// Builds the report of a set of trials.
 #[must_use]
 pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialResult]) -> Report {
@@ -321,9 +396,9 @@ pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials
         (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64
     };
     let summary = Summary {
-        localization_error_m: mean(all().map(|r| r.position_error)),
-        localization_rmse_m: mean(all().map(|r| r.position_error.powi(2))).sqrt(),
-        ospa_m: mean(all().map(|r| r.ospa)),
+        localization_error_m: mean_scored(all().map(|r| r.position_error)),
+        localization_rmse_m: mean_scored(all().map(|r| r.position_error.powi(2))).sqrt(),
+        ospa_m: mean_scored(all().map(|r| r.ospa)),
         local_slam_ms_per_step: 1e3 * mean(all().map(|r| r.local_seconds)),
         fusion_ms_per_step: 1e3 * mean(all().map(|r| r.fusion_seconds)),
         comm_bytes_per_step: mean(all().map(wire)),
@@ -340,8 +415,8 @@ pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials
             let of = || trials.iter().flat_map(|t| t.steps.iter().map(move |st| &st[i]));
             VehicleReport {
                 id: i,
-                localization_error_m: mean(of().map(|r| r.position_error)),
-                ospa_m: mean(of().map(|r| r.ospa)),
+                localization_error_m: mean_scored(of().map(|r| r.position_error)),
+                ospa_m: mean_scored(of().map(|r| r.ospa)),
                 final_ospa_m: first.and_then(|t| t.steps.last()).map_or(0.0, |st| st[i].ospa),
                 final_map: first
                     .and_then(|t| t.final_maps.get(i))
@@ -368,18 +443,47 @@ pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials
         trials: trials.len(),
         steps: s.steps,
         summary,
-        ospa: OSPA,
+        ospa: ospa_params(s),
         vehicles,
         truth: Truth { final_map: first.map(|t| t.truth_final_map.iter().map(xy).collect()).unwrap_or_default() },
         per_trial: trials
             .iter()
             .map(|t| TrialSummary {
                 trial: t.trial,
-                localization_error_m: mean(t.steps.iter().flatten().map(|r| r.position_error)),
-                ospa_m: mean(t.steps.iter().flatten().map(|r| r.ospa)),
+                localization_error_m: mean_scored(t.steps.iter().flatten().map(|r| r.position_error)),
+                ospa_m: mean_scored(t.steps.iter().flatten().map(|r| r.ospa)),
             })
             .collect(),
         series,
-        notes: Vec::new(),
+        notes: dataset_notes(s, trials),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn score_is_nan_exactly_where_a_dataset_has_no_truth() {
+        let est = Pose::new(3.0, 4.0, 0.0);
+        let truth = Pose::new(0.0, 0.0, 1.0);
+        let map = [Vector2::new(0.0, 0.0)];
+        let none: [Vector2<f64>; 0] = [];
+        let both = Scoring { ospa_cutoff_m: 5.0, scores_map: true };
+        // 3-4-5 triangle; one estimated landmark against an empty truth map costs the cutoff
+        assert_eq!(score(both, true, &est, &truth, &map, &none), (5.0, 5.0));
+        let (e, d) = score(both, false, &est, &truth, &map, &map);
+        assert!(e.is_nan());
+        assert_eq!(d, 0.0);
+        let pose_only = Scoring { ospa_cutoff_m: 5.0, scores_map: false };
+        let (e, d) = score(pose_only, true, &est, &truth, &map, &map);
+        assert_eq!(e, 5.0);
+        assert!(d.is_nan());
+    }
+
+    #[test]
+    fn the_scoring_rules_of_a_simulation_score_the_map() {
+        let s = dmv_scenarios::load("paper-sim").unwrap();
+        assert_eq!(Scoring::of(&s), Scoring { ospa_cutoff_m: s.ospa_cutoff, scores_map: true });
     }
 }

@@ -2,12 +2,14 @@
 //! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
 //! report, and leaves no process and no shared memory behind.
 
-use crate::estimator::load_scenario;
+use crate::estimator::load_scenario_with;
 use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
 use crate::preflight::{clean_stale_runs, preflight, run_dir, run_files, try_lock_run, PreflightError, RUN_LOCK};
+use crate::recorder::{RecordTarget, Recorder, RecorderError};
 use crate::supervisor::{Progress, Supervisor, SupervisorError};
 use crate::topology::TopologySpec;
+use dmv_replay::LogSummary;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -18,6 +20,8 @@ pub struct LaunchOptions {
     /// `standin` (the stand-in estimator), or a scenario (embedded name or TOML path) whose
     /// vehicles run `dmv_agent::slam::Vehicle` on its simulated trial 0.
     pub scenario: String,
+    /// The folder of a dataset scenario, replacing the scenario's own (`--dataset DIR`).
+    pub dataset: Option<PathBuf>,
     /// Team size of the stand-in (a scenario brings its own).
     pub vehicles: usize,
     /// Time steps: the stand-in's (default 10), or at most the scenario's (default all).
@@ -41,12 +45,15 @@ pub struct LaunchOptions {
     pub exe: Option<PathBuf>,
     /// Print progress lines (`step t/T`) on stdout, also when not on a terminal.
     pub quiet: bool,
+    /// Record the run to an MCAP run log ([`crate::recorder`]; scenarios only).
+    pub record: Option<RecordTarget>,
 }
 
 impl Default for LaunchOptions {
     fn default() -> Self {
         Self {
             scenario: "standin".into(),
+            dataset: None,
             vehicles: 4,
             steps: None,
             consensus_steps: 3,
@@ -60,6 +67,7 @@ impl Default for LaunchOptions {
             deadlines: Deadlines::default(),
             exe: None,
             quiet: false,
+            record: None,
         }
     }
 }
@@ -69,6 +77,8 @@ impl Default for LaunchOptions {
 pub struct LaunchOutcome {
     pub report: Report,
     pub report_path: Option<PathBuf>,
+    /// The run log of `--record`.
+    pub recorded: Option<LogSummary>,
 }
 
 /// Why a launch failed.
@@ -95,6 +105,10 @@ pub enum LaunchError {
     /// Another launch with the same run id is running.
     #[error("run id {0:016x} is in use by a running launch")]
     RunIdInUse(u64),
+    /// The recorder could not start, or did not record the whole run (the log holds every
+    /// step before; the report is written).
+    #[error(transparent)]
+    Record(#[from] RecorderError),
     /// A file (plan, report) could not be written.
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
@@ -124,10 +138,18 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
             topology: opts.topology.clone(),
             limits: opts.limits.clone(),
             deadlines: opts.deadlines.clone(),
+            record: opts.record.is_some(),
         }
     } else {
         let trial = 0;
-        let (s, sim) = load_scenario(&opts.scenario, opts.seed, opts.steps, trial)?;
+        let dataset = opts.dataset.as_ref().map(|d| d.display().to_string());
+        let (s, sim) = load_scenario_with(&opts.scenario, dataset.as_deref(), opts.seed, opts.steps, trial)?;
+        if dataset.is_some() && s.dataset.is_none() {
+            return Err(LaunchError::Scenario(crate::estimator::EstimatorError::Scenario {
+                name: opts.scenario.clone(),
+                message: "--dataset applies to dataset scenarios (mrclam, victoria-park); this one is simulated".into(),
+            }));
+        }
         let n = s.vehicles.len();
         let script = match &opts.topology_script {
             Some(p) => {
@@ -158,10 +180,17 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
             steps: s.steps,
             consensus_steps: opts.consensus_steps,
             seed: s.seed,
-            estimator: EstimatorSpec::Scenario { scenario: opts.scenario.clone(), trial, seed: s.seed, steps: s.steps },
+            estimator: EstimatorSpec::Scenario {
+                scenario: opts.scenario.clone(),
+                trial,
+                seed: s.seed,
+                steps: s.steps,
+                dataset,
+            },
             topology: TopologySpec::PerStep(edges),
             limits,
             deadlines: opts.deadlines.clone(),
+            record: opts.record.is_some(),
         }
     };
     plan.validate()?;
@@ -228,18 +257,34 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome, LaunchError> {
     let _ = std::fs::remove_dir_all(&dir);
     drop(lock);
     crate::preflight::remove_run_leftovers(plan.run_id);
-    let mut report = result?;
+    let (mut report, recorded) = result?;
     report.leftover_files = run_files(plan.run_id);
     let report_path = opts.report.clone();
     if let Some(p) = &report_path {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
         std::fs::write(p, text).map_err(io(p))?;
     }
-    Ok(LaunchOutcome { report, report_path })
+    Ok(LaunchOutcome { report, report_path, recorded: recorded.transpose()? })
 }
 
-fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Report, LaunchError> {
+type TeamResult = (Report, Option<Result<LogSummary, RecorderError>>);
+
+fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<TeamResult, LaunchError> {
     let mut sup = Supervisor::open(plan)?;
+    // the recorder subscribes before any agent exists, so it sees every sample
+    let recorder = match &opts.record {
+        Some(target) => {
+            let mut target = target.clone();
+            if let Some(p) = &opts.topology_script {
+                target.topology_text = Some(
+                    std::fs::read_to_string(p)
+                        .map_err(|source| LaunchError::Io { path: p.display().to_string(), source })?,
+                );
+            }
+            Some(Recorder::start(plan, target)?)
+        }
+        None => None,
+    };
     let exe = match &opts.exe {
         Some(e) => e.clone(),
         None => std::env::current_exe().map_err(|source| LaunchError::Io { path: "current_exe".into(), source })?,
@@ -302,6 +347,11 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<Repor
     }
     drop(children);
     sup.cleanup_dead();
+    if let (Some(why), false) = (sup.recorder_detached(), opts.quiet) {
+        eprintln!("recorder detached: {why}");
+    }
     drop(sup);
-    Ok(result?)
+    // after the supervisor is gone: a recorder still waiting for a step sees that and stops
+    let recorded = recorder.map(Recorder::finish);
+    Ok((result?, recorded))
 }

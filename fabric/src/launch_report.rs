@@ -312,6 +312,7 @@ mod tests {
         VehicleStepRecord {
             estimate: Pose::new(0.0, 0.0, 0.0),
             truth: Pose::new(position_error, 0.0, 0.0),
+            scored: true,
             position_error,
             ospa,
             local_seconds: 1e-3,

@@ -63,6 +63,9 @@ struct RunArgs {
     /// Overrides the scenario's number of steps (at most the scenario's own).
     #[arg(long)]
     steps: Option<usize>,
+    /// The folder of a dataset scenario (`mrclam`, `victoria-park`), replacing the scenario's.
+    #[arg(long)]
+    dataset: Option<PathBuf>,
     /// Writes the JSON report here.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -105,7 +108,13 @@ fn tick() {
 
 fn cmd_run(a: RunArgs) -> Result<()> {
     let name = fabric_cli::team_scenario(&a.scenario, a.vehicles)?;
-    let mut scenario = dmv_scenarios::load(&name).with_context(|| format!("loading scenario `{name}`"))?;
+    let mut scenario =
+        dmv_scenarios::load_with(&name, a.dataset.as_deref()).with_context(|| format!("loading scenario `{name}`"))?;
+    anyhow::ensure!(
+        a.dataset.is_none() || scenario.dataset.is_some(),
+        "--dataset applies to dataset scenarios (mrclam, victoria-park); `{}` is simulated",
+        a.scenario
+    );
     if let Some(seed) = a.seed {
         scenario.seed = seed;
     }

@@ -66,7 +66,15 @@ pub enum EstimatorSpec {
     StandIn { components: usize },
     /// `dmv_agent::slam::Vehicle` on trial `trial` of a simulated scenario (embedded name or
     /// TOML path), with its seed and number of steps replaced by these.
-    Scenario { scenario: String, trial: u64, seed: u64, steps: usize },
+    /// `dataset` replaces the folder of a dataset scenario (`--dataset DIR`).
+    Scenario {
+        scenario: String,
+        trial: u64,
+        seed: u64,
+        steps: usize,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        dataset: Option<String>,
+    },
 }
 
 /// One run of a team.
@@ -83,6 +91,10 @@ pub struct Plan {
     pub topology: TopologySpec,
     pub limits: Limits,
     pub deadlines: Deadlines,
+    /// A recorder (`launch --record`, [`crate::recorder`]) takes part: the agents publish a
+    /// step record each step and the supervisor waits for the recorder's acknowledgements.
+    #[serde(default)]
+    pub record: bool,
 }
 
 /// A plan that cannot run.
@@ -127,6 +139,15 @@ impl Plan {
         }
         if l.subscriber_buffer == 0 {
             return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
+        }
+        if self.record {
+            if !matches!(self.estimator, EstimatorSpec::Scenario { .. }) {
+                return Err(PlanError::Limits("recording needs a scenario (the stand-in has no run-log form)".into()));
+            }
+            // the recorder's map subscriber holds a round's map and the final one (see recorder)
+            if l.subscriber_buffer < 2 {
+                return Err(PlanError::Limits("recording needs subscriber_buffer of at least 2".into()));
+            }
         }
         if let EstimatorSpec::StandIn { components } = self.estimator {
             if components > l.max_components {
@@ -191,13 +212,14 @@ pub fn iceoryx_config(run_id: u64, vehicles: usize) -> Config {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix_for(run_id).as_bytes()).expect("prefix is a valid file name");
     let ps = &mut cfg.defaults.publish_subscribe;
+    // the vehicles, the supervisor, the recorder of `launch --record` and a spare (hostile tests)
     ps.max_nodes = vehicles + 4;
     ps.max_subscribers = vehicles + 2;
-    ps.max_publishers = vehicles + 1;
+    ps.max_publishers = vehicles + 2;
     let ev = &mut cfg.defaults.event;
     ev.max_nodes = vehicles + 4;
     ev.max_listeners = vehicles + 2;
-    ev.max_notifiers = vehicles + 1;
+    ev.max_notifiers = vehicles + 2;
     cfg
 }
 
@@ -216,6 +238,7 @@ pub(crate) mod tests {
             topology: TopologySpec::Ring,
             limits: Limits::default(),
             deadlines: Deadlines::default(),
+            record: false,
         }
     }
 
@@ -235,6 +258,15 @@ pub(crate) mod tests {
         let mut p = plan();
         p.limits.initial_slice_len = p.limits.max_components + 1;
         assert!(matches!(p.validate(), Err(PlanError::Limits(_))));
+        // the stand-in has no run-log form; a scenario with a one-sample buffer cannot record
+        let e = Plan { record: true, ..plan() }.validate().unwrap_err().to_string();
+        assert!(e.contains("recording needs a scenario"), "{e}");
+        let scenario =
+            EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3, dataset: None };
+        let mut p = Plan { record: true, estimator: scenario, ..plan() };
+        assert!(p.validate().is_ok());
+        p.limits.subscriber_buffer = 1;
+        assert!(p.validate().unwrap_err().to_string().contains("subscriber_buffer of at least 2"));
     }
 
     #[test]

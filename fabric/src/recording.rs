@@ -39,9 +39,10 @@ pub enum RecordingError {
     Unreplayable { file: String, detail: String },
 }
 
-/// The header of a log of `s` run in process with L = `consensus_steps`.
+/// The header of a log of `s` run in process with L = `consensus_steps`, whose vehicles first
+/// scanned `initial_scans` at their initial poses.
 #[must_use]
-pub fn run_header(s: &Scenario, consensus_steps: usize) -> RunHeader {
+pub fn run_header(s: &Scenario, consensus_steps: usize, initial_scans: &[Vec<Measurement>]) -> RunHeader {
     RunHeader {
         format_version: FORMAT_VERSION,
         scenario_name: s.name.clone(),
@@ -50,10 +51,12 @@ pub fn run_header(s: &Scenario, consensus_steps: usize) -> RunHeader {
         consensus_steps,
         topology_text: None,
         mode: RunMode::InProcess,
+        run_id: None,
         dmvslam_version: env!("CARGO_PKG_VERSION").to_string(),
         vehicles: s.vehicles.len(),
         steps: s.steps as u64,
         dt: s.dt,
+        initial_scans: initial_scans.to_vec(),
     }
 }
 
@@ -170,7 +173,8 @@ pub fn record_trial(
     options: RecordOptions,
     progress: Option<fn()>,
 ) -> Result<(TrialResult, LogSummary), RecordingError> {
-    let mut w = LogWriter::create(path, &run_header(s, consensus_steps), Some(&truth_map(s)), options)?;
+    let initial_scans = dmv_scenarios::trial_inputs(s, RECORDED_TRIAL).initial_scans;
+    let mut w = LogWriter::create(path, &run_header(s, consensus_steps, &initial_scans), Some(&truth_map(s)), options)?;
     let result = run_trial_observed(
         s,
         RECORDED_TRIAL,
@@ -189,9 +193,8 @@ pub fn record_trial(
 pub fn scenario_of(log: &RunLog, file: &str) -> Result<Scenario, RecordingError> {
     let bad = |detail: String| RecordingError::Unreplayable { file: file.to_string(), detail };
     let h = log.header.as_ref().ok_or_else(|| bad("no /header record".into()))?;
-    if h.mode != RunMode::InProcess {
-        return Err(bad(format!("recorded in {:?} mode; replay re-runs in-process logs", h.mode)));
-    }
+    // both modes replay: a launch is bit-identical to the in-process team on the same inputs
+    // and adjacency (tests/e2e/vehicle.rs), so its log is re-run by the in-process team too
     let origin = format!("{file}:/header.scenario_text");
     let mut s = dmv_scenarios::parse(&h.scenario_text, &origin)
         .map_err(|source| RecordingError::Scenario { origin, source: Box::new(source) })?;
@@ -211,7 +214,8 @@ pub fn replay(log: &RunLog, file: &str, consensus_steps: usize) -> Result<Vec<St
     let n = s.vehicles.len();
     let truth_map = log.truth_map.as_ref().ok_or_else(|| bad("no /truth_map record".into()))?;
     let landmarks = truth_map.positions();
-    let mut team = build_team(&s, RECORDED_TRIAL, consensus_steps);
+    let header = log.header.as_ref().ok_or_else(|| bad("no /header record".into()))?;
+    let mut team = build_team(&s, RECORDED_TRIAL, consensus_steps, &header.initial_scans);
     let mut seen = vec![false; landmarks.len()];
     let mut out = Vec::with_capacity(log.steps.len());
     for rec in &log.steps {
@@ -246,7 +250,7 @@ pub fn replay(log: &RunLog, file: &str, consensus_steps: usize) -> Result<Vec<St
             .map(|((o, veh), p): ((&VehicleStepOutcome, _), &Pose)| {
                 (
                     position_error(&o.report.pose, p),
-                    ospa(&veh.landmarks(), &truth_set, OSPA.cutoff_m, f64::from(OSPA.order)),
+                    ospa(&veh.landmarks(), &truth_set, s.ospa_cutoff, f64::from(OSPA.order)),
                 )
             })
             .collect();

@@ -17,10 +17,13 @@ pub struct OspaParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct Summary {
     /// Mean position error of the MAP pose [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
     /// Root mean square of the position error [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_rmse_m: f64,
     /// Mean OSPA between the extracted and the true map [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
     /// Mean wall time of one local step per vehicle [ms].
     pub local_slam_ms_per_step: f64,
@@ -45,10 +48,13 @@ pub struct Summary {
 pub struct VehicleReport {
     pub id: usize,
     /// Mean over steps and trials [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
     /// Mean over steps and trials [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
     /// OSPA at the final step of the first trial [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub final_ospa_m: f64,
     pub final_map: Vec<[f64; 2]>,
     pub final_pose: [f64; 3],
@@ -65,9 +71,11 @@ pub struct Series {
     pub links: Vec<usize>,
     /// Landmarks inside the FoV of each vehicle at each step: `[step][vehicle]`.
     pub landmarks_in_view: Vec<Vec<usize>>,
-    /// Position error `[step][vehicle]` [m].
+    /// Position error `[step][vehicle]` [m]; `null` where there is no truth (datasets).
+    #[serde(deserialize_with = "nullable::series")]
     pub localization_error_m: Vec<Vec<f64>>,
-    /// OSPA `[step][vehicle]` [m].
+    /// OSPA `[step][vehicle]` [m]; `null` without landmark truth (Victoria Park).
+    #[serde(deserialize_with = "nullable::series")]
     pub ospa_m: Vec<Vec<f64>>,
 }
 
@@ -75,7 +83,9 @@ pub struct Series {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrialSummary {
     pub trial: u64,
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
+    #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
 }
 
@@ -115,14 +125,31 @@ pub const PAPER_TABLE_I: [PaperColumn; 3] = [
     (0.78, Some(0.68), 2.56, 12.19, Some(3121.5)),
 ];
 
+/// The paper's Table II (UTIAS MRCLAM), DMV-PHD-SLAM, L = 0, 1.
+pub const PAPER_TABLE_II: [PaperColumn; 2] =
+    [(0.07, None, 0.21, 0.60, None), (0.09, Some(0.02), 0.14, 0.19, Some(357.2))];
+
+/// The paper's Table III (Victoria Park), L = 0, 1 (no OSPA: no landmark truth).
+pub const PAPER_TABLE_III: [PaperColumn; 2] =
+    [(1.76, None, 2.44, f64::NAN, None), (2.79, Some(0.27), 1.85, f64::NAN, Some(2748.3))];
+
 impl Report {
     /// The summary as a text table shaped like the paper's Table I, with the paper's
     /// DMV-PHD-SLAM column for the same L beside ours when the scenario is `paper-sim`.
     #[must_use]
     pub fn table(&self) -> String {
         let s = &self.summary;
-        let paper = (self.scenario == "paper-sim").then(|| PAPER_TABLE_I.get(self.consensus_steps)).flatten();
-        let fmt_opt = |v: Option<f64>, scale: f64| v.map_or("—".to_string(), |x| format!("{:.2}", x * scale));
+        let l = self.consensus_steps;
+        let paper = match self.scenario.as_str() {
+            "paper-sim" => PAPER_TABLE_I.get(l),
+            "mrclam" => PAPER_TABLE_II.get(l),
+            "victoria-park" => PAPER_TABLE_III.get(l),
+            _ => None,
+        };
+        let fmt_opt = |v: Option<f64>, scale: f64| {
+            v.filter(|x| x.is_finite()).map_or("—".to_string(), |x| format!("{:.2}", x * scale))
+        };
+        let fmt2 = |x: f64| if x.is_finite() { format!("{x:.2}") } else { "—".to_string() };
         let mut out = String::new();
         out.push_str(&format!(
             "DMV-PHD-SLAM, scenario {}, {} mode, L = {}, {} trial(s) from seed {}, {} steps\n",
@@ -140,12 +167,8 @@ impl Report {
                 format!("{:.3}", s.fusion_ms_per_step),
                 fmt_opt(paper.and_then(|p| p.1), 1e3),
             ),
-            (
-                "Vehicle localization error [m]",
-                format!("{:.2}", s.localization_error_m),
-                fmt_opt(paper.map(|p| p.2), 1.0),
-            ),
-            ("OSPA [m]", format!("{:.2}", s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
+            ("Vehicle localization error [m]", fmt2(s.localization_error_m), fmt_opt(paper.map(|p| p.2), 1.0)),
+            ("OSPA [m]", fmt2(s.ospa_m), fmt_opt(paper.map(|p| p.3), 1.0)),
             (
                 "Communication burden [Byte] (paper)",
                 format!("{:.1}", s.comm_bytes_per_step_paper),
@@ -164,5 +187,39 @@ impl Report {
             out.push_str(&format!("note: {n}\n"));
         }
         out
+    }
+}
+
+/// Reading back the scores a report writes as `null` (NaN: not scored, see
+/// `crate::inprocess::score`).
+mod nullable {
+    use serde::{Deserialize, Deserializer};
+
+    pub fn f64<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    pub fn series<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>, D::Error> {
+        let rows = Vec::<Vec<Option<f64>>>::deserialize(d)?;
+        Ok(rows.into_iter().map(|r| r.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect()).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unscored_values_are_written_null_and_read_back_nan() {
+        let v = TrialSummary { trial: 3, localization_error_m: f64::NAN, ospa_m: 1.5 };
+        let text = serde_json::to_string(&v).unwrap();
+        assert_eq!(text, r#"{"trial":3,"localization_error_m":null,"ospa_m":1.5}"#);
+        let back: TrialSummary = serde_json::from_str(&text).unwrap();
+        assert!(back.localization_error_m.is_nan());
+        assert_eq!(back.ospa_m, 1.5);
+        let s = Series { links: vec![1], ospa_m: vec![vec![f64::NAN, 2.0]], ..Series::default() };
+        let back: Series = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert!(back.ospa_m[0][0].is_nan());
+        assert_eq!(back.ospa_m[0][1], 2.0);
     }
 }

@@ -16,7 +16,7 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 /// Version of the record layout below; bumped on any incompatible change.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// How the run was executed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -42,6 +42,10 @@ pub struct RunHeader {
     /// The topology script, verbatim, when the run used one.
     pub topology_text: Option<String>,
     pub mode: RunMode,
+    /// The run id of a `launch` (16 hex digits); `null` for the in-process team. Absent in
+    /// logs written before it existed, which read as `None`.
+    #[serde(default)]
+    pub run_id: Option<String>,
     pub dmvslam_version: String,
     /// Number of vehicles N; vehicle ids are `0..N`.
     pub vehicles: usize,
@@ -49,6 +53,9 @@ pub struct RunHeader {
     pub steps: u64,
     /// Sampling interval T [s]; the MCAP log time of step `t` is `t · round(dt · 10⁹)` ns.
     pub dt: f64,
+    /// Each vehicle's scan at its initial pose, before step 0 (empty when the scenario has
+    /// none); added in format version 2.
+    pub initial_scans: Vec<Vec<Measurement>>,
 }
 
 /// The inputs of one vehicle in one step.
@@ -309,7 +316,14 @@ fn check_components(path: &str, comps: &[ComponentRecord]) -> Option<(String, f6
 
 impl CheckFinite for RunHeader {
     fn first_non_finite(&self) -> Option<(String, f64)> {
-        check("dt", self.dt)
+        check("dt", self.dt).or_else(|| {
+            self.initial_scans.iter().enumerate().find_map(|(i, zs)| {
+                zs.iter().enumerate().find_map(|(j, z)| {
+                    check(&format!("initial_scans[{i}][{j}].range"), z.range)
+                        .or_else(|| check(&format!("initial_scans[{i}][{j}].bearing"), z.bearing))
+                })
+            })
+        })
     }
 }
 

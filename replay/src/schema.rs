@@ -76,10 +76,15 @@ pub fn schema_for(topic: &str) -> Option<(&'static str, Value)> {
                     "consensus_steps": int("consensus iterations L per step"),
                     "topology_text": { "type": ["string", "null"], "description": "topology script" },
                     "mode": { "type": "string", "enum": ["in-process", "multi-process"] },
+                    "run_id": { "type": ["string", "null"], "description": "run id of a launch (hex)" },
                     "dmvslam_version": { "type": "string" },
                     "vehicles": int("number of vehicles"),
                     "steps": int("configured number of steps"),
                     "dt": num("sampling interval [s]"),
+                    "initial_scans": { "type": "array", "description": "per vehicle, the scan at its initial pose",
+                        "items": { "type": "array", "items": object("range-bearing", json!({
+                            "range": num("range [m]"), "bearing": num("bearing [rad]"),
+                        })) } },
                 }),
             ),
         ),
@@ -268,10 +273,12 @@ pub(crate) mod tests {
             consensus_steps: 1,
             topology_text: topology,
             mode: RunMode::MultiProcess,
+            run_id: Some("00000000000000ab".into()),
             dmvslam_version: "0".into(),
             vehicles: 2,
             steps: 3,
             dt: 1.0,
+            initial_scans: vec![vec![Measurement::new(5.0, 0.1)], vec![]],
         };
         let samples: Vec<(&str, Value)> = vec![
             ("/header", serde_json::to_value(header(None)).unwrap()),

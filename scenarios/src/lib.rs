@@ -5,10 +5,13 @@
 //! - [`sim`]: [`simulate`] ground truth, noisy odometry, detections and clutter, and the
 //!   distance-based communication graph; [`stats`] summarises a run.
 //! - [`generator`]: `team-<N>`, N vehicles laid out in the world of paper-sim.
-//! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park.
+//! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park, and the teams built from them.
+//! - [`dataset_source`]: dataset scenarios (`[dataset]`) and [`trial_inputs`], the inputs of
+//!   a trial whether simulated or from a dataset.
 //! - [`topology`]: scripted adjacency (windows, events, partitions, drops).
 
 pub mod controls;
+pub mod dataset_source;
 pub mod datasets;
 mod filter_table;
 pub mod generator;
@@ -24,8 +27,12 @@ pub mod topology;
 #[cfg(test)]
 mod topology_tests;
 
+pub use dataset_source::{data_root, trial_inputs, DatasetSource};
 pub use scenario::{
-    embedded_names, load, parse, Area, Scenario, ScenarioError, VehicleSpec, WorldModel, PAPER_SIM_TOML,
+    embedded_names, load, load_with, parse, parse_with, Area, Scenario, ScenarioError, VehicleSpec, WorldModel,
+    MRCLAM_TOML, PAPER_SIM_TOML, VICTORIA_PARK_TOML,
 };
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
 pub use topology::{Topology, TopologyError};
+#[cfg(test)]
+mod dataset_source_tests;

@@ -182,6 +182,14 @@ fn clutter_is_poisson_uniform_in_the_fov_and_shuffled() {
         let is_detection = |z: &Measurement| truth.contains(z);
         let clutter: Vec<&Measurement> = v.measurements.iter().filter(|z| !is_detection(z)).collect();
         assert_eq!(v.measurements.len() - clutter.len(), truth.len());
+        // the labels follow the shuffle: a detection carries its landmark, clutter none
+        assert_eq!(v.labels.len(), v.measurements.len());
+        for (z, l) in v.measurements.iter().zip(&v.labels) {
+            match l {
+                Some(j) => assert_eq!(*z, s.world.sensor.predict(&s.landmarks[*j], &v.true_pose)),
+                None => assert!(!is_detection(z)),
+            }
+        }
         count += clutter.len();
         r_sum += clutter.iter().map(|z| z.range).sum::<f64>();
         assert!(clutter.iter().all(|z| f.contains(z)));
@@ -218,13 +226,16 @@ fn links_follow_the_distance_rule() {
 fn stats_on_a_hand_made_run() {
     let vs = |x: f64, in_view: Vec<usize>| VehicleStep {
         true_pose: Pose::new(x, 0.0, 0.0),
+        has_truth: true,
         odometry: Control::default(),
         measurements: vec![Measurement::default(); in_view.len() + 1],
+        labels: vec![None; in_view.len() + 1],
         in_view,
     };
     let run = SimRun {
         landmarks: vec![Vector2::zeros(); 4],
         initial_poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(10.0, 0.0, 0.0)],
+        initial_scans: vec![vec![], vec![]],
         steps: vec![
             SimStep { t: 0, vehicles: vec![vs(1.0, vec![0]), vs(10.0, vec![])], edges: vec![] },
             SimStep { t: 1, vehicles: vec![vs(3.0, vec![0, 1]), vs(10.0, vec![1])], edges: vec![(0, 1)] },
@@ -285,4 +296,35 @@ fn paper_sim_design_constraints() {
     assert!(st.coverage >= 0.9, "coverage {}", st.coverage);
     // the truth is trial-independent, so these are properties of the design
     assert_eq!(stats(&simulate(&s, 17)).links_per_step, st.links_per_step);
+}
+
+/// The scan at the initial pose sees exactly the landmarks in the FoV there (noiseless sensor),
+/// comes from its own streams (turning it off leaves every later step bit-identical), and is
+/// empty when `sensor.initial_scan = false`.
+#[test]
+fn initial_scan_measures_the_landmarks_in_view_of_the_initial_pose() {
+    let lms = "[[30.0, 5.0], [80.0, -40.0], [-20.0, 0.0], [10.0, 150.0], [200.0, 0.0], [40.0, 70.0]]";
+    let s = world(EXACT, lms, 20, FILTER_OK);
+    let off_sensor =
+        "{ sigma_range = 0.0, sigma_bearing = 0.0, detection_probability = 1.0, clutter_intensity = 0.0, initial_scan = false }";
+    let off = world(off_sensor, lms, 20, FILTER_OK);
+    assert!(s.world.initial_scan && !off.world.initial_scan);
+    let (a, b) = (simulate(&s, 0), simulate(&off, 0));
+    assert_eq!(a.steps, b.steps);
+    assert!(b.initial_scans.iter().all(Vec::is_empty));
+    assert_eq!(a.initial_scans.len(), 2);
+    for (v, zs) in s.vehicles.iter().zip(&a.initial_scans) {
+        let key = |m: &Measurement| (m.range, m.bearing);
+        let mut expect: Vec<Measurement> = s
+            .landmarks
+            .iter()
+            .map(|m| s.world.sensor.predict(m, &v.initial_pose))
+            .filter(|z| s.world.fov.contains(z))
+            .collect();
+        let mut got = zs.clone();
+        expect.sort_by(|x, y| key(x).partial_cmp(&key(y)).unwrap());
+        got.sort_by(|x, y| key(x).partial_cmp(&key(y)).unwrap());
+        assert_eq!(got, expect);
+        assert!(!got.is_empty());
+    }
 }

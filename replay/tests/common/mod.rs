@@ -15,10 +15,12 @@ pub fn header(vehicles: usize, steps: u64, consensus_steps: usize) -> RunHeader 
         consensus_steps,
         topology_text: Some("t = 0: 0-1\n".into()),
         mode: RunMode::InProcess,
+        run_id: None,
         dmvslam_version: "0.1.0-test".into(),
         vehicles,
         steps,
         dt: 0.5,
+        initial_scans: (0..vehicles).map(|i| vec![Measurement::new(10.0 + i as f64, 0.25)]).collect(),
     }
 }
 
