@@ -78,11 +78,19 @@ struct Agent<'a> {
     rejects: [u64; RejectReason::COUNT],
     step: u64,
     components_sent: u64,
-    /// The record service when the run is recorded (`launch --record`), and what the step's
-    /// record needs: the fusion wall time and the broadcast count at the step's start.
+    /// The record service when the run is recorded (`launch --record`).
     record: Option<RecordSender>,
-    fusion_seconds: f64,
-    sent_before_step: u64,
+    /// This time step's counters and scores, reported with `Correct`.
+    this_step: StepCounters,
+}
+
+/// What an agent measured of the current time step.
+#[derive(Clone, Copy, Debug, Default)]
+struct StepCounters {
+    components_sent: u64,
+    messages: u32,
+    fusion: Duration,
+    score: Option<crate::estimator::StepScore>,
 }
 
 /// Entry point of `dmvslam agent`.
@@ -144,9 +152,8 @@ impl<'a> Agent<'a> {
             rejects: [0; RejectReason::COUNT],
             step: 0,
             components_sent: 0,
+            this_step: StepCounters::default(),
             record,
-            fusion_seconds: 0.0,
-            sent_before_step: 0,
         })
     }
 
@@ -164,9 +171,8 @@ impl<'a> Agent<'a> {
             match phase {
                 Phase::Ready => {}
                 Phase::Topology => {
+                    self.this_step = StepCounters::default();
                     self.relink(&cmd)?;
-                    self.fusion_seconds = 0.0;
-                    self.sent_before_step = self.components_sent;
                     self.report(Phase::Topology, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Round => {
@@ -182,7 +188,7 @@ impl<'a> Agent<'a> {
                 }
                 Phase::Correct => {
                     let start = Instant::now();
-                    self.est.local_step(cmd.step as usize);
+                    self.this_step.score = self.est.local_step(cmd.step as usize);
                     let local_seconds = start.elapsed().as_secs_f64();
                     self.send_record(cmd.step, local_seconds)?;
                     self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
@@ -296,6 +302,8 @@ impl<'a> Agent<'a> {
         let nw = cmd.neighbour_weights().unwrap_or_default();
         if !nw.is_empty() {
             self.components_sent += map.components.len() as u64;
+            self.this_step.components_sent += map.components.len() as u64;
+            self.this_step.messages += 1;
         }
         let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
         let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
@@ -385,7 +393,7 @@ impl<'a> Agent<'a> {
         }
         let start = Instant::now();
         self.est.fuse(own, &fused);
-        self.fusion_seconds += start.elapsed().as_secs_f64();
+        self.this_step.fusion += start.elapsed();
         Ok((nw.len() - fused.len()) as u32)
     }
 
@@ -403,15 +411,16 @@ impl<'a> Agent<'a> {
             report,
             map: &map,
             local_ms: 1e3 * local_seconds,
-            fusion_ms: 1e3 * self.fusion_seconds,
-            components_sent: self.components_sent - self.sent_before_step,
+            fusion_ms: 1e3 * self.this_step.fusion.as_secs_f64(),
+            components_sent: self.this_step.components_sent,
         };
         r.step(step, self.map_pub.id().value(), &d)?;
         Ok(())
     }
 
     /// Answers a command; `map` (length and digest) only with the final one, since a map
-    /// estimate costs a reduction for some estimators.
+    /// estimate costs a reduction for some estimators. `Correct` carries the step's counters and
+    /// scores, `Finish` the process's memory.
     fn report(
         &self,
         phase: Phase,
@@ -421,6 +430,9 @@ impl<'a> Agent<'a> {
         missing: u32,
         map: Option<&GmMap>,
     ) -> Result<(), AgentError> {
+        let correct = phase == Phase::Correct;
+        let score = self.this_step.score.filter(|_| correct);
+        let memory = if phase == Phase::Finish { crate::memory::own_rss_kib() } else { (0, 0) };
         self.status.send(Status {
             version: PROTOCOL_VERSION,
             agent: self.id as u32,
@@ -436,6 +448,18 @@ impl<'a> Agent<'a> {
             digest: map.map_or(0, wire::map_digest),
             publisher: self.map_pub.id().value(),
             components_sent: self.components_sent,
+            scored: u32::from(correct && score.is_some()),
+            in_view: score.map_or(0, |s| s.in_view as u32),
+            map_components: score.map_or(0, |s| s.map_components as u64),
+            resampled: score.map_or(0, |s| u32::from(s.resampled)),
+            step_messages: if correct { self.this_step.messages } else { 0 },
+            position_error: score.map_or(0.0, |s| s.position_error),
+            ospa: score.map_or(0.0, |s| s.ospa),
+            local_ns: score.map_or(0, |s| (s.local_seconds * 1e9) as u64),
+            fusion_ns: if correct { self.this_step.fusion.as_nanos() as u64 } else { 0 },
+            step_components_sent: if correct { self.this_step.components_sent } else { 0 },
+            vm_hwm_kib: memory.0,
+            vm_rss_kib: memory.1,
         })?;
         Ok(())
     }

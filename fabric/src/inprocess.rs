@@ -7,7 +7,7 @@ use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
 use dmv_agent::team::{Team, TeamInputs, VehicleStepOutcome};
 use dmv_agent::{Control, GmMap, Measurement, Pose};
-use dmv_scenarios::{trial_inputs, Scenario, SimRun, SimStep};
+use dmv_scenarios::{trial_inputs, Scenario, SimRun, SimStep, Topology};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
@@ -119,6 +119,44 @@ pub fn run_trial(s: &Scenario, trial: u64, consensus_steps: usize, progress: Opt
     }
 }
 
+/// What a scenario scores: the OSPA cutoff, and whether there is a truth map (a dataset
+/// scenario may have none; a simulation always has one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scoring {
+    pub ospa_cutoff_m: f64,
+    pub scores_map: bool,
+}
+
+impl Scoring {
+    /// The scoring rules of scenario `s`.
+    #[must_use]
+    pub fn of(s: &Scenario) -> Self {
+        Self { ospa_cutoff_m: s.ospa_cutoff, scores_map: s.dataset.as_ref().is_none_or(|d| d.scores_map) }
+    }
+}
+
+/// The scores of one vehicle at one step: the position error of its pose estimate (NaN when
+/// the step has no truth pose, `has_truth` false) and the OSPA distance of its extracted
+/// landmarks to the truth map RFS (NaN when the scenario scores no map). Both runners score
+/// with this function (`launch` in each agent process, see `crate::estimator`).
+#[must_use]
+pub fn score(
+    rules: Scoring,
+    has_truth: bool,
+    estimate: &Pose,
+    truth: &Pose,
+    landmarks: &[Vector2<f64>],
+    truth_map: &[Vector2<f64>],
+) -> (f64, f64) {
+    let err = if has_truth { position_error(estimate, truth) } else { f64::NAN };
+    let d = if rules.scores_map {
+        ospa(landmarks, truth_map, rules.ospa_cutoff_m, f64::from(OSPA.order))
+    } else {
+        f64::NAN
+    };
+    (err, d)
+}
+
 /// The type of "no observer" for [`run_trial_observed`].
 type NoObserver = fn(&StepView<'_>) -> Result<(), std::convert::Infallible>;
 
@@ -147,10 +185,45 @@ pub fn run_trial_observed<E>(
     trial: u64,
     consensus_steps: usize,
     progress: Option<fn()>,
+    on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
+) -> Result<TrialResult, E> {
+    run_trial_scripted(s, trial, consensus_steps, None, progress, on_step)
+}
+
+/// Runs one trial with a topology script applied on top of the distance rule (the adjacency of
+/// `launch --topology`): [`run_trial`] with `topology`.
+#[must_use]
+pub fn run_trial_with_topology(
+    s: &Scenario,
+    trial: u64,
+    consensus_steps: usize,
+    topology: Option<&Topology>,
+    progress: Option<fn()>,
+) -> TrialResult {
+    let no_observer: Option<NoObserver> = None;
+    match run_trial_scripted(s, trial, consensus_steps, topology, progress, no_observer) {
+        Ok(r) => r,
+        Err(never) => match never {},
+    }
+}
+
+/// [`run_trial_observed`] with the adjacency of each step passed through `topology` (when given).
+pub fn run_trial_scripted<E>(
+    s: &Scenario,
+    trial: u64,
+    consensus_steps: usize,
+    topology: Option<&Topology>,
+    progress: Option<fn()>,
     mut on_step: Option<impl FnMut(&StepView<'_>) -> Result<(), E>>,
 ) -> Result<TrialResult, E> {
-    let sim = trial_inputs(s, trial);
-    let map_truth = s.dataset.as_ref().is_none_or(|d| d.scores_map);
+    let mut sim = trial_inputs(s, trial);
+    if let Some(t) = topology {
+        let n = s.vehicles.len();
+        for st in &mut sim.steps {
+            st.edges = t.edges(st.t, &st.edges, n);
+        }
+    }
+    let rules = Scoring::of(s);
     let truths = truth_sets(&sim);
     let mut team = build_team(s, trial, consensus_steps, &sim.initial_scans);
     let mut steps = Vec::with_capacity(sim.steps.len());
@@ -171,17 +244,14 @@ pub fn run_trial_observed<E>(
             .zip(team.vehicles())
             .zip(&st.vehicles)
             .map(|((o, veh), vs)| {
-                let est_map = veh.landmarks();
+                let (position_error, ospa) =
+                    score(rules, vs.has_truth, &o.report.pose, &vs.true_pose, &veh.landmarks(), &truth);
                 VehicleStepRecord {
                     estimate: o.report.pose,
                     truth: vs.true_pose,
                     scored: vs.has_truth,
-                    position_error: if vs.has_truth { position_error(&o.report.pose, &vs.true_pose) } else { f64::NAN },
-                    ospa: if map_truth {
-                        ospa(&est_map, &truth, s.ospa_cutoff, f64::from(OSPA.order))
-                    } else {
-                        f64::NAN
-                    },
+                    position_error,
+                    ospa,
                     local_seconds: o.local_seconds,
                     fusion_seconds: o.fusion_seconds,
                     components_sent: o.components_sent,
@@ -227,9 +297,15 @@ pub fn run_trial_observed<E>(
 /// Runs all trials (in parallel) and summarises them.
 #[must_use]
 pub fn run(opts: &RunOptions) -> (Report, Vec<TrialResult>) {
+    run_with_topology(opts, None)
+}
+
+/// [`run`] with a topology script applied on top of the distance rule in every trial.
+#[must_use]
+pub fn run_with_topology(opts: &RunOptions, topology: Option<&Topology>) -> (Report, Vec<TrialResult>) {
     let trials: Vec<TrialResult> = (0..opts.trials as u64)
         .into_par_iter()
-        .map(|t| run_trial(&opts.scenario, t, opts.consensus_steps, opts.progress))
+        .map(|t| run_trial_with_topology(&opts.scenario, t, opts.consensus_steps, topology, opts.progress))
         .collect();
     (summarise(&opts.scenario, opts.consensus_steps, "in-process", &trials), trials)
 }
@@ -262,8 +338,38 @@ fn pose3(p: &Pose) -> [f64; 3] {
     [p.x, p.y, p.theta]
 }
 
+/// What a report is built from, per trial: borrowed from a [`TrialResult`] (`run`) or assembled
+/// from the agents' status messages (`launch`, `crate::launch_report`).
+#[derive(Clone, Copy, Debug)]
+pub struct TrialScores<'a> {
+    pub trial: u64,
+    /// `[step][vehicle]`.
+    pub steps: &'a [Vec<VehicleStepRecord>],
+    pub links: &'a [usize],
+    pub final_maps: &'a [Vec<Vector2<f64>>],
+    pub final_poses: &'a [Pose],
+    pub truth_final_poses: &'a [Pose],
+    pub truth_final_map: &'a [Vector2<f64>],
+}
+
+impl TrialResult {
+    /// The scores of this trial.
+    #[must_use]
+    pub fn scores(&self) -> TrialScores<'_> {
+        TrialScores {
+            trial: self.trial,
+            steps: &self.steps,
+            links: &self.links,
+            final_maps: &self.final_maps,
+            final_poses: &self.final_poses,
+            truth_final_poses: &self.truth_final_poses,
+            truth_final_map: &self.truth_final_map,
+        }
+    }
+}
+
 /// What the report says about a dataset scenario's scoring (nothing for a simulation).
-fn dataset_notes(s: &Scenario, trials: &[TrialResult]) -> Vec<String> {
+fn dataset_notes(s: &Scenario, trials: &[TrialScores<'_>]) -> Vec<String> {
     let Some(d) = &s.dataset else { return Vec::new() };
     let mut notes = vec![format!("dataset {} from {}", d.kind, d.dir.display())];
     notes.extend(d.team.notes.iter().cloned());
@@ -278,6 +384,13 @@ fn dataset_notes(s: &Scenario, trials: &[TrialResult]) -> Vec<String> {
 /// Builds the report of a set of trials.
 #[must_use]
 pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialResult]) -> Report {
+    let scores: Vec<TrialScores<'_>> = trials.iter().map(TrialResult::scores).collect();
+    summarise_scores(s, consensus_steps, mode, &scores)
+}
+
+/// Builds the report of a set of trials from their scores (`run` and `launch` alike).
+#[must_use]
+pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialScores<'_>]) -> Report {
     let all = || trials.iter().flat_map(|t| t.steps.iter().flatten());
     let wire = |r: &VehicleStepRecord| {
         (WIRE_HEADER_BYTES * r.messages_sent + WIRE_BYTES_PER_COMPONENT * r.components_sent) as f64
@@ -305,15 +418,18 @@ pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[Tri
                 localization_error_m: mean_scored(of().map(|r| r.position_error)),
                 ospa_m: mean_scored(of().map(|r| r.ospa)),
                 final_ospa_m: first.and_then(|t| t.steps.last()).map_or(0.0, |st| st[i].ospa),
-                final_map: first.map(|t| t.final_maps[i].iter().map(xy).collect()).unwrap_or_default(),
-                final_pose: first.map_or([0.0; 3], |t| pose3(&t.final_poses[i])),
+                final_map: first
+                    .and_then(|t| t.final_maps.get(i))
+                    .map(|m| m.iter().map(xy).collect())
+                    .unwrap_or_default(),
+                final_pose: first.and_then(|t| t.final_poses.get(i)).map_or([0.0; 3], pose3),
                 true_final_pose: first.and_then(|t| t.truth_final_poses.get(i)).map_or([0.0; 3], pose3),
                 died_at_step: None,
             }
         })
         .collect();
     let series = first.map_or_else(Series::default, |t| Series {
-        links: t.links.clone(),
+        links: t.links.to_vec(),
         landmarks_in_view: t.steps.iter().map(|st| st.iter().map(|r| r.in_view).collect()).collect(),
         localization_error_m: t.steps.iter().map(|st| st.iter().map(|r| r.position_error).collect()).collect(),
         ospa_m: t.steps.iter().map(|st| st.iter().map(|r| r.ospa).collect()).collect(),
@@ -340,5 +456,34 @@ pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[Tri
             .collect(),
         series,
         notes: dataset_notes(s, trials),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn score_is_nan_exactly_where_a_dataset_has_no_truth() {
+        let est = Pose::new(3.0, 4.0, 0.0);
+        let truth = Pose::new(0.0, 0.0, 1.0);
+        let map = [Vector2::new(0.0, 0.0)];
+        let none: [Vector2<f64>; 0] = [];
+        let both = Scoring { ospa_cutoff_m: 5.0, scores_map: true };
+        // 3-4-5 triangle; one estimated landmark against an empty truth map costs the cutoff
+        assert_eq!(score(both, true, &est, &truth, &map, &none), (5.0, 5.0));
+        let (e, d) = score(both, false, &est, &truth, &map, &map);
+        assert!(e.is_nan());
+        assert_eq!(d, 0.0);
+        let pose_only = Scoring { ospa_cutoff_m: 5.0, scores_map: false };
+        let (e, d) = score(pose_only, true, &est, &truth, &map, &map);
+        assert_eq!(e, 5.0);
+        assert!(d.is_nan());
+    }
+
+    #[test]
+    fn the_scoring_rules_of_a_simulation_score_the_map() {
+        let s = dmv_scenarios::load("paper-sim").unwrap();
+        assert_eq!(Scoring::of(&s), Scoring { ospa_cutoff_m: s.ospa_cutoff, scores_map: true });
     }
 }

@@ -374,6 +374,18 @@ impl Context {
             digest: 0,
             publisher: 0,
             components_sent: 0,
+            scored: 0,
+            in_view: 0,
+            map_components: 0,
+            resampled: 0,
+            step_messages: 0,
+            position_error: 0.0,
+            ospa: 0.0,
+            local_ns: 0,
+            fusion_ns: 0,
+            step_components_sent: 0,
+            vm_hwm_kib: 0,
+            vm_rss_kib: 0,
         }
     }
 

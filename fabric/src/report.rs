@@ -17,10 +17,13 @@ pub struct OspaParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct Summary {
     /// Mean position error of the MAP pose [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
     /// Root mean square of the position error [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_rmse_m: f64,
     /// Mean OSPA between the extracted and the true map [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
     /// Mean wall time of one local step per vehicle [ms].
     pub local_slam_ms_per_step: f64,
@@ -45,10 +48,13 @@ pub struct Summary {
 pub struct VehicleReport {
     pub id: usize,
     /// Mean over steps and trials [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
     /// Mean over steps and trials [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
     /// OSPA at the final step of the first trial [m].
+    #[serde(deserialize_with = "nullable::f64")]
     pub final_ospa_m: f64,
     pub final_map: Vec<[f64; 2]>,
     pub final_pose: [f64; 3],
@@ -66,8 +72,10 @@ pub struct Series {
     /// Landmarks inside the FoV of each vehicle at each step: `[step][vehicle]`.
     pub landmarks_in_view: Vec<Vec<usize>>,
     /// Position error `[step][vehicle]` [m]; `null` where there is no truth (datasets).
+    #[serde(deserialize_with = "nullable::series")]
     pub localization_error_m: Vec<Vec<f64>>,
     /// OSPA `[step][vehicle]` [m]; `null` without landmark truth (Victoria Park).
+    #[serde(deserialize_with = "nullable::series")]
     pub ospa_m: Vec<Vec<f64>>,
 }
 
@@ -75,7 +83,9 @@ pub struct Series {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrialSummary {
     pub trial: u64,
+    #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
+    #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
 }
 
@@ -177,5 +187,39 @@ impl Report {
             out.push_str(&format!("note: {n}\n"));
         }
         out
+    }
+}
+
+/// Reading back the scores a report writes as `null` (NaN: not scored, see
+/// `crate::inprocess::score`).
+mod nullable {
+    use serde::{Deserialize, Deserializer};
+
+    pub fn f64<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    pub fn series<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>, D::Error> {
+        let rows = Vec::<Vec<Option<f64>>>::deserialize(d)?;
+        Ok(rows.into_iter().map(|r| r.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect()).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unscored_values_are_written_null_and_read_back_nan() {
+        let v = TrialSummary { trial: 3, localization_error_m: f64::NAN, ospa_m: 1.5 };
+        let text = serde_json::to_string(&v).unwrap();
+        assert_eq!(text, r#"{"trial":3,"localization_error_m":null,"ospa_m":1.5}"#);
+        let back: TrialSummary = serde_json::from_str(&text).unwrap();
+        assert!(back.localization_error_m.is_nan());
+        assert_eq!(back.ospa_m, 1.5);
+        let s = Series { links: vec![1], ospa_m: vec![vec![f64::NAN, 2.0]], ..Series::default() };
+        let back: Series = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert!(back.ospa_m[0][0].is_nan());
+        assert_eq!(back.ospa_m[0][1], 2.0);
     }
 }

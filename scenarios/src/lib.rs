@@ -4,6 +4,7 @@
 //! - [`scenario`]: the scenario format, [`load`] / [`parse`], and the embedded `paper-sim`.
 //! - [`sim`]: [`simulate`] ground truth, noisy odometry, detections and clutter, and the
 //!   distance-based communication graph; [`stats`] summarises a run.
+//! - [`generator`]: `team-<N>`, N vehicles laid out in the world of paper-sim.
 //! - [`datasets`]: loaders for UTIAS MRCLAM and Victoria Park, and the teams built from them.
 //! - [`dataset_source`]: dataset scenarios (`[dataset]`) and [`trial_inputs`], the inputs of
 //!   a trial whether simulated or from a dataset.
@@ -13,6 +14,7 @@ pub mod controls;
 pub mod dataset_source;
 pub mod datasets;
 mod filter_table;
+pub mod generator;
 mod raw;
 pub mod scenario;
 #[cfg(test)]
