@@ -147,7 +147,6 @@ pub fn apply(motion: &UnicycleModel, pose: &Pose, u: &Control, w: &Vector2<f64>)
 // the eight inputs are the particle's state and the step's data; a bundle would only rename them
 #[allow(clippy::too_many_arguments)]
 #[must_use]
-#[allow(clippy::too_many_arguments)] // the models, the particle's state and the step's inputs
 pub fn sample(
     cfg: &ProposalConfig,
     motion: &UnicycleModel,
