@@ -59,6 +59,11 @@ pub struct Sampled {
     pub associated: usize,
 }
 
+/// The prior covariance `Q = diag(σ_δ², σ_Ω²)` of the control noise (54).
+fn prior_cov(motion: &UnicycleModel) -> Matrix2<f64> {
+    Matrix2::new(motion.sigma_speed.powi(2), 0.0, 0.0, motion.sigma_turn.powi(2))
+}
+
 /// The noise-to-pose matrix `B` of (54): `x_t = x̄_t + B w`.
 #[must_use]
 pub fn noise_to_pose(motion: &UnicycleModel, pose: &Pose) -> Matrix3x2<f64> {
@@ -88,7 +93,7 @@ pub fn noise_posterior(
     map: &[Component],
     zs: &[Measurement],
 ) -> Option<(Vector2<f64>, Matrix2<f64>, usize)> {
-    let q = Matrix2::new(motion.sigma_speed.powi(2), 0.0, 0.0, motion.sigma_turn.powi(2));
+    let q = prior_cov(motion);
     Cholesky::new(q)?;
     let mut mean = Vector2::zeros();
     let mut cov = q;
@@ -174,7 +179,7 @@ pub fn sample(
     let Some(chol) = Cholesky::new(cov) else { return prior() };
     let e = Vector2::new(eps[0], eps[1]);
     let w = mean + chol.l() * e;
-    let q = Matrix2::new(motion.sigma_speed.powi(2), 0.0, 0.0, motion.sigma_turn.powi(2));
+    let q = prior_cov(motion);
     let (Some(lp), Some(lq)) = (log_normal(&w, &Vector2::zeros(), &q), log_normal(&w, &mean, &cov)) else {
         return prior();
     };

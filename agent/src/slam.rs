@@ -254,11 +254,7 @@ impl Vehicle {
         }
         let cfg = &self.cfg;
         let first = &self.particles[0];
-        let c = correct(cfg, &first.map, &first.pose, zs);
-        let mut map = c.map;
-        let mut touched = map.split_off(c.untouched);
-        reduce_components(&mut touched, &cfg.reducer);
-        map.append(&mut touched);
+        let (map, _) = corrected(cfg, &first.map, &first.pose, zs);
         let map = Arc::new(map);
         for p in &mut self.particles {
             p.map = Arc::clone(&map);
@@ -331,13 +327,9 @@ impl Vehicle {
                 } else {
                     0.0
                 };
-                let c = correct(cfg, &p.map, &p.pose, zs);
-                let mut map = c.map;
-                let mut touched = map.split_off(c.untouched);
-                reduce_components(&mut touched, &cfg.reducer);
-                map.append(&mut touched);
+                let (map, log_likelihood) = corrected(cfg, &p.map, &p.pose, zs);
                 p.map = Arc::new(map);
-                c.log_likelihood + log_ratio
+                log_likelihood + log_ratio
             })
             .collect();
         for (lw, l) in self.log_weights.iter_mut().zip(&log_l) {
@@ -363,6 +355,17 @@ impl Vehicle {
         self.steps += 1;
         StepReport { pose, ess, resampled, max_weight, components }
     }
+}
+
+/// One particle's corrected map (48)-(50) and `log ζ`: the components the scan touched are pruned
+/// and merged, those outside the field of view are kept as they were (first, in order).
+fn corrected(cfg: &FilterConfig, map: &[Component], pose: &Pose, zs: &[Measurement]) -> (Vec<Component>, f64) {
+    let c = correct(cfg, map, pose, zs);
+    let mut map = c.map;
+    let mut touched = map.split_off(c.untouched);
+    reduce_components(&mut touched, &cfg.reducer);
+    map.append(&mut touched);
+    (map, c.log_likelihood)
 }
 
 /// Index of the largest value, the lowest index on ties.
