@@ -149,20 +149,41 @@ pub struct ConfigError {
     pub reason: &'static str,
 }
 
+/// The checks every particle-filter configuration shares (the PHD-SLAM filter and the
+/// baselines): particle count, the motion model (54), the sensor (59) and the resampling
+/// fraction. Names the first bad field.
+pub(crate) fn validate_particle_filter(
+    particles: usize,
+    motion: &UnicycleModel,
+    sensor: &RangeBearingModel,
+    resample_fraction: f64,
+) -> Result<(), ConfigError> {
+    let bad = |field, value: f64, reason| Err(ConfigError { field, value: value.to_string(), reason });
+    let pos = |x: f64| x.is_finite() && x > 0.0;
+    if particles == 0 {
+        return bad("particles", 0.0, "must be at least 1");
+    }
+    if !pos(motion.dt) {
+        return bad("motion.dt", motion.dt, "must be positive");
+    }
+    if !(motion.sigma_speed >= 0.0 && motion.sigma_turn >= 0.0) {
+        return bad("motion.sigma_*", motion.sigma_speed.min(motion.sigma_turn), "must be non-negative");
+    }
+    if !pos(sensor.sigma_range) || !pos(sensor.sigma_bearing) {
+        return bad("sensor.sigma_*", sensor.sigma_range.min(sensor.sigma_bearing), "must be positive");
+    }
+    if !(resample_fraction >= 0.0 && resample_fraction <= 1.0) {
+        return bad("resample_fraction", resample_fraction, "must be in [0, 1]");
+    }
+    Ok(())
+}
+
 impl FilterConfig {
     /// Checks every field's range, naming the first bad one.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |field, value: f64, reason| Err(ConfigError { field, value: value.to_string(), reason });
         let pos = |x: f64| x.is_finite() && x > 0.0;
-        if self.particles == 0 {
-            return bad("particles", 0.0, "must be at least 1");
-        }
-        if !pos(self.motion.dt) {
-            return bad("motion.dt", self.motion.dt, "must be positive");
-        }
-        if !(self.motion.sigma_speed >= 0.0 && self.motion.sigma_turn >= 0.0) {
-            return bad("motion.sigma_*", self.motion.sigma_speed.min(self.motion.sigma_turn), "must be non-negative");
-        }
+        validate_particle_filter(self.particles, &self.motion, &self.sensor, self.resample_fraction)?;
         if let VehicleModel::Ackermann(a) = &self.vehicle_model {
             if a.dt != self.motion.dt {
                 return bad("vehicle_model.dt", a.dt, "must equal motion.dt");
@@ -184,9 +205,6 @@ impl FilterConfig {
                     return bad(field, v, "must be non-negative");
                 }
             }
-        }
-        if !pos(self.sensor.sigma_range) || !pos(self.sensor.sigma_bearing) {
-            return bad("sensor.sigma_*", self.sensor.sigma_range.min(self.sensor.sigma_bearing), "must be positive");
         }
         if !(self.fov.max_range > self.fov.min_range && self.fov.min_range >= 0.0) {
             return bad("fov.max_range", self.fov.max_range, "must exceed fov.min_range >= 0");
@@ -229,9 +247,6 @@ impl FilterConfig {
         }
         if self.consensus_epsilon.is_nan() || self.consensus_epsilon < 0.0 {
             return bad("consensus_epsilon", self.consensus_epsilon, "must be non-negative");
-        }
-        if !(self.resample_fraction >= 0.0 && self.resample_fraction <= 1.0) {
-            return bad("resample_fraction", self.resample_fraction, "must be in [0, 1]");
         }
         if self.extraction_threshold.is_nan() || self.extraction_threshold < 0.0 {
             return bad("extraction_threshold", self.extraction_threshold, "must be non-negative");

@@ -2,7 +2,7 @@
 //! count and resampling rule come from the DMV-PHD-SLAM [`FilterConfig`] of the same scenario,
 //! so that every algorithm is run on the same world model.
 
-use crate::config::{ConfigError, FilterConfig};
+use crate::config::{validate_particle_filter, ConfigError, FilterConfig};
 use crate::models::{FieldOfView, RangeBearingModel, UnicycleModel};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -93,21 +93,7 @@ impl BaselineConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |field, value: f64, reason| Err(ConfigError { field, value: value.to_string(), reason });
         let pos = |x: f64| x.is_finite() && x > 0.0;
-        if self.particles == 0 {
-            return bad("particles", 0.0, "must be at least 1");
-        }
-        if !pos(self.motion.dt) {
-            return bad("motion.dt", self.motion.dt, "must be positive");
-        }
-        if !(self.motion.sigma_speed >= 0.0 && self.motion.sigma_turn >= 0.0) {
-            return bad("motion.sigma_*", self.motion.sigma_speed.min(self.motion.sigma_turn), "must be non-negative");
-        }
-        if !pos(self.sensor.sigma_range) || !pos(self.sensor.sigma_bearing) {
-            return bad("sensor.sigma_*", self.sensor.sigma_range.min(self.sensor.sigma_bearing), "must be positive");
-        }
-        if !(self.resample_fraction >= 0.0 && self.resample_fraction <= 1.0) {
-            return bad("resample_fraction", self.resample_fraction, "must be in [0, 1]");
-        }
+        validate_particle_filter(self.particles, &self.motion, &self.sensor, self.resample_fraction)?;
         if !pos(self.association_gate) {
             return bad("association_gate", self.association_gate, "must be positive");
         }
@@ -138,6 +124,38 @@ mod tests {
         assert!(((-0.5 * CHI2_2DOF_99).exp() - 0.01).abs() < 1e-15);
         let e = BaselineConfig { removal_period: 0, ..c.clone() }.validate().unwrap_err();
         assert_eq!(e.field, "removal_period");
+    }
+
+    #[test]
+    fn shared_fields_are_checked_as_the_filter_checks_them() {
+        let f = FilterConfig::default();
+        let c = BaselineConfig::from_filter(&f, Association::Unknown);
+        let mut bad_motion = c.motion;
+        bad_motion.dt = 0.0;
+        let mut bad_sensor = c.sensor;
+        bad_sensor.sigma_bearing = f64::NAN;
+        let cases: [(BaselineConfig, FilterConfig, &str); 4] = [
+            (BaselineConfig { particles: 0, ..c.clone() }, FilterConfig { particles: 0, ..f.clone() }, "particles"),
+            (
+                BaselineConfig { motion: bad_motion, ..c.clone() },
+                FilterConfig { motion: bad_motion, ..f.clone() },
+                "motion.dt",
+            ),
+            (
+                BaselineConfig { sensor: bad_sensor, ..c.clone() },
+                FilterConfig { sensor: bad_sensor, ..f.clone() },
+                "sensor.sigma_*",
+            ),
+            (
+                BaselineConfig { resample_fraction: 1.5, ..c.clone() },
+                FilterConfig { resample_fraction: 1.5, ..f.clone() },
+                "resample_fraction",
+            ),
+        ];
+        for (b, filter, field) in cases {
+            assert_eq!(b.validate().unwrap_err().field, field);
+            assert_eq!(filter.validate().unwrap_err(), b.validate().unwrap_err());
+        }
     }
 
     #[test]
