@@ -172,7 +172,7 @@ pub(crate) fn validate_particle_filter(
     if !pos(sensor.sigma_range) || !pos(sensor.sigma_bearing) {
         return bad("sensor.sigma_*", sensor.sigma_range.min(sensor.sigma_bearing), "must be positive");
     }
-    if !(resample_fraction >= 0.0 && resample_fraction <= 1.0) {
+    if !(0.0..=1.0).contains(&resample_fraction) {
         return bad("resample_fraction", resample_fraction, "must be in [0, 1]");
     }
     Ok(())

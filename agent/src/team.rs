@@ -7,12 +7,11 @@
 //! vehicle id, with Metropolis weights from the current adjacency; after the L iterations every
 //! vehicle takes its local step. Nothing depends on thread scheduling.
 
-use crate::consensus::metropolis_weights;
+use crate::baselines::team::DistributedTeam;
+use crate::baselines::Scan;
 use crate::gm::GmMap;
 use crate::models::{Control, Measurement};
 use crate::slam::{StepReport, Vehicle};
-use rayon::prelude::*;
-use std::time::Instant;
 
 /// The inputs of one time step for the whole team.
 #[derive(Clone, Copy, Debug)]
@@ -40,34 +39,33 @@ pub struct VehicleStepOutcome {
     pub neighbours: usize,
 }
 
-/// A team of vehicles run in one process.
+/// A team of vehicles run in one process: [`DistributedTeam`] of DMV-PHD-SLAM vehicles, whose
+/// loop every algorithm shares, with the scenario runner's infallible interface.
 #[derive(Clone, Debug)]
 pub struct Team {
-    vehicles: Vec<Vehicle>,
-    consensus_steps: usize,
+    inner: DistributedTeam<Vehicle>,
 }
 
 impl Team {
     /// `vehicles[i].id()` must equal `i`.
     #[must_use]
     pub fn new(vehicles: Vec<Vehicle>, consensus_steps: usize) -> Self {
-        debug_assert!(vehicles.iter().enumerate().all(|(i, v)| v.id() == i));
-        Self { vehicles, consensus_steps }
+        Self { inner: DistributedTeam::new(vehicles, consensus_steps) }
     }
 
     #[must_use]
     pub fn vehicles(&self) -> &[Vehicle] {
-        &self.vehicles
+        self.inner.members()
     }
 
     #[must_use]
     pub fn consensus_steps(&self) -> usize {
-        self.consensus_steps
+        self.inner.consensus_steps()
     }
 
     /// Vehicle `i`'s scan at its known initial pose ([`Vehicle::observe_initial`]).
-    pub fn observe_initial(&mut self, i: usize, zs: &[crate::models::Measurement]) {
-        self.vehicles[i].observe_initial(zs);
+    pub fn observe_initial(&mut self, i: usize, zs: &[Measurement]) {
+        self.inner.member_mut(i).observe_initial(zs);
     }
 
     /// Runs one time step: L consensus iterations, then the local steps.
@@ -88,50 +86,12 @@ impl Team {
     pub fn step_observed(
         &mut self,
         inputs: &TeamInputs<'_>,
-        mut on_round: impl FnMut(usize, &[GmMap]),
+        on_round: impl FnMut(usize, &[GmMap]),
     ) -> Vec<VehicleStepOutcome> {
-        let n = self.vehicles.len();
-        assert_eq!(inputs.controls.len(), n, "one control per vehicle");
-        assert_eq!(inputs.scans.len(), n, "one scan per vehicle");
-        let weights = metropolis_weights(n, inputs.edges).expect("edges name existing vehicles");
-        let mut fusion_seconds = vec![0.0; n];
-        let mut sent = vec![0usize; n];
-        for round in 0..self.consensus_steps {
-            let published: Vec<GmMap> = self.vehicles.par_iter().map(Vehicle::broadcast_map).collect();
-            on_round(round, &published);
-            let times: Vec<f64> = self
-                .vehicles
-                .par_iter_mut()
-                .enumerate()
-                .map(|(r, v)| {
-                    let nbs: Vec<(f64, &GmMap)> =
-                        weights.neighbours[r].iter().map(|&(s, w)| (w, &published[s])).collect();
-                    let start = Instant::now();
-                    v.fuse(weights.own[r], &nbs);
-                    start.elapsed().as_secs_f64()
-                })
-                .collect();
-            for r in 0..n {
-                fusion_seconds[r] += times[r];
-                if !weights.neighbours[r].is_empty() {
-                    sent[r] += published[r].len();
-                }
-            }
+        let scans: Vec<Scan<'_>> = inputs.scans.iter().map(|z| Scan::unlabelled(z)).collect();
+        match self.inner.step_observed(inputs.controls, &scans, inputs.edges, on_round) {
+            Ok(outcomes) => outcomes,
+            Err(e) => panic!("team step with invalid inputs: {e}"),
         }
-        self.vehicles
-            .par_iter_mut()
-            .enumerate()
-            .map(|(r, v)| {
-                let start = Instant::now();
-                let report = v.step(&inputs.controls[r], &inputs.scans[r]);
-                VehicleStepOutcome {
-                    report,
-                    local_seconds: start.elapsed().as_secs_f64(),
-                    fusion_seconds: fusion_seconds[r],
-                    components_sent: sent[r],
-                    neighbours: weights.neighbours[r].len(),
-                }
-            })
-            .collect()
     }
 }

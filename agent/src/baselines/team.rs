@@ -39,16 +39,19 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
     }
 }
 
-impl<E: DistributedEstimator> TeamEstimator for DistributedTeam<E> {
-    fn vehicle_count(&self) -> usize {
-        self.members.len()
-    }
-
-    fn step(
+impl<E: DistributedEstimator> DistributedTeam<E> {
+    /// [`TeamEstimator::step`], calling `on_round(ℓ, published)` in every consensus iteration ℓ
+    /// with the messages the vehicles published (indexed by vehicle) before they fuse them. The
+    /// observer only reads: the math and its order are those of `step`, bit for bit.
+    ///
+    /// # Errors
+    /// As [`TeamEstimator::step`].
+    pub fn step_observed(
         &mut self,
         controls: &[Control],
         scans: &[Scan<'_>],
         edges: &[(usize, usize)],
+        mut on_round: impl FnMut(usize, &[E::Message]),
     ) -> Result<Vec<VehicleStepOutcome>, BaselineError> {
         let n = self.members.len();
         for (what, got) in [("controls", controls.len()), ("scans", scans.len())] {
@@ -59,8 +62,9 @@ impl<E: DistributedEstimator> TeamEstimator for DistributedTeam<E> {
         let weights = metropolis_weights(n, edges)?;
         let mut fusion_seconds = vec![0.0; n];
         let mut sent = vec![0usize; n];
-        for _ in 0..self.consensus_steps {
+        for round in 0..self.consensus_steps {
             let published: Vec<E::Message> = self.members.par_iter().map(E::broadcast).collect();
+            on_round(round, &published);
             let times: Vec<f64> = self
                 .members
                 .par_iter_mut()
@@ -95,6 +99,26 @@ impl<E: DistributedEstimator> TeamEstimator for DistributedTeam<E> {
                 })
             })
             .collect()
+    }
+
+    /// Mutable access to vehicle `i` (e.g. its scan at the initial pose).
+    pub fn member_mut(&mut self, i: usize) -> &mut E {
+        &mut self.members[i]
+    }
+}
+
+impl<E: DistributedEstimator> TeamEstimator for DistributedTeam<E> {
+    fn vehicle_count(&self) -> usize {
+        self.members.len()
+    }
+
+    fn step(
+        &mut self,
+        controls: &[Control],
+        scans: &[Scan<'_>],
+        edges: &[(usize, usize)],
+    ) -> Result<Vec<VehicleStepOutcome>, BaselineError> {
+        self.step_observed(controls, scans, edges, |_, _| {})
     }
 
     fn pose_estimate(&self, vehicle: usize) -> Pose {
