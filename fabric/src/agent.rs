@@ -7,11 +7,12 @@
 //! Round ⇒ `publish`, then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`;
 //! Finish ⇒ `estimate` (sent to the supervisor for the report).
 
+use crate::codec::MapCodec;
 use crate::estimator::{build, AgentEstimator};
 use crate::plan::{Plan, PlanError};
 use crate::record_wire::{RecordSender, StepData};
 use crate::services::*;
-use crate::wire::{self, Expectation, RejectReason};
+use crate::wire::{self, Expectation, RejectReason, WireFormat, WireMap};
 use dmv_agent::GmMap;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
@@ -75,6 +76,8 @@ struct Agent<'a> {
     /// Map services of the neighbours met so far.
     services: BTreeMap<usize, (String, MapFactory, EventFactory)>,
     est: Box<dyn AgentEstimator>,
+    /// The algorithm and kind of map of every buffer of the run.
+    format: WireFormat,
     rejects: [u64; RejectReason::COUNT],
     step: u64,
     components_sent: u64,
@@ -149,6 +152,7 @@ impl<'a> Agent<'a> {
             services: BTreeMap::new(),
             active: Vec::new(),
             est: build(plan, id)?,
+            format: plan.wire_format(),
             rejects: [0; RejectReason::COUNT],
             step: 0,
             components_sent: 0,
@@ -188,19 +192,20 @@ impl<'a> Agent<'a> {
                 }
                 Phase::Correct => {
                     let start = Instant::now();
-                    self.this_step.score = self.est.local_step(cmd.step as usize);
+                    self.this_step.score = self.est.local_step(cmd.step as usize)?;
                     let local_seconds = start.elapsed().as_secs_f64();
                     self.send_record(cmd.step, local_seconds)?;
                     self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
                 }
                 Phase::Finish => {
-                    let map = self.est.estimate();
-                    let code = match self.publish(&map, cmd.step, 0, wire::FLAG_FINAL) {
-                        Ok(()) => CODE_OK,
-                        Err(AgentError::Encode { .. }) => CODE_ENCODE,
+                    let map = self.est.estimate().map_err(|source| AgentError::Encode { id: self.id, source });
+                    let sent = map.and_then(|m| self.publish(&m, cmd.step, 0, wire::FLAG_FINAL).map(|()| m));
+                    let (code, map) = match sent {
+                        Ok(m) => (CODE_OK, Some(m)),
+                        Err(AgentError::Encode { .. }) => (CODE_ENCODE, None),
                         Err(e) => return Err(e),
                     };
-                    self.report(Phase::Finish, cmd.step, 0, code, 0, Some(&map))?;
+                    self.report(Phase::Finish, cmd.step, 0, code, 0, map.as_ref())?;
                 }
                 Phase::Exit => return Ok(()),
             }
@@ -260,7 +265,8 @@ impl<'a> Agent<'a> {
                         let verdict = if cmd.publisher_of(j as u32) != Some(s.origin().value()) {
                             Err(RejectReason::SenderMismatch)
                         } else {
-                            wire::validate_contents(s.user_header(), s.payload(), self.plan.limits.max_components)
+                            let cap = self.plan.limits.max_components;
+                            wire::validate_contents(s.user_header(), s.payload(), cap, self.format)
                         };
                         if let Err(r) = verdict {
                             self.rejects[r.index()] += 1;
@@ -283,13 +289,14 @@ impl<'a> Agent<'a> {
         Ok(())
     }
 
-    fn publish(&mut self, map: &GmMap, step: u64, iteration: u32, flags: u32) -> Result<(), AgentError> {
-        wire::check_encodable(map, self.plan.limits.max_components)
+    fn publish(&mut self, map: &WireMap, step: u64, iteration: u32, flags: u32) -> Result<(), AgentError> {
+        map.check_capacity(self.plan.limits.max_components)
             .map_err(|source| AgentError::Encode { id: self.id, source })?;
         let n = &self.map_name;
         let mut sample = port(n, self.map_pub.loan_slice_uninit(map.components.len()))?;
-        *sample.user_header_mut() = wire::header_for(map, self.plan.run_id, self.id as u32, step, iteration, flags);
-        let sample = sample.write_from_fn(|k| wire::encode_component(&map.components[k]));
+        *sample.user_header_mut() =
+            map.header(self.format.algorithm, self.plan.run_id, self.id as u32, step, iteration, flags);
+        let sample = sample.write_from_fn(|k| map.components[k]);
         port(n, sample.send())?;
         port(n, self.map_notifier.notify())?;
         Ok(())
@@ -297,7 +304,7 @@ impl<'a> Agent<'a> {
 
     /// One consensus round; returns the number of neighbour maps that did not arrive.
     fn round(&mut self, cmd: &Command) -> Result<u32, AgentError> {
-        let map = self.est.publish();
+        let map = self.est.publish().map_err(|source| AgentError::Encode { id: self.id, source })?;
         self.publish(&map, cmd.step, cmd.iteration, 0)?;
         let nw = cmd.neighbour_weights().unwrap_or_default();
         if !nw.is_empty() {
@@ -306,7 +313,7 @@ impl<'a> Agent<'a> {
             self.this_step.messages += 1;
         }
         let nb_ids: Vec<u32> = nw.iter().map(|x| x.0).collect();
-        let mut got: BTreeMap<u32, GmMap> = BTreeMap::new();
+        let mut got: BTreeMap<u32, WireMap> = BTreeMap::new();
         let mut given_up: Vec<u32> = nw.iter().map(|x| x.0).filter(|j| !self.active.contains(&(*j as usize))).collect();
         let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.phase_ms);
         let waitset = port("waitset", WaitSetBuilder::new().create::<Svc>())?;
@@ -325,6 +332,7 @@ impl<'a> Agent<'a> {
                         owner: j as u32,
                         neighbours: &nb_ids,
                         capacity: self.plan.limits.max_components,
+                        format: self.format,
                     };
                     // a buffer that passes every check but comes from a publisher other than
                     // the one the neighbour announced is a forgery on its service
@@ -340,7 +348,7 @@ impl<'a> Agent<'a> {
                     });
                     match verdict {
                         Ok(()) => {
-                            got.insert(j as u32, wire::decode_map(s.user_header(), s.payload()));
+                            got.insert(j as u32, WireMap::of_sample(s.user_header(), s.payload()));
                         }
                         Err(r) => self.rejects[r.index()] += 1,
                     }
@@ -384,7 +392,7 @@ impl<'a> Agent<'a> {
         drop(guards);
         // A missing neighbour's weight stays with the vehicle, so the weights still sum to one.
         let mut own = cmd.own_weight;
-        let mut fused: Vec<(f64, &GmMap)> = Vec::with_capacity(nw.len());
+        let mut fused: Vec<(f64, &WireMap)> = Vec::with_capacity(nw.len());
         for &(j, w) in &nw {
             match got.get(&j) {
                 Some(m) => fused.push((w, m)),
@@ -404,7 +412,8 @@ impl<'a> Agent<'a> {
         let missing = AgentError::NothingToRecord { id: self.id, step };
         let (control, scan) = self.est.inputs(step as usize).ok_or(missing)?;
         let report = self.est.last_report().ok_or(AgentError::NothingToRecord { id: self.id, step })?;
-        let map = self.est.estimate();
+        // only DMV-PHD-SLAM runs are recorded (`Plan::validate`): its maps are Gaussian mixtures
+        let map = GmMap::decode(&self.est.estimate().map_err(|source| AgentError::Encode { id: self.id, source })?);
         let d = StepData {
             control,
             scan,
@@ -428,7 +437,7 @@ impl<'a> Agent<'a> {
         iteration: u32,
         code: u32,
         missing: u32,
-        map: Option<&GmMap>,
+        map: Option<&WireMap>,
     ) -> Result<(), AgentError> {
         let correct = phase == Phase::Correct;
         let score = self.this_step.score.filter(|_| correct);
@@ -445,7 +454,7 @@ impl<'a> Agent<'a> {
             rejects: self.rejects,
             pose: self.est.pose(),
             map_len: map.map_or(0, |m| m.components.len() as u64),
-            digest: map.map_or(0, wire::map_digest),
+            digest: map.map_or(0, WireMap::digest),
             publisher: self.map_pub.id().value(),
             components_sent: self.components_sent,
             scored: u32::from(correct && score.is_some()),

@@ -12,6 +12,7 @@
 //! the trial, so it starts a landmark that the false-landmark rule can remove.
 
 use crate::inprocess::{build_vehicle, step_record, truth_sets, Scoring, TrialScores, VehicleStepRecord};
+use crate::wire::{MapKind, WireFormat};
 use dmv_agent::baselines::config::{Association, BaselineConfig};
 use dmv_agent::baselines::ekf_slam::CentralEkfSlam;
 use dmv_agent::baselines::estimator::TeamEstimator;
@@ -85,6 +86,39 @@ impl Algorithm {
     pub const fn known_association(self) -> bool {
         matches!(self, Self::DFastSlamKa | Self::CEkfSlamKa)
     }
+
+    /// The code of the algorithm in a map buffer's header ([`crate::wire::MapHeader::algorithm`]);
+    /// 1.. in the order of [`Algorithm::ALL`] (0 is the stand-in). Part of the wire format:
+    /// never renumbered.
+    #[must_use]
+    pub const fn wire_code(self) -> u32 {
+        match self {
+            Self::DmvPhdSlam => 1,
+            Self::DFastSlam => 2,
+            Self::DFastSlamKa => 3,
+            Self::CEkfSlam => 4,
+            Self::CEkfSlamKa => 5,
+            Self::DmvPhdSlamV1 => 6,
+        }
+    }
+
+    /// Its maps on the wire: Gaussian mixtures (DMV-PHD-SLAM, V1) or labelled feature maps
+    /// (the FastSLAM and EKF baselines; a centralised one sends none).
+    #[must_use]
+    pub const fn wire_format(self) -> WireFormat {
+        let kind = match self {
+            Self::DmvPhdSlam | Self::DmvPhdSlamV1 => MapKind::Gaussian,
+            Self::DFastSlam | Self::DFastSlamKa | Self::CEkfSlam | Self::CEkfSlamKa => MapKind::Landmarks,
+        };
+        WireFormat { algorithm: self.wire_code(), kind }
+    }
+}
+
+impl Default for Algorithm {
+    /// DMV-PHD-SLAM, the paper's method.
+    fn default() -> Self {
+        Self::DmvPhdSlam
+    }
 }
 
 impl std::fmt::Display for Algorithm {
@@ -153,10 +187,8 @@ pub fn build_team(
     initial_scans: &[Vec<dmv_agent::Measurement>],
 ) -> Result<Box<dyn TeamEstimator>, AlgorithmError> {
     let poses: Vec<Pose> = s.vehicles.iter().map(|v| v.initial_pose).collect();
-    let seed = |i: usize| vehicle_seed(s.seed, trial, i as u64);
     let fastslam = |a: Association| -> Box<dyn TeamEstimator> {
-        let cfg = BaselineConfig::from_filter(&s.filter, a);
-        let members = poses.iter().enumerate().map(|(i, p)| FastSlam::new(i, cfg.clone(), *p, seed(i))).collect();
+        let members = (0..poses.len()).map(|i| fastslam_member(s, trial, i, a)).collect();
         Box::new(DistributedTeam::new(members, consensus_steps))
     };
     let ekf = |a: Association| -> Box<dyn TeamEstimator> {
@@ -173,24 +205,58 @@ pub fn build_team(
         Algorithm::CEkfSlamKa => ekf(Association::Known),
         Algorithm::DmvPhdSlamV1 => {
             let grid = std::sync::Arc::new(v1_grid(s)?);
-            let members = poses
-                .iter()
-                .enumerate()
-                .map(|(i, p)| {
-                    let mut v = V1Vehicle::new(i, &s.filter, std::sync::Arc::clone(&grid), *p, seed(i));
-                    if let Some(zs) = initial_scans.get(i) {
-                        v.observe_initial(zs);
-                    }
-                    v
-                })
-                .collect();
+            let members =
+                (0..poses.len()).map(|i| v1_member(s, trial, i, std::sync::Arc::clone(&grid), initial_scans)).collect();
             Box::new(DistributedTeam::new(members, consensus_steps))
         }
     })
 }
 
+/// Vehicle `i` of a D-FastSLAM team ([`build_team`]; `launch` builds each agent's with it):
+/// empty map at the scenario's initial pose, RNG from (scenario seed, trial, i).
+#[must_use]
+pub fn fastslam_member(s: &Scenario, trial: u64, i: usize, association: Association) -> FastSlam {
+    let cfg = BaselineConfig::from_filter(&s.filter, association);
+    FastSlam::new(i, cfg, s.vehicles[i].initial_pose, vehicle_seed(s.seed, trial, i as u64))
+}
+
+/// Vehicle `i` of a V1 team ([`build_team`], and each agent of `launch`): the grid prior at the
+/// scenario's initial pose, then the scan there (`initial_scans[i]`, none when missing).
+#[must_use]
+pub fn v1_member(
+    s: &Scenario,
+    trial: u64,
+    i: usize,
+    grid: std::sync::Arc<Grid>,
+    initial_scans: &[Vec<dmv_agent::Measurement>],
+) -> V1Vehicle {
+    let seed = vehicle_seed(s.seed, trial, i as u64);
+    let mut v = V1Vehicle::new(i, &s.filter, grid, s.vehicles[i].initial_pose, seed);
+    if let Some(zs) = initial_scans.get(i) {
+        v.observe_initial(zs);
+    }
+    v
+}
+
+/// The largest map (components) a vehicle of `algorithm` sends on scenario `s`: the reducer's
+/// J_max, and for V1 also the whole grid (its MAP map, the final one, holds every untouched
+/// cell). The feature maps of the FastSLAM baselines have no cap of their own.
+///
+/// # Errors
+/// [`AlgorithmError::Grid`] for V1 on a scenario without a valid grid.
+pub fn map_capacity(algorithm: Algorithm, s: &Scenario) -> Result<usize, AlgorithmError> {
+    let jmax = s.filter.reducer.max_components;
+    Ok(match algorithm {
+        Algorithm::DmvPhdSlamV1 => jmax.saturating_add(v1_grid(s)?.len()),
+        _ => jmax,
+    })
+}
+
 /// The paper's V1 grid (b = 5 m, β = 1.8) over the scenario's area, at its Δ.
-fn v1_grid(s: &Scenario) -> Result<Grid, AlgorithmError> {
+///
+/// # Errors
+/// [`AlgorithmError::Grid`] when the scenario's area or Δ gives no valid grid.
+pub fn v1_grid(s: &Scenario) -> Result<Grid, AlgorithmError> {
     let a = &s.area;
     let area = GridArea { min_x: a.min_x, max_x: a.max_x, min_y: a.min_y, max_y: a.max_y };
     Grid::new(&area, &GridConfig::paper(&s.filter)).map_err(|source| AlgorithmError::Grid {

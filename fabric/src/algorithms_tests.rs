@@ -216,3 +216,24 @@ fn cli_names_round_trip() {
         assert_eq!(serde_json::to_string(&a).unwrap(), format!("\"{}\"", a.cli_name()));
     }
 }
+
+/// The wire codes are distinct, never the stand-in's, and each algorithm's kind of map is that
+/// of its message type.
+#[test]
+fn wire_codes_and_formats() {
+    let codes: std::collections::BTreeSet<u32> = Algorithm::ALL.iter().map(|a| a.wire_code()).collect();
+    assert_eq!(codes.len(), Algorithm::ALL.len());
+    assert!(!codes.contains(&crate::wire::STANDIN_ALGORITHM));
+    assert_eq!(Algorithm::default(), Algorithm::DmvPhdSlam);
+    use crate::codec::MapCodec;
+    use dmv_agent::baselines::landmark_ekf::LandmarkEstimate;
+    assert_eq!(Algorithm::DmvPhdSlam.wire_format().kind, <dmv_agent::GmMap as MapCodec>::KIND);
+    assert_eq!(Algorithm::DmvPhdSlamV1.wire_format().kind, <dmv_agent::GmMap as MapCodec>::KIND);
+    assert_eq!(Algorithm::DFastSlam.wire_format().kind, <Vec<LandmarkEstimate> as MapCodec>::KIND);
+    assert_eq!(Algorithm::DFastSlamKa.wire_format().kind, <Vec<LandmarkEstimate> as MapCodec>::KIND);
+    // V1's final map holds the whole grid: the capacity covers it
+    let s = dmv_scenarios::load("paper-sim").unwrap();
+    let grid = v1_grid(&s).unwrap().len();
+    assert_eq!(map_capacity(Algorithm::DmvPhdSlamV1, &s).unwrap(), s.filter.reducer.max_components + grid);
+    assert_eq!(map_capacity(Algorithm::DFastSlamKa, &s).unwrap(), s.filter.reducer.max_components);
+}

@@ -208,7 +208,7 @@ fn zero_copy_vehicle(
             t0 = Instant::now();
         }
         let mut s = port(&name, publisher.loan_slice_uninit(map.len()))?;
-        *s.user_header_mut() = wire::header_for(&map, plan.run_id, id as u32, 0, r, 0);
+        *s.user_header_mut() = wire::header_for(&map, plan.wire_format().algorithm, plan.run_id, id as u32, 0, r, 0);
         port(&name, s.write_from_fn(|k| wire::encode_component(&map.components[k])).send())?;
         port(&name, notifier.notify())?;
         let mut got = 0;
@@ -225,6 +225,7 @@ fn zero_copy_vehicle(
                         owner: *j as u32,
                         neighbours: &all,
                         capacity: plan.limits.max_components,
+                        format: plan.wire_format(),
                     };
                     wire::validate(h, s.payload(), &exp).map_err(|_| BenchError::Invalid(id))?;
                     early.insert((*j, h.iteration), decode.then(|| wire::decode_map(h, s.payload())));
@@ -355,7 +356,9 @@ mod tests {
         let m = bench_map(3, 50);
         wire::check_encodable(&m, 50).unwrap();
         let w: Vec<_> = m.components.iter().map(wire::encode_component).collect();
-        assert_eq!(wire::validate_contents(&wire::header_for(&m, 1, 3, 0, 0, 0), &w, 50), Ok(()));
+        let format = wire::WireFormat { algorithm: wire::STANDIN_ALGORITHM, kind: wire::MapKind::Gaussian };
+        let h = wire::header_for(&m, format.algorithm, 1, 3, 0, 0, 0);
+        assert_eq!(wire::validate_contents(&h, &w, 50, format), Ok(()));
     }
 
     #[test]

@@ -4,11 +4,28 @@
 //! The agent process calls exactly [`AgentEstimator::publish`], [`AgentEstimator::fuse`] and
 //! [`AgentEstimator::local_step`] in the order of [`run_reference`]: per time step, L rounds of
 //! {every vehicle publishes, every vehicle fuses with its named neighbours sorted by id}, then
-//! every vehicle's local step. `dmv_agent::slam::Vehicle` plugs in here when it lands; until
-//! then [`StandIn`] is a small deterministic estimator that makes the plumbing testable.
+//! every vehicle's local step. Maps cross the seam in their wire form ([`WireMap`]).
+//!
+//! Every distributed algorithm of the registry ([`crate::algorithms`]: DMV-PHD-SLAM,
+//! D-FastSLAM(-KA), DMV-PHD-SLAM-V1) plugs in through one adapter, [`DistributedAgent`]: its
+//! `DistributedEstimator` built with the constructors and seeds of
+//! [`crate::algorithms::build_team`], its message through a [`MapCodec`], its inputs (and the
+//! labels of known association) from the same trial, and its per-step scores computed as
+//! [`crate::algorithms::score_trial`] computes them. [`StandIn`] is a small deterministic
+//! estimator that makes the plumbing testable without a scenario.
 
+use crate::algorithms::{
+    association_labels, check_runnable, fastslam_member, v1_grid, v1_member, Algorithm, AlgorithmError,
+};
+use crate::codec::MapCodec;
 use crate::plan::{EstimatorSpec, Plan};
 use crate::topology::{metropolis_weights, restrict};
+use crate::wire::{EncodeError, WireMap};
+use dmv_agent::baselines::config::Association;
+use dmv_agent::baselines::estimator::DistributedEstimator;
+use dmv_agent::baselines::fastslam::FastSlam;
+use dmv_agent::baselines::v1::V1Vehicle;
+use dmv_agent::baselines::{BaselineError, Scan};
 use dmv_agent::slam::{StepReport, Vehicle};
 use dmv_agent::{Component, Control, GmMap, Measurement, Pose};
 use dmv_scenarios::{Scenario, SimRun};
@@ -16,18 +33,25 @@ use nalgebra::{Matrix2, Vector2};
 
 /// What the fabric needs of a vehicle's estimator.
 pub trait AgentEstimator {
-    /// The map to broadcast this round (for the vehicle: D̂ without the light components).
-    fn publish(&self) -> GmMap;
-    /// The map the final landmarks come from (for the vehicle: the MAP particle's); the broadcast
-    /// map unless the estimator differs.
-    fn estimate(&self) -> GmMap {
-        self.publish()
-    }
-    /// One consensus iteration with the neighbours' maps (sorted by vehicle id).
-    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]);
+    /// The message to broadcast this round (for DMV-PHD-SLAM: D̂ without the light components).
+    ///
+    /// # Errors
+    /// [`EncodeError`] when the message has no exact wire form.
+    fn publish(&self) -> Result<WireMap, EncodeError>;
+    /// The map the final landmarks come from (DMV-PHD-SLAM, V1: the MAP particle's map; the
+    /// FastSLAM baselines: the MAP particle's feature map), sent once for the report.
+    ///
+    /// # Errors
+    /// As [`AgentEstimator::publish`].
+    fn estimate(&self) -> Result<WireMap, EncodeError>;
+    /// One consensus iteration with the neighbours' maps (validated, sorted by vehicle id).
+    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &WireMap)]);
     /// The local correction of time step `t`; its scores against the simulated truth when the
     /// estimator has one (the stand-in has none).
-    fn local_step(&mut self, t: usize) -> Option<StepScore>;
+    ///
+    /// # Errors
+    /// [`EstimatorError::Step`] when the estimator rejects the step's inputs.
+    fn local_step(&mut self, t: usize) -> Result<Option<StepScore>, EstimatorError>;
     /// The pose estimate `(x, y, θ)`.
     fn pose(&self) -> [f64; 3];
     /// The odometry and scan of time step `t`, for a run log (`None`: the estimator has none).
@@ -67,17 +91,23 @@ impl StandIn {
 }
 
 impl AgentEstimator for StandIn {
-    fn publish(&self) -> GmMap {
-        self.map.clone()
+    fn publish(&self) -> Result<WireMap, EncodeError> {
+        self.map.encode()
     }
 
-    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {
+    fn estimate(&self) -> Result<WireMap, EncodeError> {
+        self.publish()
+    }
+
+    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &WireMap)]) {
+        let decoded: Vec<(f64, GmMap)> = neighbours.iter().map(|(w, m)| (*w, GmMap::decode(m))).collect();
+        let neighbours: Vec<(f64, &GmMap)> = decoded.iter().map(|(w, m)| (*w, m)).collect();
         let mut out = self.map.clone();
         out.delta = own_weight * self.map.delta + neighbours.iter().map(|(w, m)| w * m.delta).sum::<f64>();
         for (k, c) in out.components.iter_mut().enumerate() {
             let own = self.map.components[k];
             let (mut w, mut mean, mut cov) = (own_weight * own.weight, own.mean * own_weight, own.cov * own_weight);
-            for (wj, m) in neighbours {
+            for (wj, m) in &neighbours {
                 let o = m.components.get(k).unwrap_or(&own);
                 w += wj * o.weight;
                 mean += o.mean * *wj;
@@ -89,7 +119,7 @@ impl AgentEstimator for StandIn {
         self.map = out;
     }
 
-    fn local_step(&mut self, t: usize) -> Option<StepScore> {
+    fn local_step(&mut self, t: usize) -> Result<Option<StepScore>, EstimatorError> {
         let f = 1.0 + 0.01 * ((t + self.id) % 3) as f64;
         let shift = Vector2::new(0.1 * (t % 4) as f64, -0.05 * self.id as f64);
         for c in &mut self.map.components {
@@ -99,7 +129,7 @@ impl AgentEstimator for StandIn {
         self.pose[0] += 1.0;
         self.pose[1] += 0.5 * self.id as f64;
         self.pose[2] = (t as f64 * 0.1).sin();
-        None
+        Ok(None)
     }
 
     fn pose(&self) -> [f64; 3] {
@@ -167,57 +197,100 @@ impl TruthTrack {
     }
 }
 
-/// `dmv_agent::slam::Vehicle` with its own odometry and scans of a simulated scenario: the
-/// calls are exactly those of `dmv_agent::team::Team::step` for this vehicle.
-pub struct VehicleEstimator {
-    vehicle: Vehicle,
+/// The map a vehicle's estimator sends at the end for the report: the one its landmark
+/// estimates (`DistributedEstimator::landmarks`) come from.
+pub trait FinalMap: DistributedEstimator {
+    fn final_map(&self) -> Self::Message;
+}
+
+impl FinalMap for Vehicle {
+    /// The MAP particle's map (12).
+    fn final_map(&self) -> GmMap {
+        self.landmark_map()
+    }
+}
+
+impl FinalMap for V1Vehicle {
+    /// The MAP particle's map of the underlying filter.
+    fn final_map(&self) -> GmMap {
+        self.vehicle().landmark_map()
+    }
+}
+
+impl FinalMap for FastSlam {
+    /// The MAP particle's feature map, tentative landmarks included (Appendix C).
+    fn final_map(&self) -> Vec<dmv_agent::baselines::landmark_ekf::LandmarkEstimate> {
+        self.map_estimate()
+    }
+}
+
+/// One vehicle of a distributed algorithm with its own odometry and scans (and labels, for
+/// known association) of a trial: the calls are exactly those of
+/// `dmv_agent::baselines::team::DistributedTeam::step` for this vehicle, and the scores those of
+/// [`crate::algorithms::score_trial`].
+pub struct DistributedAgent<E> {
+    est: E,
     /// `(odometry, scan)` of each step.
     inputs: Vec<(Control, Vec<Measurement>)>,
+    /// One label per measurement of each step ([`association_labels`]), for known association.
+    labels: Option<Vec<Vec<u64>>>,
     truth: TruthTrack,
     /// The report of the last local step.
     last: Option<StepReport>,
 }
 
-impl AgentEstimator for VehicleEstimator {
-    fn publish(&self) -> GmMap {
-        self.vehicle.broadcast_map()
+impl<E> AgentEstimator for DistributedAgent<E>
+where
+    E: FinalMap,
+    E::Message: MapCodec,
+{
+    fn publish(&self) -> Result<WireMap, EncodeError> {
+        self.est.broadcast().encode()
     }
 
-    fn estimate(&self) -> GmMap {
-        self.vehicle.landmark_map()
+    fn estimate(&self) -> Result<WireMap, EncodeError> {
+        self.est.final_map().encode()
     }
 
-    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &GmMap)]) {
-        self.vehicle.fuse(own_weight, neighbours);
+    fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &WireMap)]) {
+        let decoded: Vec<(f64, E::Message)> = neighbours.iter().map(|(w, m)| (*w, E::Message::decode(m))).collect();
+        let neighbours: Vec<(f64, &E::Message)> = decoded.iter().map(|(w, m)| (*w, m)).collect();
+        self.est.fuse(own_weight, &neighbours);
     }
 
-    fn local_step(&mut self, t: usize) -> Option<StepScore> {
-        let (u, z) = self.inputs.get(t)?;
+    fn local_step(&mut self, t: usize) -> Result<Option<StepScore>, EstimatorError> {
+        let Some((u, z)) = self.inputs.get(t) else { return Ok(None) };
+        let id = self.est.id();
+        let fail = |source| EstimatorError::Step { id, step: t, source };
+        let scan = match self.labels.as_ref().and_then(|l| l.get(t)) {
+            Some(l) => Scan::labelled(z, l).map_err(fail)?,
+            None => Scan::unlabelled(z),
+        };
         let start = std::time::Instant::now();
-        let report = self.vehicle.step(u, z);
+        let report = self.est.local_step(u, &scan).map_err(fail)?;
         let local_seconds = start.elapsed().as_secs_f64();
         let report = self.last.insert(report);
-        let (truth, has_truth, in_view, truth_map) = self.truth.advance(t)?;
+        let Some((truth, has_truth, in_view, truth_map)) = self.truth.advance(t) else { return Ok(None) };
         let (position_error, ospa) = crate::inprocess::score(
             self.truth.rules,
             has_truth,
             &report.pose,
             &truth,
-            &self.vehicle.landmarks(),
+            &self.est.landmarks(),
             &truth_map,
         );
-        Some(StepScore {
+        Ok(Some(StepScore {
             position_error,
             ospa,
             in_view,
             map_components: report.components,
             resampled: report.resampled,
             local_seconds,
-        })
+        }))
     }
 
     fn pose(&self) -> [f64; 3] {
-        let p = self.vehicle.pose_estimate();
+        let p = self.est.pose_estimate();
         [p.x, p.y, p.theta]
     }
 
@@ -242,6 +315,21 @@ pub enum EstimatorError {
     /// The vehicle id is not in the scenario.
     #[error("scenario {name} has no vehicle {id}")]
     Vehicle { name: String, id: usize },
+    /// The algorithm cannot run on the scenario (labels, vehicle model, V1 grid).
+    #[error(transparent)]
+    Algorithm(#[from] AlgorithmError),
+    /// A centralised algorithm has no per-vehicle estimator to run in an agent process.
+    #[error(
+        "{algorithm} is centralised (one estimator over the whole team): it has no per-vehicle process to launch; run it in-process with `dmvslam run --algorithm {}`",
+        algorithm.cli_name()
+    )]
+    Centralised { algorithm: Algorithm },
+    /// The estimator rejected the inputs of a step.
+    #[error("vehicle {id}, step {step}: {source}")]
+    Step { id: usize, step: usize, source: BaselineError },
+    /// A map has no exact wire form (the in-process reference encodes as the agents do).
+    #[error(transparent)]
+    Encode(#[from] EncodeError),
 }
 
 /// Loads a scenario with its seed and steps replaced, and simulates trial `trial`.
@@ -279,16 +367,60 @@ pub fn load_scenario_with(
 }
 
 /// The estimator of vehicle `id` under `plan`.
+///
+/// # Errors
+/// [`EstimatorError`] when the scenario does not load, has no vehicle `id`, or the algorithm
+/// cannot run on it (or is centralised).
 pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, EstimatorError> {
     match &plan.estimator {
         EstimatorSpec::StandIn { components } => Ok(Box::new(StandIn::new(id, *components, plan.seed))),
-        EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } => {
+        EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset, algorithm } => {
+            let algorithm = *algorithm;
+            if algorithm.is_centralised() {
+                return Err(EstimatorError::Centralised { algorithm });
+            }
             let (s, sim) = load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)?;
-            let spec = s.vehicles.get(id).ok_or(EstimatorError::Vehicle { name: scenario.clone(), id })?;
-            let vehicle = crate::inprocess::build_vehicle(&s, *trial, id, spec.initial_pose, &sim.initial_scans);
+            if id >= s.vehicles.len() {
+                return Err(EstimatorError::Vehicle { name: scenario.clone(), id });
+            }
+            check_runnable(algorithm, &s, &sim)?;
             let inputs =
                 sim.steps.iter().map(|st| (st.vehicles[id].odometry, st.vehicles[id].measurements.clone())).collect();
-            Ok(Box::new(VehicleEstimator { vehicle, inputs, truth: TruthTrack::new(&s, &sim, id), last: None }))
+            let labels = algorithm
+                .known_association()
+                .then(|| association_labels(&sim).into_iter().map(|mut st| std::mem::take(&mut st[id])).collect());
+            let truth = TruthTrack::new(&s, &sim, id);
+            fn agent<E>(
+                est: E,
+                inputs: Vec<(Control, Vec<Measurement>)>,
+                labels: Option<Vec<Vec<u64>>>,
+                truth: TruthTrack,
+            ) -> Box<dyn AgentEstimator>
+            where
+                E: FinalMap + 'static,
+                E::Message: MapCodec,
+            {
+                Box::new(DistributedAgent { est, inputs, labels, truth, last: None })
+            }
+            let trial = *trial;
+            Ok(match algorithm {
+                Algorithm::DmvPhdSlam => {
+                    let pose = s.vehicles[id].initial_pose;
+                    let v = crate::inprocess::build_vehicle(&s, trial, id, pose, &sim.initial_scans);
+                    agent(v, inputs, labels, truth)
+                }
+                Algorithm::DFastSlam => {
+                    agent(fastslam_member(&s, trial, id, Association::Unknown), inputs, labels, truth)
+                }
+                Algorithm::DFastSlamKa => {
+                    agent(fastslam_member(&s, trial, id, Association::Known), inputs, labels, truth)
+                }
+                Algorithm::DmvPhdSlamV1 => {
+                    let grid = std::sync::Arc::new(v1_grid(&s)?);
+                    agent(v1_member(&s, trial, id, grid, &sim.initial_scans), inputs, labels, truth)
+                }
+                Algorithm::CEkfSlam | Algorithm::CEkfSlamKa => return Err(EstimatorError::Centralised { algorithm }),
+            })
         }
     }
 }
@@ -296,6 +428,7 @@ pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, Estimato
 /// Final state of one vehicle.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FinalState {
+    /// The final map as a Gaussian mixture (a feature map: weight-1 components, labels dropped).
     pub map: GmMap,
     pub pose: [f64; 3],
 }
@@ -309,17 +442,17 @@ pub fn run_reference(plan: &Plan) -> Result<Vec<FinalState>, EstimatorError> {
         let edges = restrict(&plan.topology.edges(t, n), &alive);
         let w = metropolis_weights(n, &edges);
         for _ in 0..plan.consensus_steps {
-            let maps: Vec<GmMap> = est.iter().map(|e| e.publish()).collect();
+            let maps: Vec<WireMap> = est.iter().map(|e| e.publish()).collect::<Result<_, _>>()?;
             for (i, e) in est.iter_mut().enumerate() {
-                let nb: Vec<(f64, &GmMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
+                let nb: Vec<(f64, &WireMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
                 e.fuse(w[i].0, &nb);
             }
         }
         for e in &mut est {
-            e.local_step(t);
+            e.local_step(t)?;
         }
     }
-    Ok(est.iter().map(|e| FinalState { map: e.estimate(), pose: e.pose() }).collect())
+    est.iter().map(|e| Ok(FinalState { map: GmMap::decode(&e.estimate()?), pose: e.pose() })).collect()
 }
 
 #[cfg(test)]
@@ -327,21 +460,26 @@ mod tests {
     use super::*;
     use crate::wire::check_encodable;
 
+    fn gm(e: &dyn AgentEstimator) -> GmMap {
+        GmMap::decode(&e.publish().unwrap())
+    }
+
     #[test]
     fn fuse_with_self_is_identity_and_covs_stay_valid() {
         let mut a = StandIn::new(1, 4, 3);
-        let m = a.publish();
+        let m = a.publish().unwrap();
         a.fuse(0.5, &[(0.5, &m)]);
-        for (x, y) in a.publish().components.iter().zip(&m.components) {
+        let m = GmMap::decode(&m);
+        for (x, y) in gm(&a).components.iter().zip(&m.components) {
             assert!((x.weight - y.weight).abs() < 1e-15);
             assert!((x.mean - y.mean).norm() < 1e-12);
         }
-        let b = StandIn::new(2, 4, 3).publish();
+        let b = StandIn::new(2, 4, 3).publish().unwrap();
         a.fuse(0.25, &[(0.75, &b)]);
-        for c in &a.publish().components {
+        for c in &gm(&a).components {
             assert!(dmv_agent::gaussian::is_valid_cov(&c.cov));
         }
-        check_encodable(&a.publish(), 4).unwrap();
+        check_encodable(&gm(&a), 4).unwrap();
     }
 
     #[test]
@@ -356,15 +494,15 @@ mod tests {
         let edges = p.topology.edges(0, 4);
         let w = metropolis_weights(4, &edges);
         for _ in 0..200 {
-            let maps: Vec<GmMap> = est.iter().map(|e| e.publish()).collect();
+            let maps: Vec<WireMap> = est.iter().map(|e| e.publish().unwrap()).collect();
             for (i, e) in est.iter_mut().enumerate() {
-                let nb: Vec<(f64, &GmMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
+                let nb: Vec<(f64, &WireMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
                 e.fuse(w[i].0, &nb);
             }
         }
-        let w0 = est[0].publish().components[0].weight;
+        let w0 = gm(&est[0]).components[0].weight;
         for e in &est {
-            assert!((e.publish().components[0].weight - w0).abs() < 1e-9);
+            assert!((gm(e).components[0].weight - w0).abs() < 1e-9);
         }
     }
 }

@@ -3,6 +3,7 @@
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
+use dmv_fabric::algorithms::Algorithm;
 use dmv_fabric::launch::{launch, LaunchOptions};
 use dmv_fabric::plan::{Deadlines, Limits};
 use dmv_fabric::recorder::RecordTarget;
@@ -83,6 +84,10 @@ pub struct LaunchArgs {
     /// zstd-compresses the chunks of the `--record` log (uncompressed by default).
     #[arg(long, requires = "record")]
     compress: bool,
+    /// The estimator of every agent process: a distributed algorithm of the registry (the
+    /// centralised C-EKF-SLAM(-KA) run with `dmvslam run --algorithm`); scenarios only.
+    #[arg(long, value_enum, default_value_t = Algorithm::DmvPhdSlam)]
+    algorithm: Algorithm,
 }
 
 #[derive(Args, Debug)]
@@ -142,6 +147,7 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
             },
             topology_text: None,
         }),
+        algorithm: a.algorithm,
     };
     let out = launch(&opts)?;
     print!("{}", out.report.summary());

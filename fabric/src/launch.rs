@@ -2,7 +2,8 @@
 //! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
 //! report, and leaves no process and no shared memory behind.
 
-use crate::estimator::load_scenario_with;
+use crate::algorithms::{check_runnable, map_capacity, Algorithm};
+use crate::estimator::{load_scenario_with, EstimatorError};
 use crate::launch_report::Report;
 use crate::plan::{Deadlines, EstimatorSpec, Limits, Plan, PlanError};
 use crate::preflight::{clean_stale_runs, preflight, run_dir, run_files, try_lock_run, PreflightError, RUN_LOCK};
@@ -45,8 +46,10 @@ pub struct LaunchOptions {
     pub exe: Option<PathBuf>,
     /// Print progress lines (`step t/T`) on stdout, also when not on a terminal.
     pub quiet: bool,
-    /// Record the run to an MCAP run log ([`crate::recorder`]; scenarios only).
+    /// Record the run to an MCAP run log ([`crate::recorder`]; scenarios, DMV-PHD-SLAM only).
     pub record: Option<RecordTarget>,
+    /// The estimator of every agent (a scenario's; distributed algorithms only).
+    pub algorithm: Algorithm,
 }
 
 impl Default for LaunchOptions {
@@ -68,6 +71,7 @@ impl Default for LaunchOptions {
             exe: None,
             quiet: false,
             record: None,
+            algorithm: Algorithm::DmvPhdSlam,
         }
     }
 }
@@ -124,7 +128,19 @@ pub fn fresh_run_id() -> u64 {
 /// The plan of a launch.
 pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
     let run_id = opts.run_id.unwrap_or_else(fresh_run_id);
+    if opts.algorithm.is_centralised() {
+        return Err(LaunchError::Scenario(EstimatorError::Centralised { algorithm: opts.algorithm }));
+    }
     let plan = if opts.scenario == "standin" {
+        if opts.algorithm != Algorithm::DmvPhdSlam {
+            return Err(LaunchError::Scenario(EstimatorError::Scenario {
+                name: opts.scenario.clone(),
+                message: format!(
+                    "--algorithm {} needs a scenario; the stand-in is an estimator of its own",
+                    opts.algorithm.cli_name()
+                ),
+            }));
+        }
         if let Some(p) = &opts.topology_script {
             return Err(LaunchError::Topology(format!("{}: topology scripts apply to scenarios", p.display())));
         }
@@ -150,6 +166,7 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
                 message: "--dataset applies to dataset scenarios (mrclam, victoria-park); this one is simulated".into(),
             }));
         }
+        check_runnable(opts.algorithm, &s, &sim).map_err(EstimatorError::from)?;
         let n = s.vehicles.len();
         let script = match &opts.topology_script {
             Some(p) => {
@@ -172,8 +189,9 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
             })
             .collect();
         let mut limits = opts.limits.clone();
-        // the reducer's J_max bounds every map a vehicle publishes
-        limits.max_components = limits.max_components.max(s.filter.reducer.max_components);
+        // the reducer's J_max bounds every map a vehicle publishes (V1: and its grid)
+        let capacity = map_capacity(opts.algorithm, &s).map_err(EstimatorError::from)?;
+        limits.max_components = limits.max_components.max(capacity);
         Plan {
             run_id,
             vehicles: s.vehicles.len(),
@@ -186,6 +204,7 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
                 seed: s.seed,
                 steps: s.steps,
                 dataset,
+                algorithm: opts.algorithm,
             },
             topology: TopologySpec::PerStep(edges),
             limits,

@@ -34,7 +34,9 @@ pub struct AgentReport {
     /// [`crate::wire::COMPONENT_BYTES`] plus one header per message.
     pub components_sent: u64,
     pub pose: Option<[f64; 3]>,
+    /// [`crate::wire::WireMap::digest`] of the final map (labels included).
     pub map_digest: Option<u64>,
+    /// The final map; a feature map (D-FastSLAM) as weight-1 components, without its labels.
     pub final_map: Option<GmMap>,
 }
 
@@ -70,6 +72,9 @@ pub struct Report {
     pub per_trial: Option<Vec<TrialSummary>>,
     pub series: Option<Series>,
     pub notes: Vec<String>,
+    /// The estimator when it is not DMV-PHD-SLAM (`launch --algorithm`), as in `run`'s report.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub algorithm: Option<String>,
     pub run_id: String,
     /// Vehicles in the team.
     pub team_size: usize,
@@ -165,6 +170,7 @@ impl Report {
                     per_trial: Some(r.per_trial),
                     series: Some(r.series),
                     notes: Vec::new(),
+                    algorithm: r.algorithm,
                     ..Self::empty(&mp)
                 }
             }
@@ -198,6 +204,7 @@ impl Report {
             per_trial: None,
             series: None,
             notes: Vec::new(),
+            algorithm: None,
             run_id: mp.run_id.clone(),
             team_size: mp.team_size,
             completed_steps: mp.completed_steps,
@@ -231,7 +238,7 @@ impl Report {
             per_trial: self.per_trial.clone()?,
             series: self.series.clone()?,
             notes: self.notes.clone(),
-            algorithm: None,
+            algorithm: self.algorithm.clone(),
         })
     }
 }

@@ -10,11 +10,12 @@
 //!   (bit identity, or the metric differences under overrides).
 //! - [`recorder`]: the recorder of `launch --record`, a participant on iceoryx2;
 //!   [`record_wire`]: the per-vehicle step record it receives.
-//! - [`wire`]: the map buffer on the wire, exact conversion and validation of untrusted buffers.
+//! - [`wire`]: the map buffer on the wire, exact conversion and validation of untrusted buffers;
+//!   [`codec`]: every distributed algorithm's message (GM maps, labelled feature maps) in it.
 //! - [`plan`]: what every process of a launch agrees on; the run's iceoryx2 configuration.
 //! - [`topology`]: time-varying adjacency and Metropolis weights of a launch.
-//! - [`estimator`]: the estimator seam of the agent process, the stand-in estimator and its
-//!   in-process reference loop.
+//! - [`estimator`]: the estimator seam of the agent process (any distributed algorithm of the
+//!   registry behind one adapter), the stand-in estimator and its in-process reference loop.
 //! - [`services`]: service names and QoS, command and status messages, liveness.
 //! - [`agent`]: the vehicle process. [`supervisor`]: the phase driver. [`launch`]: both together.
 //! - [`bench`]: `dmvslam bench rounds`, zero-copy rounds against a socket + bincode baseline.
@@ -24,6 +25,7 @@
 pub mod agent;
 pub mod algorithms;
 pub mod bench;
+pub mod codec;
 pub mod estimator;
 pub mod inprocess;
 pub mod launch;

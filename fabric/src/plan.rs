@@ -2,7 +2,9 @@
 //! supervisor writes it as JSON and passes the path to each `dmvslam agent`; the iceoryx2
 //! configuration (prefix, limits) is derived from it, so all processes size services alike.
 
+use crate::algorithms::Algorithm;
 use crate::topology::TopologySpec;
+use crate::wire::{MapKind, WireFormat, STANDIN_ALGORITHM};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -64,7 +66,8 @@ impl Deadlines {
 pub enum EstimatorSpec {
     /// The deterministic stand-in of [`crate::estimator::StandIn`] with this many components.
     StandIn { components: usize },
-    /// `dmv_agent::slam::Vehicle` on trial `trial` of a simulated scenario (embedded name or
+    /// The vehicles of `algorithm` (a distributed one of [`crate::algorithms`]; DMV-PHD-SLAM's
+    /// `dmv_agent::slam::Vehicle` by default) on trial `trial` of a scenario (embedded name or
     /// TOML path), with its seed and number of steps replaced by these.
     /// `dataset` replaces the folder of a dataset scenario (`--dataset DIR`).
     Scenario {
@@ -74,6 +77,8 @@ pub enum EstimatorSpec {
         steps: usize,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         dataset: Option<String>,
+        #[serde(default)]
+        algorithm: Algorithm,
     },
 }
 
@@ -115,6 +120,9 @@ pub enum PlanError {
     /// The topology is invalid for this team.
     #[error("topology: {0}")]
     Topology(String),
+    /// The algorithm cannot run as a team of agent processes, or not with these options.
+    #[error("{0}")]
+    Algorithm(String),
 }
 
 impl Plan {
@@ -140,6 +148,18 @@ impl Plan {
         if l.subscriber_buffer == 0 {
             return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
         }
+        if let EstimatorSpec::Scenario { algorithm, .. } = self.estimator {
+            if algorithm.is_centralised() {
+                return Err(PlanError::Algorithm(
+                    crate::estimator::EstimatorError::Centralised { algorithm }.to_string(),
+                ));
+            }
+            if self.record && algorithm != Algorithm::DmvPhdSlam {
+                return Err(PlanError::Algorithm(format!(
+                    "--record records DMV-PHD-SLAM runs (the run log holds its GM maps, estimates and particle weights); {algorithm} cannot be recorded: drop --record"
+                )));
+            }
+        }
         if self.record {
             if !matches!(self.estimator, EstimatorSpec::Scenario { .. }) {
                 return Err(PlanError::Limits("recording needs a scenario (the stand-in has no run-log form)".into()));
@@ -155,6 +175,24 @@ impl Plan {
             }
         }
         self.topology.validate(self.vehicles).map_err(PlanError::Topology)
+    }
+
+    /// The algorithm's code and kind of map every map buffer of the run has.
+    #[must_use]
+    pub fn wire_format(&self) -> WireFormat {
+        match &self.estimator {
+            EstimatorSpec::StandIn { .. } => WireFormat { algorithm: STANDIN_ALGORITHM, kind: MapKind::Gaussian },
+            EstimatorSpec::Scenario { algorithm, .. } => algorithm.wire_format(),
+        }
+    }
+
+    /// The algorithm of a scenario run (`None`: the stand-in).
+    #[must_use]
+    pub fn algorithm(&self) -> Option<Algorithm> {
+        match &self.estimator {
+            EstimatorSpec::StandIn { .. } => None,
+            EstimatorSpec::Scenario { algorithm, .. } => Some(*algorithm),
+        }
     }
 
     /// File prefix of all iceoryx2 resources of this run (isolates concurrent runs).
@@ -261,12 +299,40 @@ pub(crate) mod tests {
         // the stand-in has no run-log form; a scenario with a one-sample buffer cannot record
         let e = Plan { record: true, ..plan() }.validate().unwrap_err().to_string();
         assert!(e.contains("recording needs a scenario"), "{e}");
-        let scenario =
-            EstimatorSpec::Scenario { scenario: "paper-sim".into(), trial: 0, seed: 1, steps: 3, dataset: None };
-        let mut p = Plan { record: true, estimator: scenario, ..plan() };
+        let scenario = |algorithm| EstimatorSpec::Scenario {
+            scenario: "paper-sim".into(),
+            trial: 0,
+            seed: 1,
+            steps: 3,
+            dataset: None,
+            algorithm,
+        };
+        let mut p = Plan { record: true, estimator: scenario(Algorithm::DmvPhdSlam), ..plan() };
         assert!(p.validate().is_ok());
         p.limits.subscriber_buffer = 1;
         assert!(p.validate().unwrap_err().to_string().contains("subscriber_buffer of at least 2"));
+        // a baseline is not recorded; a centralised algorithm has no agents
+        let e = Plan { record: true, estimator: scenario(Algorithm::DFastSlamKa), ..plan() }.validate().unwrap_err();
+        assert!(e.to_string().contains("D-FastSLAM-KA cannot be recorded"), "{e}");
+        assert!(Plan { estimator: scenario(Algorithm::DFastSlamKa), ..plan() }.validate().is_ok());
+        let e = Plan { estimator: scenario(Algorithm::CEkfSlam), ..plan() }.validate().unwrap_err().to_string();
+        assert!(e.contains("C-EKF-SLAM is centralised") && e.contains("dmvslam run --algorithm c-ekf-slam"), "{e}");
+        // the wire format follows the algorithm
+        assert_eq!(plan().wire_format().algorithm, STANDIN_ALGORITHM);
+        let p = Plan { estimator: scenario(Algorithm::DFastSlam), ..plan() };
+        assert_eq!(p.wire_format(), Algorithm::DFastSlam.wire_format());
+        assert_eq!(p.wire_format().kind, MapKind::Landmarks);
+    }
+
+    /// A plan file of before `algorithm` existed reads as DMV-PHD-SLAM.
+    #[test]
+    fn the_algorithm_defaults_to_dmv_phd_slam() {
+        let text = r#"{"scenario": {"scenario": "paper-sim", "trial": 0, "seed": 1, "steps": 3}}"#;
+        let spec: EstimatorSpec = serde_json::from_str(text).unwrap();
+        assert!(matches!(spec, EstimatorSpec::Scenario { algorithm: Algorithm::DmvPhdSlam, .. }));
+        let text = r#"{"scenario": {"scenario": "paper-sim", "trial": 0, "seed": 1, "steps": 3, "algorithm": "d-fastslam-ka"}}"#;
+        let spec: EstimatorSpec = serde_json::from_str(text).unwrap();
+        assert!(matches!(spec, EstimatorSpec::Scenario { algorithm: Algorithm::DFastSlamKa, .. }));
     }
 
     #[test]

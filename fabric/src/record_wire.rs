@@ -17,7 +17,7 @@
 
 use crate::plan::Plan;
 use crate::services::{port, service_name, EventFactory, ServiceError, Svc};
-use crate::wire::{self, MapHeader, RejectReason, WireComponent};
+use crate::wire::{self, MapHeader, RejectReason, WireComponent, WireFormat};
 use dmv_agent::slam::StepReport;
 use dmv_agent::{Control, GmMap, Measurement, Pose};
 use iceoryx2::port::publisher::Publisher;
@@ -26,7 +26,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
 
 /// Version of the step-record layout; bumped with every change (also in the type name).
-pub const RECORD_VERSION: u32 = 1;
+pub const RECORD_VERSION: u32 = 2;
+/// The maps of a record: DMV-PHD-SLAM's (only its runs are recorded, `crate::plan::Plan::validate`).
+pub const RECORDED_FORMAT: WireFormat = crate::algorithms::Algorithm::DmvPhdSlam.wire_format();
 /// Largest scan a step record carries.
 pub const MAX_SCAN: usize = 512;
 /// Flag: the vehicle's announcement (no step data), sent once before it reports ready.
@@ -40,7 +42,7 @@ pub const RECORD_BUFFER: usize = 2;
 /// The user header of a step record.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.StepRecordHeader.v1")]
+#[type_name("dmvslam.StepRecordHeader.v2")]
 pub struct StepRecordHeader {
     /// [`RECORD_VERSION`] of the sender.
     pub version: u32,
@@ -208,7 +210,14 @@ fn empty_header(run_id: u64, agent: u32, step: u64, flags: u32, map_publisher: u
         components_sent: 0,
         scan_len: 0,
         scan: [[0.0; 2]; MAX_SCAN],
-        map: MapHeader { version: wire::WIRE_VERSION, run_id, agent, step, ..MapHeader::default() },
+        map: MapHeader {
+            version: wire::WIRE_VERSION,
+            run_id,
+            agent,
+            step,
+            algorithm: RECORDED_FORMAT.algorithm,
+            ..MapHeader::default()
+        },
     }
 }
 
@@ -246,7 +255,7 @@ pub fn step_header(
     for (slot, z) in h.scan.iter_mut().zip(d.scan) {
         *slot = [z.range, z.bearing];
     }
-    h.map = wire::header_for(d.map, run_id, agent, step, 0, 0);
+    h.map = wire::header_for(d.map, RECORDED_FORMAT.algorithm, run_id, agent, step, 0, 0);
     h
 }
 
@@ -333,7 +342,7 @@ pub fn validate(
     if !h.control.iter().chain(&h.pose).chain(&scalars).chain(scan).all(|v| v.is_finite()) {
         return Err(RecordReject::NonFinite);
     }
-    wire::validate_contents(&h.map, comps, capacity).map_err(RecordReject::Map)
+    wire::validate_contents(&h.map, comps, capacity, RECORDED_FORMAT).map_err(RecordReject::Map)
 }
 
 /// A vehicle's validated step record, decoded.
@@ -470,6 +479,6 @@ mod tests {
         let hello = hello_header(9, 3, 1234);
         assert_eq!((hello.flags, hello.map_publisher, hello.step), (RECORD_HELLO, 1234, 0));
         assert_eq!(validate(&hello, &[], 9, 3, 0, 16), Ok(()));
-        assert_eq!(unsafe { <StepRecordHeader as ZeroCopySend>::type_name() }, "dmvslam.StepRecordHeader.v1");
+        assert_eq!(unsafe { <StepRecordHeader as ZeroCopySend>::type_name() }, "dmvslam.StepRecordHeader.v2");
     }
 }

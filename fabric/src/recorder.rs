@@ -171,7 +171,7 @@ struct Ports {
 }
 
 fn setup(plan: &Plan, target: &RecordTarget) -> Result<(Context, LogWriter, Ports), RecorderError> {
-    let EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } = &plan.estimator else {
+    let EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset, .. } = &plan.estimator else {
         return Err(RecorderError::NotAScenario);
     };
     if *trial != RECORDED_TRIAL {
@@ -573,7 +573,8 @@ impl Context {
                 let genuine = Some(s.origin().value()) == publishers[i];
                 // the checks of `wire::validate`, in its order: contents, run, sender, round;
                 // the vehicle's own final map is expected and not the round's
-                let verdict = if let Err(r) = wire::validate_contents(h, s.payload(), cap) {
+                let verdict = if let Err(r) = wire::validate_contents(h, s.payload(), cap, record_wire::RECORDED_FORMAT)
+                {
                     Err(r)
                 } else if h.run_id != run_id {
                     Err(wire::RejectReason::WrongRun)

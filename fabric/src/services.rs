@@ -35,7 +35,7 @@ pub type StatusFactory = publish_subscribe::PortFactory<Svc, Status, ()>;
 pub type EventFactory = event::PortFactory<Svc>;
 
 /// Version of the command and status layouts.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// What a command asks for, and which phase a status reports on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -142,7 +142,7 @@ pub const CODE_ENCODE: u32 = 1;
 /// A vehicle's answer to a command (also its `Ready` announcement).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.Status.v3")]
+#[type_name("dmvslam.Status.v4")]
 pub struct Status {
     pub version: u32,
     pub agent: u32,
@@ -440,6 +440,6 @@ mod tests {
     #[test]
     fn message_type_names_are_explicit() {
         assert_eq!(unsafe { <Command as ZeroCopySend>::type_name() }, "dmvslam.Command.v2");
-        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v3");
+        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v4");
     }
 }

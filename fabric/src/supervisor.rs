@@ -3,13 +3,15 @@
 //! found dead (Node::list) or silent past the deadline are dropped from the adjacency, and the
 //! run goes on with the others; the report names each such vehicle and the step.
 
+use crate::algorithms::Algorithm;
+use crate::codec::{final_landmarks, MapCodec};
 use crate::inprocess::{summarise_scores, truth_sets, TrialScores, VehicleStepRecord};
 use crate::launch_report::{AgentReport, Fault, MultiProcess, PhaseTiming, Report, Unscored};
 use crate::memory::{own_rss_kib, shm_usage, MemoryReport, ShmUsage};
 use crate::plan::Plan;
 use crate::services::*;
 use crate::topology::{metropolis_weights, neighbours, restrict};
-use crate::wire::{self, RejectReason};
+use crate::wire::{self, RejectReason, WireMap};
 use dmv_agent::Pose;
 use dmv_scenarios::{Scenario, SimRun};
 use std::collections::BTreeMap;
@@ -116,7 +118,7 @@ impl Supervisor {
         };
         let n = plan.vehicles;
         let world = match &plan.estimator {
-            crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset } => {
+            crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset, .. } => {
                 crate::estimator::load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)
                     .ok()
             }
@@ -320,8 +322,9 @@ impl Supervisor {
     }
 
     /// The final maps the vehicles published with `FLAG_FINAL`, checked like any other buffer.
-    fn collect_final_maps(&mut self) -> Result<BTreeMap<usize, dmv_agent::GmMap>, SupervisorError> {
+    fn collect_final_maps(&mut self) -> Result<BTreeMap<usize, WireMap>, SupervisorError> {
         let mut out = BTreeMap::new();
+        let format = self.plan.wire_format();
         for (i, (name, _, sub, _)) in self.maps.iter().enumerate() {
             while let Some(s) = port(name, sub.receive())? {
                 let h = s.user_header();
@@ -329,9 +332,9 @@ impl Supervisor {
                     && s.origin().value() == self.publishers[i]
                     && h.agent as usize == i
                     && h.run_id == self.plan.run_id
-                    && wire::validate_contents(h, s.payload(), self.plan.limits.max_components).is_ok();
+                    && wire::validate_contents(h, s.payload(), self.plan.limits.max_components, format).is_ok();
                 if ok {
-                    out.insert(i, wire::decode_map(h, s.payload()));
+                    out.insert(i, WireMap::of_sample(h, s.payload()));
                 }
             }
         }
@@ -378,7 +381,7 @@ impl Supervisor {
     }
 
     /// The run-shaped report of the scored steps (see [`Report::assemble`]).
-    fn scores(&self, finals: &BTreeMap<usize, dmv_agent::GmMap>) -> Result<(crate::report::Report, usize), Unscored> {
+    fn scores(&self, finals: &BTreeMap<usize, WireMap>) -> Result<(crate::report::Report, usize), Unscored> {
         let Some((s, sim)) = &self.world else {
             let (scenario, seed, steps) = match &self.plan.estimator {
                 crate::plan::EstimatorSpec::StandIn { .. } => ("standin".to_string(), self.plan.seed, self.plan.steps),
@@ -388,7 +391,9 @@ impl Supervisor {
         };
         let n = self.plan.vehicles;
         let thr = s.filter.extraction_threshold;
-        let final_maps: Vec<_> = (0..n).map(|i| finals.get(&i).map(|m| m.extract(thr)).unwrap_or_default()).collect();
+        let kind = self.plan.wire_format().kind;
+        let final_maps: Vec<_> =
+            (0..n).map(|i| finals.get(&i).map(|m| final_landmarks(kind, m, thr)).unwrap_or_default()).collect();
         let final_poses: Vec<Pose> = (0..n)
             .map(|i| {
                 self.last[i].map_or_else(|| s.vehicles[i].initial_pose, |x| Pose::new(x.pose[0], x.pose[1], x.pose[2]))
@@ -407,10 +412,13 @@ impl Supervisor {
             truth_final_poses: &truth_final_poses,
             truth_final_map: &truth_final_map,
         };
-        Ok((summarise_scores(s, self.plan.consensus_steps, crate::launch_report::MODE, &[scores]), self.rows.len()))
+        let mut report = summarise_scores(s, self.plan.consensus_steps, crate::launch_report::MODE, &[scores]);
+        // named as `run --algorithm` names it (absent for DMV-PHD-SLAM)
+        report.algorithm = self.plan.algorithm().filter(|a| *a != Algorithm::DmvPhdSlam).map(|a| a.name().to_string());
+        Ok((report, self.rows.len()))
     }
 
-    fn report(&self, completed: usize, mut finals: BTreeMap<usize, dmv_agent::GmMap>) -> Report {
+    fn report(&self, completed: usize, mut finals: BTreeMap<usize, WireMap>) -> Report {
         let scored = self.scores(&finals);
         let agents = (0..self.plan.vehicles)
             .map(|i| {
@@ -427,8 +435,8 @@ impl Supervisor {
                     missing_maps: self.missing[i],
                     components_sent: last.map_or(0, |s| s.components_sent),
                     pose: last.filter(|_| self.alive[i]).map(|s| s.pose),
-                    map_digest: map.as_ref().map(wire::map_digest),
-                    final_map: map,
+                    map_digest: map.as_ref().map(WireMap::digest),
+                    final_map: map.as_ref().map(dmv_agent::GmMap::decode),
                 }
             })
             .collect::<Vec<_>>();

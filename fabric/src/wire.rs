@@ -15,15 +15,41 @@ use iceoryx2::prelude::*;
 use nalgebra::{Matrix2, Vector2};
 
 /// Version of the map wire format; bumped with every layout change (also in the type names).
-pub const WIRE_VERSION: u32 = 1;
+pub const WIRE_VERSION: u32 = 2;
 
 /// Header flag: this is the vehicle's final map, sent once at the end of the run for the report.
 pub const FLAG_FINAL: u32 = 1;
 
+/// The label of a component that has none (every component of a Gaussian-mixture map). Never a
+/// landmark label: known association numbers its own labels down from `u64::MAX − 1`
+/// (`crate::algorithms::association_labels`) and D-FastSLAM from `(id + 1) << 40`.
+pub const NO_LABEL: u64 = u64::MAX;
+
+/// [`MapHeader::algorithm`] of the stand-in estimator (the algorithms are 1.., see
+/// `crate::algorithms::Algorithm::wire_code`).
+pub const STANDIN_ALGORITHM: u32 = 0;
+
+/// What the components of a map buffer are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapKind {
+    /// Weighted Gaussian components of a map PHD and its Δ; no labels.
+    Gaussian,
+    /// Labelled landmark estimates `(l, m, P)` of a feature map: weight 1, no Δ.
+    Landmarks,
+}
+
+/// What a receiver expects of every map buffer of its run: the algorithm and its kind of map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WireFormat {
+    /// [`MapHeader::algorithm`] of every buffer of the run.
+    pub algorithm: u32,
+    pub kind: MapKind,
+}
+
 /// The user header of a map sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("dmvslam.MapHeader.v1")]
+#[type_name("dmvslam.MapHeader.v2")]
 pub struct MapHeader {
     /// [`WIRE_VERSION`] of the sender.
     pub version: u32,
@@ -39,14 +65,19 @@ pub struct MapHeader {
     pub step: u64,
     /// Number of components in the slice.
     pub count: u64,
-    /// The uniform term Δ of (26).
+    /// The uniform term Δ of (26) (0 in a feature map).
     pub delta: f64,
+    /// The algorithm of the sender ([`WireFormat::algorithm`]).
+    pub algorithm: u32,
+    /// Zero in this version (a set bit is a later layout: rejected as [`RejectReason::BadVersion`]).
+    pub reserved: u32,
 }
 
-/// One weighted Gaussian component `α N(m; μ, P)` with the symmetric `P` stored once.
+/// One weighted Gaussian component `α N(m; μ, P)` with the symmetric `P` stored once, or one
+/// landmark estimate `(l, m, P)` (weight 1, `label` l).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("dmvslam.WireComponent.v1")]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("dmvslam.WireComponent.v2")]
 pub struct WireComponent {
     pub weight: f64,
     pub mean_x: f64,
@@ -54,6 +85,15 @@ pub struct WireComponent {
     pub cov_xx: f64,
     pub cov_xy: f64,
     pub cov_yy: f64,
+    /// The landmark label, or [`NO_LABEL`].
+    pub label: u64,
+}
+
+impl Default for WireComponent {
+    /// All zero and unlabelled.
+    fn default() -> Self {
+        Self { weight: 0.0, mean_x: 0.0, mean_y: 0.0, cov_xx: 0.0, cov_xy: 0.0, cov_yy: 0.0, label: NO_LABEL }
+    }
 }
 
 /// Bytes of one component on the wire.
@@ -68,6 +108,9 @@ pub enum EncodeError {
     /// The map has more components than the configured wire capacity.
     #[error("map has {len} components, over the wire capacity of {capacity}")]
     OverCapacity { len: usize, capacity: usize },
+    /// A landmark of a feature map has no label (its label is [`NO_LABEL`]).
+    #[error("landmark {index} has no label")]
+    MissingLabel { index: usize },
 }
 
 /// Why a received map buffer was rejected. Counted per reason in the report; never fused.
@@ -104,6 +147,16 @@ pub enum RejectReason {
     /// A covariance is not positive definite.
     #[error("covariance not positive definite")]
     BadCovariance,
+    /// The header names another algorithm than the run's (or the stand-in's), so the buffer's
+    /// components mean something else.
+    #[error("map of another algorithm")]
+    WrongAlgorithm,
+    /// A Gaussian-mixture component carries a label, or a landmark of a feature map has none.
+    #[error("label where there is none, or landmark without one")]
+    BadLabel,
+    /// A landmark of a feature map has a weight other than 1, or the feature map has a Δ.
+    #[error("landmark weight other than 1, or a feature map with a Δ")]
+    BadLandmark,
     /// A second valid map from the same neighbour in the same round.
     #[error("duplicate map in the round")]
     Duplicate,
@@ -111,7 +164,7 @@ pub enum RejectReason {
 
 impl RejectReason {
     /// Every reason, in the order of [`RejectReason::index`].
-    pub const ALL: [RejectReason; 11] = [
+    pub const ALL: [RejectReason; 14] = [
         Self::BadVersion,
         Self::OverCapacity,
         Self::CountMismatch,
@@ -122,6 +175,9 @@ impl RejectReason {
         Self::NonFinite,
         Self::NegativeWeight,
         Self::BadCovariance,
+        Self::WrongAlgorithm,
+        Self::BadLabel,
+        Self::BadLandmark,
         Self::Duplicate,
     ];
     /// Number of reasons (length of a counter array).
@@ -147,6 +203,9 @@ impl RejectReason {
             Self::NonFinite => "non_finite",
             Self::NegativeWeight => "negative_weight",
             Self::BadCovariance => "bad_covariance",
+            Self::WrongAlgorithm => "wrong_algorithm",
+            Self::BadLabel => "bad_label",
+            Self::BadLandmark => "bad_landmark",
             Self::Duplicate => "duplicate",
         }
     }
@@ -164,11 +223,102 @@ pub struct Expectation<'a> {
     pub neighbours: &'a [u32],
     /// The configured wire capacity in components.
     pub capacity: usize,
+    /// The run's algorithm and kind of map.
+    pub format: WireFormat,
 }
 
-/// The header of `map` as sent by `agent` in round (step, iteration).
+/// A map buffer's contents, owned: what an estimator publishes and what a receiver fuses, in
+/// the wire form ([`crate::codec::MapCodec`] turns each algorithm's message into it and back).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WireMap {
+    /// Δ of (26); 0 in a feature map.
+    pub delta: f64,
+    pub components: Vec<WireComponent>,
+}
+
+impl WireMap {
+    /// The buffer's contents as received (the caller has validated them).
+    #[must_use]
+    pub fn of_sample(h: &MapHeader, comps: &[WireComponent]) -> Self {
+        Self { delta: h.delta, components: comps.to_vec() }
+    }
+
+    /// The header of this map as sent by `agent` of `algorithm` in round (step, iteration).
+    #[must_use]
+    pub fn header(&self, algorithm: u32, run_id: u64, agent: u32, step: u64, iteration: u32, flags: u32) -> MapHeader {
+        MapHeader {
+            version: WIRE_VERSION,
+            flags,
+            run_id,
+            agent,
+            iteration,
+            step,
+            count: self.components.len() as u64,
+            delta: self.delta,
+            algorithm,
+            reserved: 0,
+        }
+    }
+
+    /// Number of components (Gaussian components or landmarks).
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.components.len()
+    }
+
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.components.is_empty()
+    }
+
+    /// [`EncodeError::OverCapacity`] when the map does not fit `capacity` components.
+    pub fn check_capacity(&self, capacity: usize) -> Result<(), EncodeError> {
+        if self.components.len() > capacity {
+            return Err(EncodeError::OverCapacity { len: self.components.len(), capacity });
+        }
+        Ok(())
+    }
+
+    /// FNV-1a digest of the exact bits: Δ, then per component the fields in the order of
+    /// [`map_digest`] (so an unlabelled map has the digest of its `GmMap`), then the label when
+    /// it has one.
+    #[must_use]
+    pub fn digest(&self) -> u64 {
+        let mut h: u64 = FNV_OFFSET;
+        fnv(&mut h, self.delta.to_bits());
+        for c in &self.components {
+            for v in [c.weight, c.mean_x, c.mean_y, c.cov_xx, c.cov_xy, c.cov_xy, c.cov_yy] {
+                fnv(&mut h, v.to_bits());
+            }
+            if c.label != NO_LABEL {
+                fnv(&mut h, c.label);
+            }
+        }
+        h
+    }
+}
+
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+fn fnv(h: &mut u64, v: u64) {
+    for b in v.to_le_bytes() {
+        *h ^= u64::from(b);
+        *h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+}
+
+/// The header of the Gaussian-mixture `map` as sent by `agent` of `algorithm` in round (step,
+/// iteration).
 #[must_use]
-pub fn header_for(map: &GmMap, run_id: u64, agent: u32, step: u64, iteration: u32, flags: u32) -> MapHeader {
+pub fn header_for(
+    map: &GmMap,
+    algorithm: u32,
+    run_id: u64,
+    agent: u32,
+    step: u64,
+    iteration: u32,
+    flags: u32,
+) -> MapHeader {
     MapHeader {
         version: WIRE_VERSION,
         flags,
@@ -178,6 +328,8 @@ pub fn header_for(map: &GmMap, run_id: u64, agent: u32, step: u64, iteration: u3
         step,
         count: map.components.len() as u64,
         delta: map.delta,
+        algorithm,
+        reserved: 0,
     }
 }
 
@@ -187,15 +339,22 @@ pub fn check_encodable(map: &GmMap, capacity: usize) -> Result<(), EncodeError> 
         return Err(EncodeError::OverCapacity { len: map.components.len(), capacity });
     }
     for (index, c) in map.components.iter().enumerate() {
-        let (xy, yx) = (c.cov[(0, 1)], c.cov[(1, 0)]);
-        if xy.to_bits() != yx.to_bits() {
-            return Err(EncodeError::AsymmetricCovariance { index, xy, yx });
-        }
+        check_symmetric(index, &c.cov)?;
     }
     Ok(())
 }
 
-/// The wire form of one component (exact; the caller has run [`check_encodable`]).
+/// [`EncodeError::AsymmetricCovariance`] unless `cov` is exactly symmetric (stored once).
+pub fn check_symmetric(index: usize, cov: &Matrix2<f64>) -> Result<(), EncodeError> {
+    let (xy, yx) = (cov[(0, 1)], cov[(1, 0)]);
+    if xy.to_bits() != yx.to_bits() {
+        return Err(EncodeError::AsymmetricCovariance { index, xy, yx });
+    }
+    Ok(())
+}
+
+/// The wire form of one Gaussian component, unlabelled (exact; the caller has run
+/// [`check_encodable`]).
 #[must_use]
 pub fn encode_component(c: &Component) -> WireComponent {
     WireComponent {
@@ -205,10 +364,11 @@ pub fn encode_component(c: &Component) -> WireComponent {
         cov_xx: c.cov[(0, 0)],
         cov_xy: c.cov[(0, 1)],
         cov_yy: c.cov[(1, 1)],
+        label: NO_LABEL,
     }
 }
 
-/// The component of a wire component (exact).
+/// The Gaussian component of a wire component (exact; the label is dropped).
 #[must_use]
 pub fn decode_component(w: &WireComponent) -> Component {
     Component {
@@ -218,16 +378,25 @@ pub fn decode_component(w: &WireComponent) -> Component {
     }
 }
 
-/// The map of a (validated) header and slice.
+/// The Gaussian-mixture map of a (validated) header and slice.
 #[must_use]
 pub fn decode_map(header: &MapHeader, comps: &[WireComponent]) -> GmMap {
     GmMap { components: comps.iter().map(decode_component).collect(), delta: header.delta }
 }
 
-/// Structural checks that need no round context: version, capacity, count, values.
-pub fn validate_contents(h: &MapHeader, comps: &[WireComponent], capacity: usize) -> Result<(), RejectReason> {
-    if h.version != WIRE_VERSION {
+/// Structural checks that need no round context: version, algorithm, capacity, count, values,
+/// and the labels and weights the kind of map requires.
+pub fn validate_contents(
+    h: &MapHeader,
+    comps: &[WireComponent],
+    capacity: usize,
+    format: WireFormat,
+) -> Result<(), RejectReason> {
+    if h.version != WIRE_VERSION || h.reserved != 0 {
         return Err(RejectReason::BadVersion);
+    }
+    if h.algorithm != format.algorithm {
+        return Err(RejectReason::WrongAlgorithm);
     }
     if h.count > capacity as u64 || comps.len() > capacity {
         return Err(RejectReason::OverCapacity);
@@ -241,6 +410,9 @@ pub fn validate_contents(h: &MapHeader, comps: &[WireComponent], capacity: usize
     if h.delta < 0.0 {
         return Err(RejectReason::NegativeWeight);
     }
+    if format.kind == MapKind::Landmarks && h.delta != 0.0 {
+        return Err(RejectReason::BadLandmark);
+    }
     for c in comps {
         let vals = [c.weight, c.mean_x, c.mean_y, c.cov_xx, c.cov_xy, c.cov_yy];
         if !vals.iter().all(|v| v.is_finite()) {
@@ -253,6 +425,12 @@ pub fn validate_contents(h: &MapHeader, comps: &[WireComponent], capacity: usize
         if !(c.cov_xx > 0.0 && c.cov_yy > 0.0 && det > 0.0 && det.is_finite()) {
             return Err(RejectReason::BadCovariance);
         }
+        match format.kind {
+            MapKind::Gaussian if c.label != NO_LABEL => return Err(RejectReason::BadLabel),
+            MapKind::Landmarks if c.label == NO_LABEL => return Err(RejectReason::BadLabel),
+            MapKind::Landmarks if c.weight != 1.0 => return Err(RejectReason::BadLandmark),
+            _ => {}
+        }
     }
     Ok(())
 }
@@ -262,7 +440,7 @@ pub fn validate_contents(h: &MapHeader, comps: &[WireComponent], capacity: usize
 /// neighbour named for this round and the owner of the service) and the round. The first defect
 /// found is returned; `Ok` means the map may be fused.
 pub fn validate(h: &MapHeader, comps: &[WireComponent], exp: &Expectation<'_>) -> Result<(), RejectReason> {
-    validate_contents(h, comps, exp.capacity)?;
+    validate_contents(h, comps, exp.capacity, exp.format)?;
     if h.run_id != exp.run_id {
         return Err(RejectReason::WrongRun);
     }
@@ -282,17 +460,11 @@ pub fn validate(h: &MapHeader, comps: &[WireComponent], exp: &Expectation<'_>) -
 /// comparing maps across processes without shipping them.
 #[must_use]
 pub fn map_digest(map: &GmMap) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |v: f64| {
-        for b in v.to_bits().to_le_bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    };
-    eat(map.delta);
+    let mut h: u64 = FNV_OFFSET;
+    fnv(&mut h, map.delta.to_bits());
     for c in &map.components {
         for v in [c.weight, c.mean.x, c.mean.y, c.cov[(0, 0)], c.cov[(0, 1)], c.cov[(1, 0)], c.cov[(1, 1)]] {
-            eat(v);
+            fnv(&mut h, v.to_bits());
         }
     }
     h
@@ -312,20 +484,24 @@ mod tests {
         }
     }
 
+    const GM: WireFormat = WireFormat { algorithm: 1, kind: MapKind::Gaussian };
+
     fn wire(m: &GmMap) -> (MapHeader, Vec<WireComponent>) {
-        (header_for(m, 7, 2, 3, 1, 0), m.components.iter().map(encode_component).collect())
+        (header_for(m, GM.algorithm, 7, 2, 3, 1, 0), m.components.iter().map(encode_component).collect())
     }
 
     fn exp(nb: &[u32]) -> Expectation<'_> {
-        Expectation { run_id: 7, step: 3, iteration: 1, owner: 2, neighbours: nb, capacity: 4 }
+        Expectation { run_id: 7, step: 3, iteration: 1, owner: 2, neighbours: nb, capacity: 4, format: GM }
     }
 
     #[test]
     fn layout_is_fixed() {
-        assert_eq!(COMPONENT_BYTES, 48);
-        assert_eq!(core::mem::size_of::<MapHeader>(), 48);
-        assert_eq!(unsafe { <MapHeader as ZeroCopySend>::type_name() }, "dmvslam.MapHeader.v1");
-        assert_eq!(unsafe { <WireComponent as ZeroCopySend>::type_name() }, "dmvslam.WireComponent.v1");
+        // six f64 and the u64 label; the v1 header plus the algorithm and a reserved u32
+        assert_eq!(COMPONENT_BYTES, 56);
+        assert_eq!(core::mem::size_of::<MapHeader>(), 56);
+        assert_eq!(unsafe { <MapHeader as ZeroCopySend>::type_name() }, "dmvslam.MapHeader.v2");
+        assert_eq!(unsafe { <WireComponent as ZeroCopySend>::type_name() }, "dmvslam.WireComponent.v2");
+        assert_eq!(WIRE_VERSION, 2);
     }
 
     #[test]
@@ -345,6 +521,9 @@ mod tests {
         }
         assert_eq!(back.delta.to_bits(), m.delta.to_bits());
         assert_eq!(validate(&h, &w, &exp(&[0, 2])), Ok(()));
+        // unlabelled: the digest of the wire form is that of the map
+        assert!(w.iter().all(|c| c.label == NO_LABEL));
+        assert_eq!(WireMap::of_sample(&h, &w).digest(), map_digest(&m));
     }
 
     #[test]
@@ -364,7 +543,11 @@ mod tests {
             f(&mut h, &mut w);
             assert_eq!(validate(&h, &w, &exp(&nb)), Err(want), "{want:?}");
         };
-        check(&|h, _| h.version = 2, RejectReason::BadVersion);
+        check(&|h, _| h.version = 1, RejectReason::BadVersion);
+        check(&|h, _| h.reserved = 1, RejectReason::BadVersion);
+        check(&|h, _| h.algorithm = 3, RejectReason::WrongAlgorithm);
+        check(&|h, _| h.algorithm = STANDIN_ALGORITHM, RejectReason::WrongAlgorithm);
+        check(&|_, w| w[1].label = 7, RejectReason::BadLabel);
         check(&|h, _| h.count = 5, RejectReason::OverCapacity);
         check(
             &|h, w| {
