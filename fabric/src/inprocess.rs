@@ -21,7 +21,7 @@ pub fn ospa_params(s: &Scenario) -> OspaParams {
     OspaParams { cutoff_m: s.ospa_cutoff, order: OSPA.order }
 }
 
-/// Bytes of one component in our wire layout ([`crate::wire::WireComponent`], six f64).
+/// Bytes of one component in our wire layout ([`crate::wire::WireComponent`], six f64 and a label: 56).
 pub const WIRE_BYTES_PER_COMPONENT: usize = std::mem::size_of::<crate::wire::WireComponent>();
 /// Bytes of the map-buffer header in our wire layout ([`crate::wire::MapHeader`]).
 pub const WIRE_HEADER_BYTES: usize = std::mem::size_of::<crate::wire::MapHeader>();

@@ -4,13 +4,14 @@ use dmv_fabric::plan::Plan;
 use dmv_fabric::recorder::RecordTarget;
 use dmv_fabric::services::{create_node, map_publisher, map_service};
 use dmv_fabric::topology::TopologySpec;
-use dmv_fabric::wire::{MapHeader, RejectReason, WireComponent, WIRE_VERSION};
+use dmv_fabric::wire::{MapHeader, MapKind, RejectReason, WireComponent, NO_LABEL, WIRE_VERSION};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// The defects the hostile publisher cycles through, each applied to a copy of a real map.
-fn corrupt(kind: usize, h: &mut MapHeader, c: &mut [WireComponent], capacity: usize, l: u32) {
+/// The defects the hostile publisher cycles through, each applied to a copy of a real map of
+/// the run's kind (`map`: Gaussian mixtures, or labelled feature maps).
+fn corrupt(kind: usize, map: MapKind, h: &mut MapHeader, c: &mut [WireComponent], capacity: usize, l: u32) {
     match kind {
         0 => h.version = WIRE_VERSION + 98,
         1 => h.count = capacity as u64 + 1,
@@ -33,16 +34,23 @@ fn corrupt(kind: usize, h: &mut MapHeader, c: &mut [WireComponent], capacity: us
                 h.iteration = 0;
             }
         }
+        12 => h.algorithm = h.algorithm.wrapping_add(1),
+        13 if map == MapKind::Gaussian => c[0].label = 42,
+        13 => c[0].label = NO_LABEL,
+        14 if map == MapKind::Landmarks => c[0].weight = 0.5,
+        15 if map == MapKind::Landmarks => h.delta = 1e-3,
         _ => {} // an exact copy of vehicle 1's map of this round
     }
 }
 
-const KINDS: usize = 13;
+const KINDS: usize = 16;
 
 /// A hostile publisher on vehicle 1's map service: for every map vehicle 1 publishes in a round
 /// it sends a corrupted copy (the defects of [`corrupt`], in turn). Returns the thread (it
-/// answers how many it sent) once its ports exist, so no map of vehicle 1 is missed.
-fn start_hostile(plan: &Plan, l: usize, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<usize> {
+/// answers how many it sent) once its ports exist, so no map of vehicle 1 is missed. Empty maps
+/// (a feature map before its first landmark is confirmed) have no component to corrupt and are
+/// left alone.
+pub fn start_hostile(plan: &Plan, l: usize, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<usize> {
     let p2 = plan.clone();
     let stop2 = stop;
     // The hostile publisher shares vehicle 1's map service; it wakes on vehicle 1's own event,
@@ -62,12 +70,13 @@ fn start_hostile(plan: &Plan, l: usize, stop: Arc<AtomicBool>) -> std::thread::J
             listener.timed_wait(|_| {}, Duration::from_millis(100)).unwrap();
             while let Some(s) = sub.receive().unwrap() {
                 let h = *s.user_header();
-                if s.origin() == publisher.id() || h.agent != 1 || h.flags != 0 {
+                if s.origin() == publisher.id() || h.agent != 1 || h.flags != 0 || s.payload().is_empty() {
                     continue;
                 }
                 let mut comps: Vec<WireComponent> = s.payload().to_vec();
                 let mut hh = h;
-                corrupt(sent % KINDS, &mut hh, &mut comps, p2.limits.max_components, l as u32);
+                let kind = p2.wire_format().kind;
+                corrupt(sent % KINDS, kind, &mut hh, &mut comps, p2.limits.max_components, l as u32);
                 let mut out = publisher.loan_slice_uninit(comps.len()).unwrap();
                 *out.user_header_mut() = hh;
                 out.write_from_fn(|k| comps[k]).send().unwrap();
@@ -96,8 +105,9 @@ fn hostile_buffers_are_rejected_counted_and_never_fused() {
     let r = read_report(id);
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     // every defect of the cycle is seen by the receivers under its own name (the forgeries as
-    // sender mismatches)
-    for reason in &RejectReason::ALL[..RejectReason::COUNT - 1] {
+    // sender mismatches); a Gaussian mixture has no landmark weights to get wrong
+    for reason in RejectReason::ALL.iter().filter(|r| !matches!(r, RejectReason::Duplicate | RejectReason::BadLandmark))
+    {
         assert!(r.rejected_total[reason.key()] > 0, "{}: {:?}", reason.key(), r.rejected_total);
     }
     // the receivers of vehicle 1's service are 0, 2 and 3; the hostile never reaches vehicle 1

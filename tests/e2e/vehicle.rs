@@ -186,7 +186,7 @@ fn generated_teams_launch_as_they_run() {
 }
 
 /// `dmvslam run --quiet --trials 1 ARGS --report FILE`, parsed.
-fn run_report(args: &[&str], id: u64) -> dmv_fabric::report::Report {
+pub fn run_report(args: &[&str], id: u64) -> dmv_fabric::report::Report {
     let path = std::env::temp_dir().join(format!("dmvslam-e2e-run-{id:x}.json"));
     let mut all: Vec<String> = ["run", "--quiet", "--trials", "1"].iter().map(|a| a.to_string()).collect();
     all.extend(args.iter().map(|a| a.to_string()));
@@ -201,7 +201,7 @@ fn run_report(args: &[&str], id: u64) -> dmv_fabric::report::Report {
 /// The launch report has every key of `run`'s, `"mode": "multi-process"`, and the same metrics:
 /// localization error and OSPA (summary, per vehicle, series), final maps and poses, truth,
 /// communication; only the wall times differ.
-fn assert_same_metrics(r: &dmv_fabric::launch_report::Report, json: &str, run: &dmv_fabric::report::Report) {
+pub fn assert_same_metrics(r: &dmv_fabric::launch_report::Report, json: &str, run: &dmv_fabric::report::Report) {
     let launch: serde_json::Value = serde_json::from_str(json).unwrap();
     let reference = serde_json::to_value(run).unwrap();
     for (k, v) in reference.as_object().unwrap() {

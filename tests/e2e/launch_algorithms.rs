@@ -1,0 +1,171 @@
+use crate::common::*;
+use crate::hostile::start_hostile;
+use crate::vehicle::{assert_same_metrics, run_report};
+use dmv_fabric::algorithms::Algorithm;
+use dmv_fabric::launch::{plan_of, LaunchOptions};
+use dmv_fabric::wire::RejectReason;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// A topology script in the temp dir, removed by the caller.
+fn script(tag: &str, text: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("dmvslam-e2e-alg-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// A ring from the first step on, whatever the distances: fusion crosses the wire every round.
+const RING: &str =
+    "vehicles = 4\n[[window]]\nfrom = 0\nto = 1000\nmode = \"replace\"\nedges = [[0, 1], [1, 2], [2, 3], [0, 3]]\n";
+
+fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|a| a.to_string()).collect()
+}
+
+/// `dmvslam launch --scenario paper-sim --algorithm ALG --steps N -L L --topology SCRIPT`, then
+/// `dmvslam run` with the same options: the launch report (and its JSON) and run's.
+fn launch_and_run(
+    algorithm: &str,
+    steps: usize,
+    l: usize,
+    topology: &std::path::Path,
+    tag: u64,
+    extra: &[&str],
+) -> (dmv_fabric::launch_report::Report, String, dmv_fabric::report::Report) {
+    let id = run_id(tag);
+    let (steps, l, topo) = (steps.to_string(), l.to_string(), topology.display().to_string());
+    let common = ["--algorithm", algorithm, "--steps", &steps, "-L", &l, "--topology", &topo];
+    let mut args = strings(&["launch", "--quiet", "--scenario", "paper-sim", "--run-id", &format!("{id:x}")]);
+    args.extend(strings(&common));
+    args.extend(strings(&["--report", &report_path(id).display().to_string()]));
+    args.extend(strings(extra));
+    let out = run(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (r, json) = read_report_json(id);
+    assert_clean(id);
+    let in_process = run_report(&common, id);
+    (r, json, in_process)
+}
+
+/// D-FastSLAM-KA and D-FastSLAM in agent processes equal `run --algorithm` bit for bit: poses,
+/// maps, every metric and the communication burden. Their labelled feature maps cross the wire
+/// every round (KA fuses by label, so a lost label would change the maps); 12 steps pass two
+/// false-landmark periods (5 steps each), so confirmed landmarks are broadcast and fused.
+#[test]
+fn feature_map_algorithms_launch_as_they_run() {
+    let ring = script("ring", RING);
+    for (algorithm, tag) in [(Algorithm::DFastSlamKa, 60u64), (Algorithm::DFastSlam, 61)] {
+        let (r, json, in_process) = launch_and_run(&algorithm.cli_name(), 12, 2, &ring, tag, &[]);
+        assert!(r.faults.is_empty(), "{algorithm}: {:?}", r.faults);
+        assert_eq!(r.rejected_total.values().sum::<u64>(), 0, "{algorithm}: {:?}", r.rejected_total);
+        assert_eq!(r.algorithm.as_deref(), Some(algorithm.name()));
+        assert_eq!(in_process.algorithm.as_deref(), Some(algorithm.name()));
+        assert!(r.agents.iter().all(|a| a.components_sent > 0), "{algorithm}: no landmark was broadcast");
+        assert!(r.agents.iter().all(|a| a.final_map.as_ref().is_some_and(|m| !m.is_empty())));
+        // a feature map on the wire: weight-1 landmarks and no Δ
+        for a in &r.agents {
+            let m = a.final_map.as_ref().unwrap();
+            assert!(m.delta == 0.0 && m.components.iter().all(|c| c.weight == 1.0), "{algorithm} vehicle {}", a.id);
+        }
+        assert_same_metrics(&r, &json, &in_process);
+    }
+    std::fs::remove_file(&ring).unwrap();
+}
+
+/// DMV-PHD-SLAM-V1 (slow: its maps hold the whole 5 x 5 m grid, ~30 000 components) on two
+/// steps with one link at the second: the grid maps cross the wire in that round and at the end,
+/// and `launch` equals `run`.
+#[test]
+fn v1_launches_as_it_runs() {
+    let one = script(
+        "one-link",
+        "vehicles = 4\n[[window]]\nfrom = 0\nto = 1000\nmode = \"replace\"\nedges = []\n\
+         [[window]]\nfrom = 1\nto = 1\nmode = \"replace\"\nedges = [[0, 1]]\n",
+    );
+    // fusing two grid maps takes seconds: room for it on a loaded machine
+    let (r, json, in_process) = launch_and_run("dmv-phd-slam-v1", 2, 1, &one, 62, &["--phase-deadline-ms", "300000"]);
+    std::fs::remove_file(&one).unwrap();
+    assert!(r.faults.is_empty(), "{:?}", r.faults);
+    assert_eq!(r.algorithm.as_deref(), Some("DMV-PHD-SLAM-V1"));
+    let sent: Vec<u64> = r.agents.iter().map(|a| a.components_sent).collect();
+    assert!(sent[0] > 1000 && sent[1] > 1000 && sent[2] == 0 && sent[3] == 0, "{sent:?}");
+    assert_same_metrics(&r, &json, &in_process);
+}
+
+/// A hostile publisher on vehicle 1's map service of a D-FastSLAM-KA team: every defect of a
+/// feature map (a landmark without a label, a weight other than 1, a Δ, another algorithm's
+/// buffer) and every other defect is rejected and counted by name, and nothing of it is fused:
+/// the team equals `run --algorithm d-fastslam-ka` bit for bit.
+#[test]
+fn hostile_feature_maps_are_rejected_counted_and_never_fused() {
+    let (steps, l, tag) = (25usize, 2usize, 63u64);
+    let ring = script("hostile-ring", RING);
+    let id = run_id(tag);
+    let opts = LaunchOptions {
+        scenario: "paper-sim".into(),
+        run_id: Some(id),
+        steps: Some(steps),
+        consensus_steps: l,
+        topology_script: Some(ring.clone()),
+        algorithm: Algorithm::DFastSlamKa,
+        ..Default::default()
+    };
+    let plan = plan_of(&opts).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let hostile = start_hostile(&plan, l, stop.clone());
+    let (steps_s, l_s, topo) = (steps.to_string(), l.to_string(), ring.display().to_string());
+    let common = ["--algorithm", "d-fastslam-ka", "--steps", &steps_s, "-L", &l_s, "--topology", &topo];
+    let mut args = strings(&["launch", "--quiet", "--scenario", "paper-sim", "--run-id", &format!("{id:x}")]);
+    args.extend(strings(&common));
+    args.extend(strings(&["--report", &report_path(id).display().to_string()]));
+    let out = run(&args);
+    stop.store(true, Ordering::Relaxed);
+    let sent = hostile.join().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(sent >= 16, "hostile sent only {sent}");
+    let (r, json) = read_report_json(id);
+    assert!(r.faults.is_empty(), "{:?}", r.faults);
+    for reason in RejectReason::ALL.iter().filter(|r| **r != RejectReason::Duplicate) {
+        assert!(r.rejected_total[reason.key()] > 0, "{}: {:?}", reason.key(), r.rejected_total);
+    }
+    let in_process = run_report(&common, id);
+    std::fs::remove_file(&ring).unwrap();
+    assert_same_metrics(&r, &json, &in_process);
+    dmv_fabric::preflight::remove_run_leftovers(id);
+    assert_clean(id);
+}
+
+/// What `launch --algorithm` refuses, up front and by name: a centralised algorithm (no
+/// per-vehicle estimator: use `run`), an unknown name, a baseline with `--record`, and an
+/// algorithm on the stand-in. Nothing is started and nothing is left.
+#[test]
+fn launch_algorithm_errors_are_clear() {
+    for (algorithm, name) in [("c-ekf-slam", "C-EKF-SLAM"), ("c-ekf-slam-ka", "C-EKF-SLAM-KA")] {
+        let id = run_id(64);
+        let out = run(&strings(&["launch", "--algorithm", algorithm, "--steps", "3", "--run-id", &format!("{id:x}")]));
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(&format!("{name} is centralised")), "{err}");
+        assert!(err.contains(&format!("dmvslam run --algorithm {algorithm}")), "{err}");
+        assert!(!String::from_utf8_lossy(&out.stdout).contains(" pid "), "an agent was started");
+        assert_clean(id);
+    }
+    let out = run(&strings(&["launch", "--algorithm", "ekf-fastslam"]));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ekf-fastslam") && err.contains("d-fastslam-ka") && err.contains("dmv-phd-slam-v1"), "{err}");
+
+    let log = std::env::temp_dir().join(format!("dmvslam-e2e-alg-record-{}.mcap", std::process::id()));
+    let out =
+        run(&strings(&["launch", "--algorithm", "d-fastslam-ka", "--steps", "3", "--record", log.to_str().unwrap()]));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("D-FastSLAM-KA cannot be recorded"), "{err}");
+    assert!(!log.exists(), "a log was written");
+
+    let out = run(&strings(&["launch", "--scenario", "standin", "--algorithm", "d-fastslam"]));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--algorithm d-fastslam needs a scenario"), "{err}");
+}
