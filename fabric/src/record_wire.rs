@@ -438,7 +438,7 @@ mod tests {
             f(&mut x);
             x
         };
-        assert_eq!(check(&with(&|x| x.version = 2), &comps), Err(RecordReject::BadVersion));
+        assert_eq!(check(&with(&|x| x.version = 1), &comps), Err(RecordReject::BadVersion));
         assert_eq!(check(&with(&|x| x.run_id = 8), &comps), Err(RecordReject::WrongRun));
         assert_eq!(check(&with(&|x| x.map.run_id = 8), &comps), Err(RecordReject::WrongRun));
         assert_eq!(check(&with(&|x| x.agent = 1), &comps), Err(RecordReject::SenderMismatch));
@@ -457,6 +457,12 @@ mod tests {
         bad[1].weight = -1.0;
         assert_eq!(check(&h, &bad), Err(RecordReject::Map(RejectReason::NegativeWeight)));
         assert_eq!(validate(&h, &comps, 9, 2, 4, 1), Err(RecordReject::Map(RejectReason::OverCapacity)));
+        // a record's map is DMV-PHD-SLAM's: another algorithm's, or a labelled one, is refused
+        let wrong = with(&|x| x.map.algorithm = crate::algorithms::Algorithm::DFastSlamKa.wire_code());
+        assert_eq!(check(&wrong, &comps), Err(RecordReject::Map(RejectReason::WrongAlgorithm)));
+        let mut labelled = comps.clone();
+        labelled[0].label = 3;
+        assert_eq!(check(&h, &labelled), Err(RecordReject::Map(RejectReason::BadLabel)));
     }
 
     #[test]

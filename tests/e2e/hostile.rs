@@ -18,7 +18,9 @@ fn corrupt(kind: usize, map: MapKind, h: &mut MapHeader, c: &mut [WireComponent]
         2 => h.count += 1,
         3 => h.run_id ^= 1,
         4 => h.agent = 99,
-        5 => h.agent = 2,
+        // a neighbour of vehicle 1's receivers 0 and 2 in a complete graph and in a ring, so the
+        // stamp is a sender mismatch whatever round it is read in
+        5 => h.agent = 3,
         6 => h.step += 1000,
         7 => c[0].mean_x = f64::NAN,
         8 => c[0].weight = -1.0,
