@@ -71,9 +71,10 @@ pub struct LaunchArgs {
     /// Room for this many components per map publisher at start (grows by powers of two).
     #[arg(long, default_value_t = Limits::default().initial_slice_len)]
     initial_slice_len: usize,
-    /// Deadline of each phase, in ms.
-    #[arg(long, default_value_t = Deadlines::default().phase_ms)]
-    phase_deadline_ms: u64,
+    /// Deadline of each phase, in ms (default 10 000; with `--algorithm dmv-phd-slam-v1`
+    /// 300 000: fusing two of its grid maps takes seconds per round).
+    #[arg(long)]
+    phase_deadline_ms: Option<u64>,
     /// No progress output.
     #[arg(long)]
     quiet: bool,
@@ -111,9 +112,18 @@ fn topology(s: &str) -> Result<TopologySpec> {
     })
 }
 
+/// The default phase deadline of a V1 team [ms]: one fusion of two grid maps (~30 000
+/// components each) took 9 s on paper-sim, and the agents share the cores.
+const V1_PHASE_MS: u64 = 300_000;
+
 /// `dmvslam launch`.
 pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
     let standin = a.scenario == "standin";
+    let phase_ms = a.phase_deadline_ms.unwrap_or(if a.algorithm == Algorithm::DmvPhdSlamV1 {
+        V1_PHASE_MS
+    } else {
+        Deadlines::default().phase_ms
+    });
     let opts = LaunchOptions {
         scenario: if standin { a.scenario } else { team_scenario(&a.scenario, a.vehicles)? },
         dataset: a.dataset,
@@ -133,8 +143,8 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
         },
         // an agent waits for its next command while the slowest vehicle finishes a phase
         deadlines: Deadlines {
-            phase_ms: a.phase_deadline_ms,
-            command_ms: Deadlines::default().command_ms.max(3 * a.phase_deadline_ms),
+            phase_ms,
+            command_ms: Deadlines::default().command_ms.max(3 * phase_ms),
             ..Deadlines::default()
         },
         exe: None,

@@ -27,14 +27,15 @@ fn json(path: &PathBuf) -> Value {
     v
 }
 
-/// Runs `run` and `launch` on the same prefix and checks they agree bit for bit; returns the run
-/// report.
-fn run_and_launch(scenario: &str, dataset: &str, steps: usize, l: usize, tag: u64) -> Value {
+/// Runs `run` and `launch` on the same prefix (with `extra` options for both) and checks they
+/// agree bit for bit; returns the run report.
+fn run_and_launch(scenario: &str, dataset: &str, steps: usize, l: usize, tag: u64, extra: &[&str]) -> Value {
     let run_report = std::env::temp_dir().join(format!("dmvslam-e2e-data-{}-{tag}.json", std::process::id()));
     let (steps_s, l_s) = (steps.to_string(), l.to_string());
-    let common = ["--scenario", scenario, "--dataset", dataset, "--steps", &steps_s, "-L", &l_s];
-    let mut a = strings(&["run", "--quiet", "--report", &run_report.display().to_string()]);
-    a.extend(strings(&common));
+    let mut common = strings(&["--scenario", scenario, "--dataset", dataset, "--steps", &steps_s, "-L", &l_s]);
+    common.extend(strings(extra));
+    let mut a = strings(&["run", "--quiet", "--trials", "1", "--report", &run_report.display().to_string()]);
+    a.extend(common.iter().cloned());
     let out = run(&a);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let table = String::from_utf8_lossy(&out.stdout).to_string();
@@ -44,7 +45,7 @@ fn run_and_launch(scenario: &str, dataset: &str, steps: usize, l: usize, tag: u6
     let id = run_id(60 + tag);
     let mut a = strings(&["launch", "--quiet", "--run-id", &format!("{id:x}"), "--report"]);
     a.push(report_path(id).display().to_string());
-    a.extend(strings(&common));
+    a.extend(common);
     let out = run(&a);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let lr = read_report(id);
@@ -76,7 +77,7 @@ fn mrclam_prefix_runs_and_launch_equals_run() {
     let (_, sim) = load_scenario_with("mrclam", Some(&d), None, None, 0).unwrap();
     let first = sim.steps.iter().position(|st| !st.edges.is_empty()).expect("Dataset6 has links");
     let steps = first + 10;
-    let r = run_and_launch("mrclam", &d, steps, 1, 1);
+    let r = run_and_launch("mrclam", &d, steps, 1, 1, &[]);
     assert!(r["summary"]["localization_error_m"].as_f64().unwrap() < 1.0, "{}", r["summary"]);
     assert!(r["summary"]["ospa_m"].as_f64().is_some());
     assert!(r["summary"]["comm_bytes_per_step"].as_f64().unwrap() > 0.0);
@@ -113,12 +114,42 @@ fn mrclam_dataset1_is_scored_on_the_map_alone_through_run() {
 fn victoria_park_prefix_runs_and_launch_equals_run() {
     let Some(dir) = data("victoria_park") else { return };
     // links are up every 40th step (1 Hz): steps 0, 40, 80 exchange maps
-    let r = run_and_launch("victoria-park", &dir.display().to_string(), 100, 1, 2);
+    let r = run_and_launch("victoria-park", &dir.display().to_string(), 100, 1, 2, &[]);
     assert!(r["summary"]["ospa_m"].is_null(), "no landmark truth: {}", r["summary"]);
     let e = r["summary"]["localization_error_m"].as_f64().unwrap();
     assert!(e.is_finite() && e < 10.0, "{e}");
     let links: Vec<usize> = serde_json::from_value(r["series"]["links"].clone()).unwrap();
     assert!(links.iter().enumerate().all(|(k, &n)| k % 40 == 0 || n == 0), "{links:?}");
+}
+
+/// Table II's baseline in processes: D-FastSLAM-KA on MRCLAM (labels from the barcodes) through
+/// `launch --algorithm` equals `run --algorithm`; on Victoria Park (car model) it is refused.
+#[test]
+fn mrclam_d_fastslam_ka_launch_equals_run() {
+    let Some(dir) = data("mrclam/MRCLAM_Dataset6") else { return };
+    let d = dir.display().to_string();
+    let (_, sim) = load_scenario_with("mrclam", Some(&d), None, None, 0).unwrap();
+    let link = sim.steps.iter().position(|st| !st.edges.is_empty()).expect("Dataset6 has links");
+    let labelled = |st: &dmv_scenarios::SimStep| st.vehicles.iter().any(|v| v.labels.iter().any(Option::is_some));
+    let label = sim.steps.iter().position(labelled).expect("Dataset6 sees landmarks");
+    let r = run_and_launch("mrclam", &d, link.max(label) + 10, 1, 3, &["--algorithm", "d-fastslam-ka"]);
+    assert_eq!(r["algorithm"], "D-FastSLAM-KA");
+    assert!(r["summary"]["comm_bytes_per_step"].as_f64().unwrap() > 0.0, "{}", r["summary"]);
+    let Some(vp) = data("victoria_park") else { return };
+    let out = run(&strings(&[
+        "launch",
+        "--scenario",
+        "victoria-park",
+        "--dataset",
+        &vp.display().to_string(),
+        "--algorithm",
+        "d-fastslam",
+        "--steps",
+        "3",
+    ]));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("D-FastSLAM implements the unicycle model (54) only"), "{err}");
 }
 
 #[test]

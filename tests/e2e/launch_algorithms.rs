@@ -55,7 +55,7 @@ fn launch_and_run(
 #[test]
 fn feature_map_algorithms_launch_as_they_run() {
     let ring = script("ring", RING);
-    for (algorithm, tag) in [(Algorithm::DFastSlamKa, 60u64), (Algorithm::DFastSlam, 61)] {
+    for (algorithm, tag) in [(Algorithm::DFastSlamKa, 80u64), (Algorithm::DFastSlam, 81)] {
         let (r, json, in_process) = launch_and_run(&algorithm.cli_name(), 12, 2, &ring, tag, &[]);
         assert!(r.faults.is_empty(), "{algorithm}: {:?}", r.faults);
         assert_eq!(r.rejected_total.values().sum::<u64>(), 0, "{algorithm}: {:?}", r.rejected_total);
@@ -83,8 +83,8 @@ fn v1_launches_as_it_runs() {
         "vehicles = 4\n[[window]]\nfrom = 0\nto = 1000\nmode = \"replace\"\nedges = []\n\
          [[window]]\nfrom = 1\nto = 1\nmode = \"replace\"\nedges = [[0, 1]]\n",
     );
-    // fusing two grid maps takes seconds: room for it on a loaded machine
-    let (r, json, in_process) = launch_and_run("dmv-phd-slam-v1", 2, 1, &one, 62, &["--phase-deadline-ms", "300000"]);
+    // fusing two grid maps takes seconds: V1's default phase deadline has room for it
+    let (r, json, in_process) = launch_and_run("dmv-phd-slam-v1", 2, 1, &one, 82, &[]);
     std::fs::remove_file(&one).unwrap();
     assert!(r.faults.is_empty(), "{:?}", r.faults);
     assert_eq!(r.algorithm.as_deref(), Some("DMV-PHD-SLAM-V1"));
@@ -99,7 +99,7 @@ fn v1_launches_as_it_runs() {
 /// the team equals `run --algorithm d-fastslam-ka` bit for bit.
 #[test]
 fn hostile_feature_maps_are_rejected_counted_and_never_fused() {
-    let (steps, l, tag) = (25usize, 2usize, 63u64);
+    let (steps, l, tag) = (25usize, 2usize, 83u64);
     let ring = script("hostile-ring", RING);
     let id = run_id(tag);
     let opts = LaunchOptions {
@@ -142,7 +142,7 @@ fn hostile_feature_maps_are_rejected_counted_and_never_fused() {
 #[test]
 fn launch_algorithm_errors_are_clear() {
     for (algorithm, name) in [("c-ekf-slam", "C-EKF-SLAM"), ("c-ekf-slam-ka", "C-EKF-SLAM-KA")] {
-        let id = run_id(64);
+        let id = run_id(84);
         let out = run(&strings(&["launch", "--algorithm", algorithm, "--steps", "3", "--run-id", &format!("{id:x}")]));
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
