@@ -3,6 +3,7 @@
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
+use dmv_fabric::algorithms::Algorithm;
 use dmv_fabric::launch::{launch, LaunchOptions};
 use dmv_fabric::plan::{Deadlines, Limits};
 use dmv_fabric::recorder::RecordTarget;
@@ -70,9 +71,10 @@ pub struct LaunchArgs {
     /// Room for this many components per map publisher at start (grows by powers of two).
     #[arg(long, default_value_t = Limits::default().initial_slice_len)]
     initial_slice_len: usize,
-    /// Deadline of each phase, in ms.
-    #[arg(long, default_value_t = Deadlines::default().phase_ms)]
-    phase_deadline_ms: u64,
+    /// Deadline of each phase, in ms (default 10 000; with `--algorithm dmv-phd-slam-v1`
+    /// 300 000: fusing two of its grid maps takes seconds per round).
+    #[arg(long)]
+    phase_deadline_ms: Option<u64>,
     /// No progress output.
     #[arg(long)]
     quiet: bool,
@@ -83,6 +85,10 @@ pub struct LaunchArgs {
     /// zstd-compresses the chunks of the `--record` log (uncompressed by default).
     #[arg(long, requires = "record")]
     compress: bool,
+    /// The estimator of every agent process: a distributed algorithm of the registry (the
+    /// centralised C-EKF-SLAM(-KA) run with `dmvslam run --algorithm`); scenarios only.
+    #[arg(long, value_enum, default_value_t = Algorithm::DmvPhdSlam)]
+    algorithm: Algorithm,
 }
 
 #[derive(Args, Debug)]
@@ -106,9 +112,18 @@ fn topology(s: &str) -> Result<TopologySpec> {
     })
 }
 
+/// The default phase deadline of a V1 team [ms]: one fusion of two grid maps (~30 000
+/// components each) took 9 s on paper-sim, and the agents share the cores.
+const V1_PHASE_MS: u64 = 300_000;
+
 /// `dmvslam launch`.
 pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
     let standin = a.scenario == "standin";
+    let phase_ms = a.phase_deadline_ms.unwrap_or(if a.algorithm == Algorithm::DmvPhdSlamV1 {
+        V1_PHASE_MS
+    } else {
+        Deadlines::default().phase_ms
+    });
     let opts = LaunchOptions {
         scenario: if standin { a.scenario } else { team_scenario(&a.scenario, a.vehicles)? },
         dataset: a.dataset,
@@ -128,8 +143,8 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
         },
         // an agent waits for its next command while the slowest vehicle finishes a phase
         deadlines: Deadlines {
-            phase_ms: a.phase_deadline_ms,
-            command_ms: Deadlines::default().command_ms.max(3 * a.phase_deadline_ms),
+            phase_ms,
+            command_ms: Deadlines::default().command_ms.max(3 * phase_ms),
             ..Deadlines::default()
         },
         exe: None,
@@ -142,6 +157,7 @@ pub fn cmd_launch(a: LaunchArgs) -> Result<()> {
             },
             topology_text: None,
         }),
+        algorithm: a.algorithm,
     };
     let out = launch(&opts)?;
     print!("{}", out.report.summary());
