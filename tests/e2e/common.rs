@@ -148,3 +148,36 @@ pub fn kill9(pid: i32) {
         libc::kill(pid, libc::SIGKILL);
     }
 }
+
+/// `&str`s as the owned arguments of [`run`] / [`spawn`].
+pub fn strings(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
+
+/// A process's output as text.
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// A temporary path for test module `module`, unique per test process.
+pub fn temp_path(module: &str, name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("dmvslam-e2e-{module}-{}-{name}", std::process::id()))
+}
+
+/// The folder `sub` of `../shared/data`, or `None` after saying plainly that it is absent.
+pub fn data(sub: &str) -> Option<PathBuf> {
+    let dir = dmv_scenarios::data_root().join(sub);
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
+        None
+    }
+}
+
+/// Reads a JSON file and removes it.
+pub fn take_json(path: &std::path::Path) -> serde_json::Value {
+    let v = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let _ = std::fs::remove_file(path);
+    v
+}

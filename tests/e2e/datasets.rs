@@ -2,30 +2,10 @@
 //! through `run`, and through `launch` with the same final estimates as `run`, bit for bit.
 //! Each test says plainly when `../shared/data` is absent, and skips only then.
 
+use crate::common::take_json as json;
 use crate::common::*;
 use dmv_fabric::estimator::load_scenario_with;
 use serde_json::Value;
-use std::path::PathBuf;
-
-fn data(sub: &str) -> Option<PathBuf> {
-    let dir = dmv_scenarios::data_root().join(sub);
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
-        None
-    }
-}
-
-fn strings(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
-}
-
-fn json(path: &PathBuf) -> Value {
-    let v = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let _ = std::fs::remove_file(path);
-    v
-}
 
 /// Runs `run` and `launch` on the same prefix (with `extra` options for both) and checks they
 /// agree bit for bit; returns the run report.

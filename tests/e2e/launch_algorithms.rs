@@ -19,10 +19,6 @@ fn script(tag: &str, text: &str) -> PathBuf {
 const RING: &str =
     "vehicles = 4\n[[window]]\nfrom = 0\nto = 1000\nmode = \"replace\"\nedges = [[0, 1], [1, 2], [2, 3], [0, 3]]\n";
 
-fn strings(args: &[&str]) -> Vec<String> {
-    args.iter().map(|a| a.to_string()).collect()
-}
-
 /// `dmvslam launch --scenario paper-sim --algorithm ALG --steps N -L L --topology SCRIPT`, then
 /// `dmvslam run` with the same options: the launch report (and its JSON) and run's.
 fn launch_and_run(

@@ -1,18 +1,10 @@
 //! `dmvslam run --record`, `replay` and `report` through the real binary.
 
-use crate::common::run;
+use crate::common::{run, strings as args, take_json as json_of, temp_path, text};
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dmvslam-e2e-record-{}-{name}", std::process::id()))
-}
-
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
+    temp_path("record", name)
 }
 
 /// Records a 20-step paper-sim run with L = 1 to `name`.
@@ -139,12 +131,6 @@ fn record_refuses_several_trials_and_replay_names_a_missing_file() {
     let out = replay(Path::new("/no/such/log.mcap"), &[]);
     assert!(!out.status.success());
     assert!(text(&out.stderr).contains("/no/such/log.mcap"), "{}", text(&out.stderr));
-}
-
-fn json_of(path: &Path) -> serde_json::Value {
-    let v = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let _ = std::fs::remove_file(path);
-    v
 }
 
 /// `--set` and `--filter` over the recorded `[filter]` table: the same inputs under the new

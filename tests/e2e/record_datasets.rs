@@ -9,26 +9,8 @@ use dmv_fabric::recording::metric_means;
 use dmv_replay::{compare_steps, read_log, RunMode};
 use std::path::{Path, PathBuf};
 
-fn data(sub: &str) -> Option<PathBuf> {
-    let dir = dmv_scenarios::data_root().join(sub);
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
-        None
-    }
-}
-
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dmvslam-e2e-recdata-{}-{name}", std::process::id()))
-}
-
-fn strings(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
+    temp_path("recdata", name)
 }
 
 /// `run --record` of a prefix of a dataset scenario, read from a symlink to the folder that is

@@ -9,15 +9,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dmvslam-e2e-reclaunch-{}-{name}", std::process::id()))
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn strings(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
+    temp_path("reclaunch", name)
 }
 
 fn launch_record(id: u64, steps: usize, log: &std::path::Path) -> Vec<String> {

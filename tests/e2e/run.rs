@@ -1,15 +1,11 @@
 //! `dmvslam run` and `dmvslam scenarios`: the in-process team through the real binary.
 
-use crate::common::run;
+use crate::common::{run, strings as args, temp_path};
 use serde_json::Value;
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dmvslam-e2e-run-{}-{name}", std::process::id()))
-}
-
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
+    temp_path("run", name)
 }
 
 fn report(path: &PathBuf) -> Value {

@@ -2,16 +2,12 @@
 //! setting) and `dmvslam table2` through the real binary: short runs, every field present and
 //! finite, the algorithms' scores not all alike, and the errors of algorithms that cannot run.
 
-use crate::common::run;
+use crate::common::{run, strings as args, temp_path};
 use serde_json::Value;
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dmvslam-e2e-tables-{}-{name}", std::process::id()))
-}
-
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
+    temp_path("tables", name)
 }
 
 fn json(path: &PathBuf) -> Value {
