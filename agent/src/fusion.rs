@@ -44,10 +44,10 @@ impl FusionConfig {
     /// `c` raised to `pi` (43): (40) for [`OwnUnmatched::Scaled`] and for light components,
     /// `c` itself for [`OwnUnmatched::Kept`].
     #[must_use]
-    fn own_unmatched_component(&self, c: &Component, c_pow: &Component, pi: f64, delta: f64) -> Component {
+    fn own_unmatched_component(&self, c: &Component, c_pow: &Component, rule: &UnmatchedRule) -> Component {
         match self.own_unmatched {
             OwnUnmatched::Kept if c.weight >= self.keep_min_weight => *c,
-            _ => unmatched(c, c_pow, pi, delta),
+            _ => rule.apply(c, c_pow),
         }
     }
 }
@@ -139,8 +139,8 @@ impl PoweredMap {
         order.sort_by(|&a, &b| powered[a].mean.x.total_cmp(&powered[b].mean.x));
         let xs = order.iter().map(|&n| powered[n].mean.x).collect();
         let max_pxx = powered.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
-        let unmatched =
-            map.components.iter().zip(&powered).map(|(c, p)| unmatched(c, p, exponent, map.delta)).collect();
+        let rule = UnmatchedRule::new(exponent, map.delta);
+        let unmatched = map.components.iter().zip(&powered).map(|(c, p)| rule.apply(c, p)).collect();
         Self { powered, unmatched, order, xs, max_pxx }
     }
 }
@@ -157,12 +157,32 @@ impl PoweredMap {
 /// about `p_c` while their covariance grows by 1/π at every fusion, and never get pruned.
 #[must_use]
 pub fn unmatched(c: &Component, p: &Component, pi: f64, delta: f64) -> Component {
-    let peak = c.weight / (2.0 * std::f64::consts::PI * c.cov.determinant().max(0.0).sqrt());
-    let crossover = delta * pi.powf(-1.0 / (1.0 - pi));
-    if peak > crossover {
-        Component { weight: p.weight * delta.powf(1.0 - pi), ..*p }
-    } else {
-        Component { weight: c.weight * pi, ..*c }
+    UnmatchedRule::new(pi, delta).apply(c, p)
+}
+
+/// [`unmatched`] for one exponent and Δ, with the two `powf` that depend on them alone (the
+/// crossover density and the factor `Δ^(1−π)` of (40)-(41)) computed once per map instead of
+/// once per component. Same expressions, so the same bits.
+#[derive(Clone, Copy, Debug)]
+struct UnmatchedRule {
+    pi: f64,
+    crossover: f64,
+    scale: f64,
+}
+
+impl UnmatchedRule {
+    fn new(pi: f64, delta: f64) -> Self {
+        Self { pi, crossover: delta * pi.powf(-1.0 / (1.0 - pi)), scale: delta.powf(1.0 - pi) }
+    }
+
+    #[must_use]
+    fn apply(&self, c: &Component, p: &Component) -> Component {
+        let peak = c.weight / (2.0 * std::f64::consts::PI * c.cov.determinant().max(0.0).sqrt());
+        if peak > self.crossover {
+            Component { weight: p.weight * self.scale, ..*p }
+        } else {
+            Component { weight: c.weight * self.pi, ..*c }
+        }
     }
 }
 
@@ -210,57 +230,91 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
         return GmMap { components: other.components.clone(), delta: own.delta };
     }
     let prepared = PoweredMap::new(other, 1.0 - pi_own);
-    fuse_powered(own, pi_own, &prepared, cfg)
+    fuse_powered(&own.components, own.delta, pi_own, &prepared, cfg)
 }
 
 /// [`fuse_pair`] against a prepared (powered, x-sorted) other map whose exponent is `1 − π`
 /// (up to rounding in a chain). `π ≤ 0` leaves the other map alone (`A^0 = 1`).
-fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig) -> GmMap {
-    let (gate, eps, pairing) = (cfg.gate, cfg.consensus_epsilon, cfg.pairing);
-    let delta = own.delta;
+fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig) -> GmMap {
     if pi_own.is_nan() || pi_own <= 0.0 {
         // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
         return GmMap { components: other.powered.clone(), delta };
     }
-    // Step 2: gated pairs, in (k, n) order. The gate (45) needs only the powered covariance
-    // `P/π` (the same value `Component::power` gives); the weight's power (two `powf` and a
-    // determinant) is deferred until we know the component is not a Remark 4 copy, which is
-    // the whole point of Remark 4.
+    // Step 2: gated pairs, in (k, n) order.
     let mut pairs: Vec<GatedPair> = Vec::new();
     let mut cand: Vec<(usize, f64)> = Vec::new();
-    for (k, c) in own.components.iter().enumerate() {
-        let a = Component { cov: c.cov / pi_own, ..*c };
-        let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
-        // One binary search for the window start; the end is found by the scan itself.
-        let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
-        let end = a.mean.x + reach;
+    for (k, c) in own.iter().enumerate() {
         cand.clear();
-        for (&x, &n) in other.xs[lo..].iter().zip(&other.order[lo..]) {
-            if x > end {
-                break;
-            }
-            let b = &other.powered[n];
-            // Cheap exact pre-test: T ≥ d_y² / S_yy (and d_x² / S_xx), so a pair failing it
-            // cannot be gated; the slack keeps borderline pairs for the full test (45).
-            let (dx, dy) = (a.mean.x - b.mean.x, a.mean.y - b.mean.y);
-            let bound = gate * WINDOW_SLACK;
-            if dy * dy > bound * (a.cov[(1, 1)] + b.cov[(1, 1)]) || dx * dx > bound * (a.cov[(0, 0)] + b.cov[(0, 0)]) {
-                continue;
-            }
-            let t = a.gate_distance(b);
-            if t <= gate {
-                cand.push((n, t));
-            }
-        }
-        cand.sort_unstable_by_key(|&(n, _)| n);
+        gated_partners(c, pi_own, other, cfg.gate, &mut cand);
         pairs.extend(cand.iter().map(|&(n, t)| GatedPair { k, n, t, consensus: false }));
     }
+    let rule = UnmatchedRule::new(pi_own, delta);
+    // The weight's power (two `powf` and a determinant) is only taken for the components that
+    // are not Remark 4 copies, which is the whole point of Remark 4.
+    let components = assemble(
+        own,
+        &mut pairs,
+        other,
+        cfg,
+        |k| own[k].power(pi_own),
+        |k, a| cfg.own_unmatched_component(&own[k], a, &rule),
+    );
+    GmMap { components, delta }
+}
 
+/// Step 2 of [`fuse_pair`] for one own component `c`: appends its gated partners `(n, T)` in
+/// the other map, by increasing n, `T` being (45) between `c` raised to `pi_own` and the
+/// powered `n`. A function of `c` (and of the step) alone, which is what lets
+/// [`Neighbourhood::fuse_many`] compute it once per distinct component.
+///
+/// The gate (45) needs only the powered covariance `P/π` (the same value `Component::power`
+/// gives), so the weight's power is not taken here.
+fn gated_partners(c: &Component, pi_own: f64, other: &PoweredMap, gate: f64, out: &mut Vec<(usize, f64)>) {
+    let first = out.len();
+    let a = Component { cov: c.cov / pi_own, ..*c };
+    let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
+    // One binary search for the window start; the end is found by the scan itself.
+    let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
+    let end = a.mean.x + reach;
+    for (&x, &n) in other.xs[lo..].iter().zip(&other.order[lo..]) {
+        if x > end {
+            break;
+        }
+        let b = &other.powered[n];
+        // Cheap exact pre-test: T ≥ d_y² / S_yy (and d_x² / S_xx), so a pair failing it
+        // cannot be gated; the slack keeps borderline pairs for the full test (45).
+        let (dx, dy) = (a.mean.x - b.mean.x, a.mean.y - b.mean.y);
+        let bound = gate * WINDOW_SLACK;
+        if dy * dy > bound * (a.cov[(1, 1)] + b.cov[(1, 1)]) || dx * dx > bound * (a.cov[(0, 0)] + b.cov[(0, 0)]) {
+            continue;
+        }
+        let t = a.gate_distance(b);
+        if t <= gate {
+            out.push((n, t));
+        }
+    }
+    out[first..].sort_unstable_by_key(|&(n, _)| n);
+}
+
+/// Steps 3-5 of [`fuse_pair`], given the gated `pairs` in (k, n) order: Remark 4 copies,
+/// products of the selected pairs (47), then the unmatched components (40)-(41). `power(k)` is
+/// own component k raised to π (43) and `own_unmatched(k, power)` its fused form when it has no
+/// partner; both are asked only for the components that are not Remark 4 copies. These depend
+/// on the component alone; the copies, the pairing and the unmatched sets depend on the whole
+/// map and are always computed here.
+fn assemble(
+    own: &[Component],
+    pairs: &mut [GatedPair],
+    other: &PoweredMap,
+    cfg: &FusionConfig,
+    power: impl Fn(usize) -> Component,
+    own_unmatched: impl Fn(usize, &Component) -> Component,
+) -> Vec<Component> {
     // Step 3: Remark 4 consensus pairs, greedily in (k, n) order.
-    let mut own_copied = vec![false; own.components.len()];
+    let mut own_copied = vec![false; own.len()];
     let mut other_copied = vec![false; other.powered.len()];
-    for p in &mut pairs {
-        if p.t <= eps && !own_copied[p.k] && !other_copied[p.n] {
+    for p in pairs.iter_mut() {
+        if p.t <= cfg.consensus_epsilon && !own_copied[p.k] && !other_copied[p.n] {
             own_copied[p.k] = true;
             other_copied[p.n] = true;
             p.consensus = true;
@@ -269,16 +323,16 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig
 
     // Step 1 (43), for the components that are not copies.
     let own_pow: Vec<Component> =
-        own.components.iter().zip(&own_copied).map(|(c, &copied)| if copied { *c } else { c.power(pi_own) }).collect();
+        own.iter().zip(&own_copied).enumerate().map(|(k, (c, &copied))| if copied { *c } else { power(k) }).collect();
 
     // Step 4: copies and products, in (k, n) order.
-    let selected = select_pairs(&pairs, &own_copied, &other_copied, pairing);
+    let selected = select_pairs(pairs, &own_copied, &other_copied, cfg.pairing);
     let mut own_fused = vec![false; own_pow.len()];
     let mut other_fused = vec![false; other.powered.len()];
     let mut out = Vec::with_capacity(pairs.len() + own_pow.len() + other.powered.len());
     for (p, &sel) in pairs.iter().zip(&selected) {
         if p.consensus {
-            out.push(own.components[p.k]);
+            out.push(own[p.k]);
         } else if sel {
             // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
             if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
@@ -292,7 +346,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig
     // Step 5: unmatched components, (40) and (41) (see [`unmatched`]).
     for (k, a) in own_pow.iter().enumerate() {
         if !own_copied[k] && !own_fused[k] {
-            out.push(cfg.own_unmatched_component(&own.components[k], a, pi_own, delta));
+            out.push(own_unmatched(k, a));
         }
     }
     for (n, b) in other.unmatched.iter().enumerate() {
@@ -300,7 +354,7 @@ fn fuse_powered(own: &GmMap, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig
             out.push(*b);
         }
     }
-    GmMap { components: out, delta }
+    out
 }
 
 /// Which of the gated `pairs` (in (k, n) order) are multiplied: every pair whose components are
@@ -393,10 +447,10 @@ impl Neighbourhood {
         let Some((first, rest)) = self.steps.split_first() else {
             return own.clone();
         };
-        let mut acc = fuse_powered(own, first.own_exponent, &first.other, &self.cfg);
+        let mut acc = fuse_powered(&own.components, own.delta, first.own_exponent, &first.other, &self.cfg);
         reduce_components(&mut acc.components, &self.cfg.reducer);
         for step in rest {
-            acc = fuse_powered(&acc, step.own_exponent, &step.other, &self.cfg);
+            acc = fuse_powered(&acc.components, acc.delta, step.own_exponent, &step.other, &self.cfg);
             reduce_components(&mut acc.components, &self.cfg.reducer);
         }
         acc
@@ -450,14 +504,17 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
         }
     }
     let d = own.delta;
+    let rule = UnmatchedRule::new(pi, d);
     for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
-        out.push(cfg.own_unmatched_component(&own.components[k], &a[k], pi, d));
+        out.push(cfg.own_unmatched_component(&own.components[k], &a[k], &rule));
     }
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
         out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta));
     }
     GmMap { components: out, delta: d }
 }
+
+mod shared;
 
 #[cfg(test)]
 mod tests;

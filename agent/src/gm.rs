@@ -94,6 +94,14 @@ pub fn merge_moments<'a>(parts: impl IntoIterator<Item = &'a Component> + Clone)
     Some(Component { weight: w, mean, cov: symmetrize(&cov) })
 }
 
+/// The integer whose order is `f64::total_cmp`'s (the transform `total_cmp` itself applies):
+/// negative values have their magnitude bits flipped so that they sort below the positives.
+#[must_use]
+pub fn total_order_key(x: f64) -> i64 {
+    let bits = x.to_bits() as i64;
+    bits ^ ((((bits >> 63) as u64) >> 1) as i64)
+}
+
 /// The reducer on a bare component list; see [`GmMap::reduce`].
 ///
 /// Candidates for a cluster are searched in a window of the x-sorted means: for positive-definite
@@ -104,17 +112,23 @@ pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
     if comps.len() <= 1 {
         return;
     }
-    // Sort by x (ties by index, stable) to window the candidate search.
-    let mut order: Vec<usize> = (0..comps.len()).collect();
-    order.sort_by(|&a, &b| comps[a].mean.x.total_cmp(&comps[b].mean.x));
+    // Sort by x (ties by index) to window the candidate search. Sorting (key, index) pairs
+    // with distinct indices gives exactly the stable `total_cmp` order, without chasing the
+    // components through an index in every comparison.
+    let mut keyed: Vec<(i64, usize)> = comps.iter().enumerate().map(|(i, c)| (total_order_key(c.mean.x), i)).collect();
+    keyed.sort_unstable();
+    let order: Vec<usize> = keyed.iter().map(|&(_, i)| i).collect();
     let sorted: Vec<Component> = order.iter().map(|&i| comps[i]).collect();
     let xs: Vec<f64> = sorted.iter().map(|c| c.mean.x).collect();
     let max_pxx = sorted.iter().map(|c| c.cov[(0, 0)]).fold(0.0f64, f64::max);
     let reach = (cfg.merge_threshold * max_pxx).sqrt();
     let inverses: Vec<Option<Matrix2<f64>>> = sorted.iter().map(|c| spd_inverse(&c.cov)).collect();
     // Seeds in order of decreasing weight; ties by original index (determinism).
-    let mut by_weight: Vec<usize> = (0..sorted.len()).collect();
-    by_weight.sort_by(|&a, &b| sorted[b].weight.total_cmp(&sorted[a].weight).then(order[a].cmp(&order[b])));
+    // `!key` reverses the order (decreasing weight); the original index breaks ties.
+    let mut keyed: Vec<(i64, usize, usize)> =
+        sorted.iter().enumerate().map(|(p, c)| (!total_order_key(c.weight), order[p], p)).collect();
+    keyed.sort_unstable();
+    let by_weight: Vec<usize> = keyed.iter().map(|&(_, _, p)| p).collect();
     let mut taken = vec![false; sorted.len()];
     let mut out = Vec::with_capacity(sorted.len());
     let mut cluster: Vec<usize> = Vec::new();
@@ -124,9 +138,13 @@ pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
         }
         let seed = sorted[j].mean;
         let lo = xs.partition_point(|&x| x < seed.x - reach);
-        let hi = xs.partition_point(|&x| x <= seed.x + reach);
+        let end = seed.x + reach;
         cluster.clear();
-        for i in lo..hi {
+        // The window ends at the first x beyond `end` (what a second binary search would find).
+        for (i, &x) in xs.iter().enumerate().skip(lo) {
+            if !(x <= end) {
+                break;
+            }
             if taken[i] {
                 continue;
             }
@@ -162,6 +180,17 @@ mod tests {
     }
 
     const CFG: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 1000 };
+
+    #[test]
+    fn total_order_key_orders_as_total_cmp() {
+        let v = [f64::NEG_INFINITY, -1e300, -1.5, -f64::MIN_POSITIVE, -0.0, 0.0, 1e-310, 2.0, f64::INFINITY, f64::NAN];
+        for a in v {
+            for b in v {
+                assert_eq!(total_order_key(a).cmp(&total_order_key(b)), a.total_cmp(&b), "{a} vs {b}");
+            }
+        }
+        assert!(total_order_key(-0.0) < total_order_key(0.0));
+    }
 
     #[test]
     fn merge_moments_hand_value() {

@@ -251,13 +251,12 @@ impl Vehicle {
                     }
                 })
                 .collect();
-            let fused: Vec<Arc<Vec<Component>>> = distinct
-                .par_iter()
-                .map(|&d| {
-                    let own = GmMap { components: self.particles[d].map.to_vec(), delta };
-                    Arc::new(nb.fuse(&own).components)
-                })
-                .collect();
+            // Distinct maps share most components bit for bit; `fuse_many` does their
+            // per-component work once (and in parallel over the maps), with the results of
+            // `fuse` map by map.
+            let maps: Vec<&[Component]> = distinct.iter().map(|&d| &self.particles[d].map[..]).collect();
+            let fused: Vec<Arc<Vec<Component>>> =
+                nb.fuse_many(&maps, delta).into_iter().map(|m| Arc::new(m.components)).collect();
             for (p, g) in self.particles.iter_mut().zip(group) {
                 p.map = Arc::clone(&fused[g]);
             }

@@ -420,3 +420,73 @@ fn kept_landmarks_survive_repeated_fusion_with_a_blind_neighbour() {
     assert_eq!(kept, own);
     assert!(scaled.total_weight() < 0.01, "{scaled:?}");
 }
+
+/// Particle maps drawn from one pool of components (so most are shared bit for bit between
+/// maps, some repeated inside a map), each in its own order, plus a few components of its own.
+fn arb_particle_maps() -> impl Strategy<Value = Vec<GmMap>> {
+    (arb_map(24), prop::collection::vec((prop::collection::vec(0usize..24, 0..24), arb_map(4)), 1..6)).prop_map(
+        |(pool, picks)| {
+            picks
+                .into_iter()
+                .map(|(idx, extra)| {
+                    let mut comps: Vec<Component> =
+                        idx.iter().filter_map(|&i| pool.components.get(i).copied()).collect();
+                    comps.extend(extra.components);
+                    map(1e-4, comps)
+                })
+                .collect()
+        },
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+    /// `fuse_many` (per-component work shared between maps) equals `fuse` map by map, bit for
+    /// bit: with Remark 4 copies (the neighbours hold some of the pool's components exactly),
+    /// both pairings, both fates of own unmatched components, and chains of one to three
+    /// neighbours.
+    #[test]
+    fn fuse_many_equals_fuse_map_by_map(maps in arb_particle_maps(), extra in arb_map(12),
+                                        shared in prop::collection::vec(0usize..6, 0..12),
+                                        weights in prop::collection::vec(0.05..1.0f64, 2..5),
+                                        eps in prop::sample::select(vec![-1.0, 1e-9, 0.3]),
+                                        pairing in prop::sample::select(vec![Pairing::AllGated, Pairing::OneToOne]),
+                                        own_unmatched in prop::sample::select(vec![OwnUnmatched::Scaled, OwnUnmatched::Kept])) {
+        // Neighbour maps: some components copied from the particle maps (Remark 4 pairs) and
+        // some of their own.
+        let mut nb_comps: Vec<Component> = extra.components.clone();
+        for (j, &i) in shared.iter().enumerate() {
+            let m = &maps[i % maps.len()];
+            if let Some(c) = m.components.get(j % m.len().max(1)) {
+                nb_comps.push(*c);
+            }
+        }
+        let nb_maps: Vec<GmMap> =
+            (0..weights.len() - 1).map(|s| map(1e-4, nb_comps.iter().skip(s).step_by(s + 1).copied().collect())).collect();
+        let total: f64 = weights.iter().sum();
+        let nb: Vec<(f64, &GmMap)> = weights[1..].iter().zip(&nb_maps).map(|(&w, m)| (w / total, m)).collect();
+        let cfg = FusionConfig { consensus_epsilon: eps, pairing, own_unmatched, keep_min_weight: 0.5, ..CFG };
+        let n = Neighbourhood::new(weights[0] / total, &nb, cfg);
+        let slices: Vec<&[Component]> = maps.iter().map(|m| &m.components[..]).collect();
+        let many = n.fuse_many(&slices, 1e-4);
+        let each: Vec<GmMap> = maps.iter().map(|m| n.fuse(m)).collect();
+        prop_assert_eq!(many, each);
+    }
+}
+
+/// The shared path really shares: the same map fused through `fuse_many` many times over
+/// equals one `fuse`, with Remark 4 copies (a neighbour equal to the map) and without.
+#[test]
+fn fuse_many_of_repeated_maps_with_remark4_copies() {
+    let i = Matrix2::identity();
+    let own = map(1e-4, vec![comp(0.9, 0.0, 0.0, i), comp(0.4, 10.0, 5.0, i), comp(0.7, 30.0, 1.0, i * 0.5)]);
+    let other = map(1e-4, vec![own.components[0], comp(0.8, 30.2, 1.0, i * 0.5), comp(0.6, -40.0, 0.0, i)]);
+    for pairing in [Pairing::AllGated, Pairing::OneToOne] {
+        let n = Neighbourhood::new(0.5, &[(0.5, &other)], FusionConfig { pairing, ..CFG });
+        let expect = n.fuse(&own);
+        // the copy of component 0 is there, unchanged
+        assert_eq!(expect.components.iter().filter(|c| **c == own.components[0]).count(), 1, "{expect:?}");
+        let slices: Vec<&[Component]> = (0..40).map(|_| &own.components[..]).collect();
+        assert!(n.fuse_many(&slices, 1e-4).iter().all(|m| *m == expect));
+    }
+}

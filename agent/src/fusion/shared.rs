@@ -1,0 +1,163 @@
+//! The consensus step (30) for all the distinct particle maps of one vehicle at once, sharing
+//! the per-component work between maps.
+//!
+//! Particle maps descended from one ancestor hold most of their components bit for bit in
+//! common (everything outside the field of view since they split): on paper-sim at L = 1,
+//! ~78 distinct maps of ~500 components hold only ~2 200 distinct components (5 %). In one
+//! chain step ([`fuse_powered`]), what a component's fate depends on splits in two:
+//!
+//! - a function of the component alone (and of the step: π, Δ, the prepared neighbour map, the
+//!   gate): its power (43), its unmatched form (40), and its gated partners with their
+//!   distances (45) (Algorithm 3, lines 2-9). These are memoised here, keyed by the exact bits
+//!   of the component ([`ComponentKey`]), so a component shared by many maps costs one hash
+//!   lookup after the first;
+//! - a function of the whole map: the Remark 4 copies (greedy in (k, n) order), the
+//!   [`Pairing::OneToOne`](super::Pairing) selection (greedy over all pairs), which components
+//!   end unmatched, the products (47) and the reduction. These are computed for every map by
+//!   the same [`assemble`] the single-map path uses, from the same pairs in the same order.
+//!
+//! The result is therefore bit-identical to [`Neighbourhood::fuse`] map by map (tested).
+
+use super::{assemble, gated_partners, ChainStep, FusionConfig, GatedPair, Neighbourhood, UnmatchedRule};
+use crate::gaussian::Component;
+use crate::gm::{reduce_components, GmMap};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// The exact bits of a component: weight, mean, and all four covariance entries. Two
+/// components with the same key are the same value, so any pure function of the component may
+/// be shared between them (`-0.0` and `0.0` differ, which only costs a duplicate entry).
+type ComponentKey = [u64; 7];
+
+fn key(c: &Component) -> ComponentKey {
+    [
+        c.weight.to_bits(),
+        c.mean.x.to_bits(),
+        c.mean.y.to_bits(),
+        c.cov[(0, 0)].to_bits(),
+        c.cov[(1, 0)].to_bits(),
+        c.cov[(0, 1)].to_bits(),
+        c.cov[(1, 1)].to_bits(),
+    ]
+}
+
+/// A multiply-rotate hasher for [`ComponentKey`]s (the bits of floating-point values, already
+/// well mixed in the mantissa): much cheaper than SipHash, and the table is private to one
+/// fusion, so collision attacks are not a concern. Lookups only: nothing iterates the table,
+/// so its order never reaches the math.
+#[derive(Default)]
+struct WordHasher(u64);
+
+impl Hasher for WordHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(word));
+        }
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// What one own component contributes to a chain step, whatever map it is in.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    /// The component raised to π (43).
+    power: Component,
+    /// Its fused form if it has no partner: (40), or a copy under `OwnUnmatched::Kept`.
+    unmatched: Component,
+    /// Its gated partners `(n, T)` (45): `partners[start..end]` of the cache, by increasing n.
+    start: usize,
+    end: usize,
+}
+
+/// The memo of one chain step: entries by component bits, valid for one (π, Δ, neighbour map,
+/// configuration), i.e. for one [`ChainStep`] of one [`Neighbourhood`].
+#[derive(Default)]
+struct StepCache {
+    index: HashMap<ComponentKey, usize, BuildHasherDefault<WordHasher>>,
+    entries: Vec<Entry>,
+    partners: Vec<(usize, f64)>,
+}
+
+impl StepCache {
+    /// [`fuse_powered`](super::fuse_powered) of `own` against the step's neighbour map, with the
+    /// per-component work looked up (or computed once and remembered).
+    fn fuse(&mut self, own: &[Component], delta: f64, step: &ChainStep, cfg: &FusionConfig) -> GmMap {
+        let pi = step.own_exponent;
+        if pi.is_nan() || pi <= 0.0 {
+            return GmMap { components: step.other.powered.clone(), delta };
+        }
+        let rule = UnmatchedRule::new(pi, delta);
+        let mut ids = Vec::with_capacity(own.len());
+        let mut pairs: Vec<GatedPair> = Vec::new();
+        for (k, c) in own.iter().enumerate() {
+            let id = match self.index.get(&key(c)) {
+                Some(&id) => id,
+                None => {
+                    let start = self.partners.len();
+                    gated_partners(c, pi, &step.other, cfg.gate, &mut self.partners);
+                    let power = c.power(pi);
+                    let unmatched = cfg.own_unmatched_component(c, &power, &rule);
+                    self.entries.push(Entry { power, unmatched, start, end: self.partners.len() });
+                    self.index.insert(key(c), self.entries.len() - 1);
+                    self.entries.len() - 1
+                }
+            };
+            let e = &self.entries[id];
+            pairs.extend(self.partners[e.start..e.end].iter().map(|&(n, t)| GatedPair { k, n, t, consensus: false }));
+            ids.push(id);
+        }
+        let entries = &self.entries;
+        let components =
+            assemble(own, &mut pairs, &step.other, cfg, |k| entries[ids[k]].power, |k, _| entries[ids[k]].unmatched);
+        GmMap { components, delta }
+    }
+}
+
+impl Neighbourhood {
+    /// [`Neighbourhood::fuse`] of every map in `maps` (all with uniform term `delta`), in order,
+    /// bit for bit the same results, with the per-component work of each chain step shared
+    /// between maps (see the module doc).
+    ///
+    /// The maps are split into one contiguous run per rayon thread, each with its own memo: no
+    /// locks, and since a memo entry is a pure function of its key, the results do not depend
+    /// on the split (a component shared across runs is merely computed once per run).
+    #[must_use]
+    pub fn fuse_many(&self, maps: &[&[Component]], delta: f64) -> Vec<GmMap> {
+        if self.steps.is_empty() {
+            return maps.iter().map(|m| GmMap { components: m.to_vec(), delta }).collect();
+        }
+        let run = maps.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+        let fused: Vec<Vec<GmMap>> = maps
+            .par_chunks(run)
+            .map(|chunk| {
+                let mut caches: Vec<StepCache> = self.steps.iter().map(|_| StepCache::default()).collect();
+                chunk.iter().map(|own| self.fuse_cached(own, delta, &mut caches)).collect()
+            })
+            .collect();
+        fused.into_iter().flatten().collect()
+    }
+
+    /// The chain of [`Neighbourhood::fuse`] for one map, each step through its memo.
+    fn fuse_cached(&self, own: &[Component], delta: f64, caches: &mut [StepCache]) -> GmMap {
+        let mut acc: Option<GmMap> = None;
+        for (step, cache) in self.steps.iter().zip(caches.iter_mut()) {
+            let mut next = match &acc {
+                None => cache.fuse(own, delta, step, &self.cfg),
+                Some(a) => cache.fuse(&a.components, a.delta, step, &self.cfg),
+            };
+            reduce_components(&mut next.components, &self.cfg.reducer);
+            acc = Some(next);
+        }
+        acc.unwrap_or_else(|| GmMap { components: own.to_vec(), delta })
+    }
+}
