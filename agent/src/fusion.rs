@@ -11,7 +11,7 @@
 
 use crate::config::FilterConfig;
 use crate::gaussian::Component;
-use crate::gm::{reduce_components, GmMap, ReducerConfig};
+use crate::gm::{reduce_components, total_order_key, GmMap, ReducerConfig};
 
 /// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
 /// of the gate (see [`PoweredMap`]); the slack only guards against the rounding of the bounds
@@ -364,9 +364,12 @@ fn select_pairs(pairs: &[GatedPair], own_copied: &[bool], other_copied: &[bool],
     match pairing {
         Pairing::AllGated => pairs.iter().map(free).collect(),
         Pairing::OneToOne => {
-            let mut idx: Vec<usize> = (0..pairs.len()).filter(|&i| free(&pairs[i])).collect();
-            // (k, n) order is the index order, so a stable sort by distance breaks ties by (k, n).
-            idx.sort_by(|&a, &b| pairs[a].t.total_cmp(&pairs[b].t));
+            // (k, n) order is the index order, so sorting (distance, index) breaks ties by (k, n)
+            // (the order of a stable sort by distance).
+            let mut keyed: Vec<(i64, usize)> =
+                (0..pairs.len()).filter(|&i| free(&pairs[i])).map(|i| (total_order_key(pairs[i].t), i)).collect();
+            keyed.sort_unstable();
+            let idx = keyed.into_iter().map(|(_, i)| i);
             let mut own_taken = vec![false; own_copied.len()];
             let mut other_taken = vec![false; other_copied.len()];
             let mut selected = vec![false; pairs.len()];

@@ -94,6 +94,12 @@ pub fn merge_moments<'a>(parts: impl IntoIterator<Item = &'a Component> + Clone)
     Some(Component { weight: w, mean, cov: symmetrize(&cov) })
 }
 
+/// Relative slack on the merging pre-test of [`reduce_components`]: it only guards against the
+/// rounding of `d_x² / P_xx` against that of the full quadratic form (relative error
+/// ≲ cond(P)·ε_mach, covered up to cond(P) ~ 10⁶), so the pre-test never rejects a pair the
+/// full test would merge.
+const MERGE_SLACK: f64 = 1.0 + 1e-9;
+
 /// The integer whose order is `f64::total_cmp`'s (the transform `total_cmp` itself applies):
 /// negative values have their magnitude bits flipped so that they sort below the positives.
 #[must_use]
@@ -115,20 +121,26 @@ pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
     // Sort by x (ties by index) to window the candidate search. Sorting (key, index) pairs
     // with distinct indices gives exactly the stable `total_cmp` order, without chasing the
     // components through an index in every comparison.
-    let mut keyed: Vec<(i64, usize)> = comps.iter().enumerate().map(|(i, c)| (total_order_key(c.mean.x), i)).collect();
+    let mut keyed: Vec<(i64, u32)> =
+        comps.iter().enumerate().map(|(i, c)| (total_order_key(c.mean.x), i as u32)).collect();
     keyed.sort_unstable();
-    let order: Vec<usize> = keyed.iter().map(|&(_, i)| i).collect();
+    let order: Vec<usize> = keyed.iter().map(|&(_, i)| i as usize).collect();
     let sorted: Vec<Component> = order.iter().map(|&i| comps[i]).collect();
     let xs: Vec<f64> = sorted.iter().map(|c| c.mean.x).collect();
     let max_pxx = sorted.iter().map(|c| c.cov[(0, 0)]).fold(0.0f64, f64::max);
     let reach = (cfg.merge_threshold * max_pxx).sqrt();
     let inverses: Vec<Option<Matrix2<f64>>> = sorted.iter().map(|c| spd_inverse(&c.cov)).collect();
     // Seeds in order of decreasing weight; ties by original index (determinism).
-    // `!key` reverses the order (decreasing weight); the original index breaks ties.
-    let mut keyed: Vec<(i64, usize, usize)> =
-        sorted.iter().enumerate().map(|(p, c)| (!total_order_key(c.weight), order[p], p)).collect();
+    // `!key` reverses the order (decreasing weight); the original index breaks ties, and
+    // `position[i]` takes original index i back to its place in `sorted`.
+    let mut position = vec![0usize; sorted.len()];
+    for (p, &i) in order.iter().enumerate() {
+        position[i] = p;
+    }
+    let mut keyed: Vec<(i64, u32)> =
+        comps.iter().enumerate().map(|(i, c)| (!total_order_key(c.weight), i as u32)).collect();
     keyed.sort_unstable();
-    let by_weight: Vec<usize> = keyed.iter().map(|&(_, _, p)| p).collect();
+    let by_weight: Vec<usize> = keyed.iter().map(|&(_, i)| position[i as usize]).collect();
     let mut taken = vec![false; sorted.len()];
     let mut out = Vec::with_capacity(sorted.len());
     let mut cluster: Vec<usize> = Vec::new();
@@ -149,7 +161,14 @@ pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
                 continue;
             }
             let d = sorted[i].mean - seed;
-            let close = i == j || inverses[i].is_some_and(|pi| (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold);
+            // Cheap exact pre-test, as in the fusion gate: `dᵀ P⁻¹ d ≥ d_x² / P_xx` (and
+            // `d_y² / P_yy`), so a candidate failing it cannot merge; the slack keeps borderline
+            // ones for the full test.
+            let (pxx, pyy) = (sorted[i].cov[(0, 0)], sorted[i].cov[(1, 1)]);
+            let bound = cfg.merge_threshold * MERGE_SLACK;
+            let far = d.x * d.x > bound * pxx || d.y * d.y > bound * pyy;
+            let close = i == j
+                || (!far && inverses[i].is_some_and(|pi| (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold));
             if close {
                 cluster.push(i);
             }

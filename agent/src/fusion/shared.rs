@@ -28,10 +28,20 @@ use std::hash::{BuildHasherDefault, Hasher};
 /// The exact bits of a component: weight, mean, and all four covariance entries. Two
 /// components with the same key are the same value, so any pure function of the component may
 /// be shared between them (`-0.0` and `0.0` differ, which only costs a duplicate entry).
-type ComponentKey = [u64; 7];
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct ComponentKey([u64; 7]);
+
+impl std::hash::Hash for ComponentKey {
+    /// Word by word: the array's own `Hash` would write its length and then the bytes.
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        for &w in &self.0 {
+            state.write_u64(w);
+        }
+    }
+}
 
 fn key(c: &Component) -> ComponentKey {
-    [
+    ComponentKey([
         c.weight.to_bits(),
         c.mean.x.to_bits(),
         c.mean.y.to_bits(),
@@ -39,7 +49,7 @@ fn key(c: &Component) -> ComponentKey {
         c.cov[(1, 0)].to_bits(),
         c.cov[(0, 1)].to_bits(),
         c.cov[(1, 1)].to_bits(),
-    ]
+    ])
 }
 
 /// A multiply-rotate hasher for [`ComponentKey`]s (the bits of floating-point values, already
@@ -100,7 +110,8 @@ impl StepCache {
         let mut ids = Vec::with_capacity(own.len());
         let mut pairs: Vec<GatedPair> = Vec::new();
         for (k, c) in own.iter().enumerate() {
-            let id = match self.index.get(&key(c)) {
+            let key = key(c);
+            let id = match self.index.get(&key) {
                 Some(&id) => id,
                 None => {
                     let start = self.partners.len();
@@ -108,7 +119,7 @@ impl StepCache {
                     let power = c.power(pi);
                     let unmatched = cfg.own_unmatched_component(c, &power, &rule);
                     self.entries.push(Entry { power, unmatched, start, end: self.partners.len() });
-                    self.index.insert(key(c), self.entries.len() - 1);
+                    self.index.insert(key, self.entries.len() - 1);
                     self.entries.len() - 1
                 }
             };
