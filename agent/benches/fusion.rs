@@ -4,7 +4,9 @@
 //!
 //! Maps mimic the paper's simulation: landmarks in a 900 m × 900 m square, covariances of a few
 //! m². The neighbour shares 2/3 of the landmarks (perturbed, so they are fused, not copied by
-//! Remark 4) and has 1/3 of its own; the particle maps are perturbations of the same map.
+//! Remark 4) and has 1/3 of its own; the particle maps are perturbations of the same map
+//! (`neighbourhood_100_particles`: every component perturbed, nothing shared) or share 95 % of
+//! its components bit for bit (`shared_components_100_particles`: `fuse_many` against `fuse`).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use dmv_agent::fusion::{fuse_pair, fuse_pair_reference, FusionConfig, Neighbourhood};
@@ -90,5 +92,39 @@ fn bench_neighbourhood(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_pair, bench_neighbourhood);
+/// M = 100 particle maps that share most components bit for bit, as resampled particles do
+/// outside their field of view: each holds the common map with 5 % of its components
+/// perturbed. `fuse_many` (per-component work shared between maps) against `fuse` map by map,
+/// on the same maps in the same run.
+fn bench_shared(c: &mut Criterion) {
+    let cfg = FusionConfig::from(&FilterConfig::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let mut group = c.benchmark_group("shared_components_100_particles");
+    group.sample_size(20);
+    for j in [50usize, 300] {
+        let (own, other) = pair_of_maps(j, &mut rng);
+        let particles: Vec<GmMap> = (0..100)
+            .map(|_| GmMap {
+                components: own
+                    .components
+                    .iter()
+                    .map(|c| if rng.random_range(0.0..1.0) < 0.05 { perturbed(c, &mut rng) } else { *c })
+                    .collect(),
+                delta: DELTA,
+            })
+            .collect();
+        let slices: Vec<&[Component]> = particles.iter().map(|p| &p.components[..]).collect();
+        let n = Neighbourhood::new(0.5, &[(0.5, &other)], cfg);
+        assert_eq!(n.fuse_many(&slices, DELTA), particles.iter().map(|p| n.fuse(p)).collect::<Vec<_>>());
+        group.bench_with_input(BenchmarkId::new("fuse_each", j), &j, |b, _| {
+            b.iter(|| particles.iter().map(|p| n.fuse(black_box(p)).len()).sum::<usize>())
+        });
+        group.bench_with_input(BenchmarkId::new("fuse_many", j), &j, |b, _| {
+            b.iter(|| n.fuse_many(black_box(&slices), DELTA).iter().map(GmMap::len).sum::<usize>())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_pair, bench_neighbourhood, bench_shared);
 criterion_main!(benches);
