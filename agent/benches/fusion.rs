@@ -119,8 +119,12 @@ fn bench_shared(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("fuse_each", j), &j, |b, _| {
             b.iter(|| particles.iter().map(|p| n.fuse(black_box(p)).len()).sum::<usize>())
         });
-        group.bench_with_input(BenchmarkId::new("fuse_many", j), &j, |b, _| {
-            b.iter(|| n.fuse_many(black_box(&slices), DELTA).iter().map(GmMap::len).sum::<usize>())
+        // On one thread, to compare like with like (`fuse_each` is sequential).
+        let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a thread pool");
+        group.bench_with_input(BenchmarkId::new("fuse_many_one_thread", j), &j, |b, _| {
+            b.iter(|| {
+                one_thread.install(|| n.fuse_many(black_box(&slices), DELTA).iter().map(GmMap::len).sum::<usize>())
+            })
         });
     }
     group.finish();
