@@ -246,18 +246,8 @@ impl WireMap {
     /// The header of this map as sent by `agent` of `algorithm` in round (step, iteration).
     #[must_use]
     pub fn header(&self, algorithm: u32, run_id: u64, agent: u32, step: u64, iteration: u32, flags: u32) -> MapHeader {
-        MapHeader {
-            version: WIRE_VERSION,
-            flags,
-            run_id,
-            agent,
-            iteration,
-            step,
-            count: self.components.len() as u64,
-            delta: self.delta,
-            algorithm,
-            reserved: 0,
-        }
+        let round = Round { run_id, agent, step, iteration, flags };
+        map_header(self.components.len(), self.delta, algorithm, round)
     }
 
     /// Number of components (Gaussian components or landmarks).
@@ -319,15 +309,30 @@ pub fn header_for(
     iteration: u32,
     flags: u32,
 ) -> MapHeader {
+    map_header(map.components.len(), map.delta, algorithm, Round { run_id, agent, step, iteration, flags })
+}
+
+/// Who sends a map, and in which round.
+struct Round {
+    run_id: u64,
+    agent: u32,
+    step: u64,
+    iteration: u32,
+    flags: u32,
+}
+
+/// The header of a map of `count` components with uniform term `delta` ([`header_for`],
+/// [`WireMap::header`]).
+fn map_header(count: usize, delta: f64, algorithm: u32, r: Round) -> MapHeader {
     MapHeader {
         version: WIRE_VERSION,
-        flags,
-        run_id,
-        agent,
-        iteration,
-        step,
-        count: map.components.len() as u64,
-        delta: map.delta,
+        flags: r.flags,
+        run_id: r.run_id,
+        agent: r.agent,
+        iteration: r.iteration,
+        step: r.step,
+        count: count as u64,
+        delta,
         algorithm,
         reserved: 0,
     }
