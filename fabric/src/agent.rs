@@ -6,11 +6,17 @@
 //! The estimator calls are exactly those of [`crate::estimator::run_reference`], in its order:
 //! Round ⇒ `publish`, then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`;
 //! Finish ⇒ `estimate` (sent to the supervisor for the report).
+//!
+//! With a centralised algorithm (C-EKF-SLAM(-KA)) the vehicle has no estimator of its own
+//! ([`crate::estimator::ScanSource`]): Correct ⇒ it sends the step's odometry and scan to the
+//! fusion centre ([`crate::centre`]) on its `scan/<i>` service, and the centre estimates.
 
 use crate::codec::MapCodec;
 use crate::estimator::{build, AgentEstimator};
+use crate::inbox::{self, CommandWait};
 use crate::plan::{Plan, PlanError};
 use crate::record_wire::{RecordSender, StepData};
+use crate::scan_wire::{ScanMessage, ScanReject};
 use crate::services::*;
 use crate::wire::{self, Expectation, RejectReason, WireFormat, WireMap};
 use dmv_agent::GmMap;
@@ -51,6 +57,28 @@ pub enum AgentError {
     /// A termination signal arrived.
     #[error("terminated by a signal")]
     Terminated,
+    /// A vehicle of a centralised algorithm has no inputs for a step it was told to send.
+    #[error("vehicle {id}: no inputs for step {step}")]
+    NoInputs { id: usize, step: u64 },
+}
+
+impl AgentError {
+    fn waiting(id: usize, step: u64, e: CommandWait) -> Self {
+        match e {
+            CommandWait::SupervisorGone => Self::SupervisorGone { id, step },
+            CommandWait::Timeout { ms } => Self::CommandTimeout { id, ms },
+            CommandWait::Terminated => Self::Terminated,
+            CommandWait::Service(e) => Self::Service(e),
+        }
+    }
+}
+
+/// A vehicle's scan publisher (centralised algorithms), with the bytes it sent so far.
+struct ScanOut {
+    name: String,
+    publisher: ScanPublisher,
+    notifier: iceoryx2::port::notifier::Notifier<Svc>,
+    bytes: u64,
 }
 
 /// The subscription to one neighbour's map.
@@ -83,6 +111,8 @@ struct Agent<'a> {
     components_sent: u64,
     /// The record service when the run is recorded (`launch --record`).
     record: Option<RecordSender>,
+    /// The scan service to the fusion centre (centralised algorithms).
+    scan: Option<ScanOut>,
     /// This time step's counters and scores, reported with `Correct`.
     this_step: StepCounters,
 }
@@ -138,7 +168,16 @@ impl<'a> Agent<'a> {
             name: sn,
         };
         let record = if plan.record { Some(RecordSender::open(&node, plan, id)?) } else { None };
+        let scan = if plan.is_centralised() {
+            let (name, f, ev) = scan_service(&node, plan, id)?;
+            let publisher = scan_publisher(&name, &f)?;
+            let notifier = port(&name, ev.notifier_builder().create())?;
+            Some(ScanOut { name, publisher, notifier, bytes: 0 })
+        } else {
+            None
+        };
         Ok(Self {
+            scan,
             id,
             plan,
             node,
@@ -190,6 +229,10 @@ impl<'a> Agent<'a> {
                     };
                     self.report(Phase::Round, cmd.step, cmd.iteration, CODE_OK, missing, None)?;
                 }
+                Phase::Correct if self.scan.is_some() => {
+                    self.send_scan(cmd.step)?;
+                    self.report(Phase::Correct, cmd.step, 0, CODE_OK, 0, None)?;
+                }
                 Phase::Correct => {
                     let start = Instant::now();
                     self.this_step.score = self.est.local_step(cmd.step as usize)?;
@@ -214,34 +257,30 @@ impl<'a> Agent<'a> {
 
     /// Waits for the next valid command, checking the supervisor's liveness when idle.
     fn next_command(&mut self) -> Result<Command, AgentError> {
-        let deadline = Instant::now() + Duration::from_millis(self.plan.deadlines.command_ms);
-        loop {
-            while let Some(c) = self.cmds.try_next()? {
-                if c.version == PROTOCOL_VERSION && c.run_id == self.plan.run_id {
-                    return Ok(c);
-                }
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(AgentError::CommandTimeout { id: self.id, ms: self.plan.deadlines.command_ms });
-            }
-            let slice = self.plan.deadlines.liveness().min(deadline - now);
-            let woke = self.cmds.wait(slice);
-            if self.node.wait(Duration::ZERO).is_err() {
-                return Err(AgentError::Terminated);
-            }
-            let woke = woke?;
-            if !woke {
-                self.check_supervisor()?;
-            }
-        }
+        inbox::next_command(&self.node, &self.cmds, self.plan).map_err(|e| AgentError::waiting(self.id, self.step, e))
     }
 
     fn check_supervisor(&self) -> Result<(), AgentError> {
-        let live = node_liveness(&self.cfg, &[SUPERVISOR_NODE.to_string()])?;
-        if live[0] != Some(true) {
-            return Err(AgentError::SupervisorGone { id: self.id, step: self.step });
-        }
+        inbox::check_supervisor(&self.cfg).map_err(|e| AgentError::waiting(self.id, self.step, e))
+    }
+
+    /// Sends the odometry and scan (and labels) of step `step` to the fusion centre.
+    fn send_scan(&mut self, step: u64) -> Result<(), AgentError> {
+        let no_inputs = AgentError::NoInputs { id: self.id, step };
+        let (control, zs) = self.est.inputs(step as usize).ok_or(no_inputs)?;
+        let msg = ScanMessage {
+            control,
+            measurements: zs.to_vec(),
+            labels: self.est.labels(step as usize).map(<[u64]>::to_vec),
+        };
+        let Some(out) = self.scan.as_mut() else { return Ok(()) };
+        let n = &out.name;
+        let mut sample = port(n, out.publisher.loan_slice_uninit(msg.measurements.len()))?;
+        *sample.user_header_mut() = msg.header(self.plan.run_id, self.id as u32, step);
+        let sample = sample.write_from_fn(|k| msg.wire(k));
+        port(n, sample.send())?;
+        port(n, out.notifier.notify())?;
+        out.bytes += msg.wire_bytes();
         Ok(())
     }
 
@@ -445,6 +484,7 @@ impl<'a> Agent<'a> {
         self.status.send(Status {
             version: PROTOCOL_VERSION,
             agent: self.id as u32,
+            subject: self.id as u32,
             run_id: self.plan.run_id,
             step,
             phase: phase as u32,
@@ -469,6 +509,9 @@ impl<'a> Agent<'a> {
             step_components_sent: if correct { self.this_step.components_sent } else { 0 },
             vm_hwm_kib: memory.0,
             vm_rss_kib: memory.1,
+            scan_publisher: self.scan.as_ref().map_or(0, |s| s.publisher.id().value()),
+            scan_bytes: self.scan.as_ref().map_or(0, |s| s.bytes),
+            scan_rejects: [0; ScanReject::COUNT],
         })?;
         Ok(())
     }

@@ -191,9 +191,7 @@ pub fn build_team(
         let members = (0..poses.len()).map(|i| fastslam_member(s, trial, i, a)).collect();
         Box::new(DistributedTeam::new(members, consensus_steps))
     };
-    let ekf = |a: Association| -> Box<dyn TeamEstimator> {
-        Box::new(CentralEkfSlam::new(BaselineConfig::from_filter(&s.filter, a), &poses))
-    };
+    let ekf = |a: Association| -> Box<dyn TeamEstimator> { Box::new(central_ekf(s, a)) };
     Ok(match algorithm {
         Algorithm::DmvPhdSlam => Box::new(DistributedTeam::new(
             poses.iter().enumerate().map(|(i, p)| build_vehicle(s, trial, i, *p, initial_scans)).collect(),
@@ -210,6 +208,14 @@ pub fn build_team(
             Box::new(DistributedTeam::new(members, consensus_steps))
         }
     })
+}
+
+/// The C-EKF-SLAM team of scenario `s` ([`build_team`]; `launch`'s fusion centre builds its
+/// estimator with it): every vehicle at its initial pose, no landmarks.
+#[must_use]
+pub fn central_ekf(s: &Scenario, association: Association) -> CentralEkfSlam {
+    let poses: Vec<Pose> = s.vehicles.iter().map(|v| v.initial_pose).collect();
+    CentralEkfSlam::new(BaselineConfig::from_filter(&s.filter, association), &poses)
 }
 
 /// Vehicle `i` of a D-FastSLAM team ([`build_team`]; `launch` builds each agent's with it):

@@ -58,6 +58,10 @@ pub trait AgentEstimator {
     fn inputs(&self, _t: usize) -> Option<(Control, &[Measurement])> {
         None
     }
+    /// The landmark labels of the scan of time step `t` (known association), when it has them.
+    fn labels(&self, _t: usize) -> Option<&[u64]> {
+        None
+    }
     /// What the last local step reported (pose, particle weights), for a run log.
     fn last_report(&self) -> Option<&StepReport> {
         None
@@ -303,6 +307,44 @@ where
     }
 }
 
+/// A vehicle of a centralised algorithm (C-EKF-SLAM(-KA)): only its own odometry, scans (and
+/// labels, for known association) of the trial, which its agent process sends to the fusion
+/// centre step by step ([`crate::centre`]). It estimates nothing: the centre reports its pose
+/// and the team map; it holds its initial pose and sends an empty map.
+pub struct ScanSource {
+    initial: Pose,
+    inputs: Vec<(Control, Vec<Measurement>)>,
+    labels: Option<Vec<Vec<u64>>>,
+}
+
+impl AgentEstimator for ScanSource {
+    fn publish(&self) -> Result<WireMap, EncodeError> {
+        Vec::<dmv_agent::baselines::landmark_ekf::LandmarkEstimate>::new().encode()
+    }
+
+    fn estimate(&self) -> Result<WireMap, EncodeError> {
+        self.publish()
+    }
+
+    fn fuse(&mut self, _own_weight: f64, _neighbours: &[(f64, &WireMap)]) {}
+
+    fn local_step(&mut self, _t: usize) -> Result<Option<StepScore>, EstimatorError> {
+        Ok(None)
+    }
+
+    fn pose(&self) -> [f64; 3] {
+        [self.initial.x, self.initial.y, self.initial.theta]
+    }
+
+    fn inputs(&self, t: usize) -> Option<(Control, &[Measurement])> {
+        self.inputs.get(t).map(|(u, z)| (*u, z.as_slice()))
+    }
+
+    fn labels(&self, t: usize) -> Option<&[u64]> {
+        self.labels.as_ref()?.get(t).map(Vec::as_slice)
+    }
+}
+
 /// An estimator that cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum EstimatorError {
@@ -318,12 +360,6 @@ pub enum EstimatorError {
     /// The algorithm cannot run on the scenario (labels, vehicle model, V1 grid).
     #[error(transparent)]
     Algorithm(#[from] AlgorithmError),
-    /// A centralised algorithm has no per-vehicle estimator to run in an agent process.
-    #[error(
-        "{algorithm} is centralised (one estimator over the whole team): it has no per-vehicle process to launch; run it in-process with `dmvslam run --algorithm {}`",
-        algorithm.cli_name()
-    )]
-    Centralised { algorithm: Algorithm },
     /// The estimator rejected the inputs of a step.
     #[error("vehicle {id}, step {step}: {source}")]
     Step { id: usize, step: usize, source: BaselineError },
@@ -370,15 +406,12 @@ pub fn load_scenario_with(
 ///
 /// # Errors
 /// [`EstimatorError`] when the scenario does not load, has no vehicle `id`, or the algorithm
-/// cannot run on it (or is centralised).
+/// cannot run on it. A centralised algorithm's vehicle is a [`ScanSource`].
 pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, EstimatorError> {
     match &plan.estimator {
         EstimatorSpec::StandIn { components } => Ok(Box::new(StandIn::new(id, *components, plan.seed))),
         EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset, algorithm } => {
             let algorithm = *algorithm;
-            if algorithm.is_centralised() {
-                return Err(EstimatorError::Centralised { algorithm });
-            }
             let (s, sim) = load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)?;
             if id >= s.vehicles.len() {
                 return Err(EstimatorError::Vehicle { name: scenario.clone(), id });
@@ -419,7 +452,10 @@ pub fn build(plan: &Plan, id: usize) -> Result<Box<dyn AgentEstimator>, Estimato
                     let grid = std::sync::Arc::new(v1_grid(&s)?);
                     agent(v1_member(&s, trial, id, grid, &sim.initial_scans), inputs, labels, truth)
                 }
-                Algorithm::CEkfSlam | Algorithm::CEkfSlamKa => return Err(EstimatorError::Centralised { algorithm }),
+                // the fusion centre scores the team; the vehicle only sends its inputs
+                Algorithm::CEkfSlam | Algorithm::CEkfSlamKa => {
+                    Box::new(ScanSource { initial: s.vehicles[id].initial_pose, inputs, labels })
+                }
             })
         }
     }

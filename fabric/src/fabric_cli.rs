@@ -85,8 +85,9 @@ pub struct LaunchArgs {
     /// zstd-compresses the chunks of the `--record` log (uncompressed by default).
     #[arg(long, requires = "record")]
     compress: bool,
-    /// The estimator of every agent process: a distributed algorithm of the registry (the
-    /// centralised C-EKF-SLAM(-KA) run with `dmvslam run --algorithm`); scenarios only.
+    /// The estimator: a distributed algorithm of the registry in every agent process, or the
+    /// centralised C-EKF-SLAM(-KA) in one fusion centre process fed by the vehicles' scans;
+    /// scenarios only.
     #[arg(long, value_enum, default_value_t = Algorithm::DmvPhdSlam)]
     algorithm: Algorithm,
 }
@@ -95,8 +96,12 @@ pub struct LaunchArgs {
 pub struct AgentArgs {
     #[arg(long)]
     plan: PathBuf,
-    #[arg(long)]
-    id: usize,
+    /// The vehicle this process is.
+    #[arg(long, required_unless_present = "centre")]
+    id: Option<usize>,
+    /// Be the fusion centre of a centralised algorithm (C-EKF-SLAM(-KA)) instead of a vehicle.
+    #[arg(long, conflicts_with = "id")]
+    centre: bool,
 }
 
 fn parse_hex(s: &str) -> Result<u64, String> {
@@ -187,9 +192,12 @@ pub fn team_scenario(scenario: &str, vehicles: Option<usize>) -> Result<String> 
     }
 }
 
-/// `dmvslam agent` (started by `launch`).
+/// `dmvslam agent` (started by `launch`): a vehicle, or with `--centre` the fusion centre.
 pub fn cmd_agent(a: AgentArgs) -> Result<()> {
-    Ok(dmv_fabric::agent::run_agent(&a.plan, a.id)?)
+    match a.id {
+        Some(id) if !a.centre => Ok(dmv_fabric::agent::run_agent(&a.plan, id)?),
+        _ => Ok(dmv_fabric::centre::run_centre(&a.plan)?),
+    }
 }
 
 /// `dmvslam bench …`.

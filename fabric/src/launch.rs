@@ -1,5 +1,6 @@
 //! `dmvslam launch`: the supervisor in this process and one `dmvslam agent` process per vehicle
-//! (the same executable). Cleans stale runs first, checks /dev/shm, shows progress, writes the
+//! (the same executable), plus, for a centralised algorithm (C-EKF-SLAM(-KA)), one fusion centre
+//! process `dmvslam agent --centre` ([`crate::centre`]). Cleans stale runs first, checks /dev/shm, shows progress, writes the
 //! report, and leaves no process and no shared memory behind.
 
 use crate::algorithms::{check_runnable, map_capacity, Algorithm};
@@ -48,7 +49,7 @@ pub struct LaunchOptions {
     pub quiet: bool,
     /// Record the run to an MCAP run log ([`crate::recorder`]; scenarios, DMV-PHD-SLAM only).
     pub record: Option<RecordTarget>,
-    /// The estimator of every agent (a scenario's; distributed algorithms only).
+    /// The estimator of every agent (a scenario's); a centralised one runs in a fusion centre.
     pub algorithm: Algorithm,
 }
 
@@ -103,6 +104,9 @@ pub enum LaunchError {
     /// An agent process could not be started.
     #[error("cannot start agent {id} ({exe}): {source}")]
     Spawn { id: usize, exe: String, source: std::io::Error },
+    /// The fusion centre process could not be started.
+    #[error("cannot start the fusion centre ({exe}): {source}")]
+    SpawnCentre { exe: String, source: std::io::Error },
     /// The topology script does not load or does not fit the team (the message names the file).
     #[error("{0}")]
     Topology(String),
@@ -128,9 +132,6 @@ pub fn fresh_run_id() -> u64 {
 /// The plan of a launch.
 pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
     let run_id = opts.run_id.unwrap_or_else(fresh_run_id);
-    if opts.algorithm.is_centralised() {
-        return Err(LaunchError::Scenario(EstimatorError::Centralised { algorithm: opts.algorithm }));
-    }
     let plan = if opts.scenario == "standin" {
         if opts.algorithm != Algorithm::DmvPhdSlam {
             return Err(LaunchError::Scenario(EstimatorError::Scenario {
@@ -326,6 +327,23 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<TeamR
         }
         sup.set_child_pid(id, child.id());
         children.0.push((id, child));
+    }
+    if plan.is_centralised() {
+        let child = Command::new(&exe)
+            .arg("agent")
+            .arg("--plan")
+            .arg(plan_path)
+            .arg("--centre")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|source| LaunchError::SpawnCentre { exe: exe.display().to_string(), source })?;
+        if !opts.quiet {
+            println!("centre pid {}", child.id());
+        }
+        sup.set_centre_pid(child.id());
+        children.0.push((plan.vehicles, child));
     }
     let bar = (!opts.quiet && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(plan.steps as u64);

@@ -37,7 +37,33 @@ pub struct AgentReport {
     /// [`crate::wire::WireMap::digest`] of the final map (labels included).
     pub map_digest: Option<u64>,
     /// The final map; a feature map (D-FastSLAM) as weight-1 components, without its labels.
+    /// With a fusion centre (C-EKF-SLAM): the team map, the same for every vehicle.
     pub final_map: Option<GmMap>,
+    /// Scan bytes this vehicle sent to the fusion centre (centralised algorithms only; header
+    /// and measurements as they are on the wire, [`crate::scan_wire::scan_bytes`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scan_bytes_sent: Option<u64>,
+}
+
+/// The fusion centre of a centralised algorithm (C-EKF-SLAM(-KA), [`crate::centre`]).
+///
+/// Its traffic is the vehicles' scans. The paper does not count it as communication ("only
+/// measurements are transmitted to the fusion center", Table I): the summary's communication
+/// figures stay 0, as `run` reports them, and the bytes actually sent are here.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CentreReport {
+    /// True when it answered every phase to the end.
+    pub finished: bool,
+    /// Scan buffers it rejected, per reason (keys of [`crate::scan_wire::ScanReject::key`]).
+    pub rejected: BTreeMap<String, u64>,
+    /// Bytes of the scans it accepted.
+    pub scan_bytes_received: u64,
+    /// Bytes of the scans the vehicles sent (sum of [`AgentReport::scan_bytes_sent`]).
+    pub scan_bytes_sent: u64,
+    /// `scan_bytes_sent` per vehicle and completed step.
+    pub scan_bytes_per_vehicle_step: f64,
+    /// Peak resident set size of the centre process [KiB].
+    pub peak_rss_kib: Option<u64>,
 }
 
 /// Wall time of the supervisor's phases, means over the run [ms] (informative only): a round is
@@ -91,11 +117,16 @@ pub struct Report {
     pub memory: MemoryReport,
     /// iceoryx2 files of this run still present after shutdown (should be empty).
     pub leftover_files: Vec<String>,
+    /// The fusion centre (centralised algorithms only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centre: Option<CentreReport>,
 }
 
 /// What only a multi-process run reports (see [`Report`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct MultiProcess {
+    /// The fusion centre of a centralised algorithm.
+    pub centre: Option<CentreReport>,
     pub run_id: String,
     pub team_size: usize,
     pub completed_steps: usize,
@@ -151,6 +182,9 @@ impl Report {
         };
         for f in &mp.faults {
             notes.push(format!("vehicle {} dropped at step {} ({}): {}", f.agent, f.step, f.phase, f.cause));
+        }
+        if let Some(c) = &mp.centre {
+            notes.push(centre_note(c));
         }
         let base = match r {
             Ok(r) => {
@@ -216,6 +250,7 @@ impl Report {
             timing: mp.timing.clone(),
             memory: mp.memory.clone(),
             leftover_files: Vec::new(),
+            centre: mp.centre.clone(),
         }
     }
 
@@ -245,6 +280,16 @@ impl Report {
 
 /// The `mode` of a launch report.
 pub const MODE: &str = "multi-process";
+
+/// What a report says of the fusion centre's traffic (see [`CentreReport`]).
+#[must_use]
+pub fn centre_note(c: &CentreReport) -> String {
+    format!(
+        "fusion centre: the vehicles sent their scans to it, {:.1} bytes per vehicle per step on the wire ({} bytes in all); \
+         as in the paper (Table I), these measurements are not counted as communication, which stays 0",
+        c.scan_bytes_per_vehicle_step, c.scan_bytes_sent
+    )
+}
 
 impl Report {
     /// One line per vehicle and fault, for the terminal.
@@ -276,6 +321,14 @@ impl Report {
             m.shm.reserved_bytes as f64 / 1048576.0,
             m.shm.touched_bytes as f64 / 1048576.0
         );
+        if let Some(c) = &self.centre {
+            s += &format!("{}\n", centre_note(c));
+            let rej: Vec<String> =
+                c.rejected.iter().filter(|(_, v)| **v > 0).map(|(k, v)| format!("{k} {v}")).collect();
+            if !rej.is_empty() {
+                s += &format!("the fusion centre rejected scan buffers: {}\n", rej.join(", "));
+            }
+        }
         for f in &self.faults {
             s += &format!(
                 "fault: vehicle {} dropped at step {} ({} {}): {}\n",
@@ -343,8 +396,10 @@ mod tests {
             pose: None,
             map_digest: None,
             final_map: None,
+            scan_bytes_sent: None,
         };
         MultiProcess {
+            centre: None,
             run_id: "00000000000000ab".into(),
             team_size: 2,
             completed_steps: 2,

@@ -25,8 +25,10 @@
 pub mod agent;
 pub mod algorithms;
 pub mod bench;
+pub mod centre;
 pub mod codec;
 pub mod estimator;
+pub mod inbox;
 pub mod inprocess;
 pub mod launch;
 pub mod launch_report;
@@ -39,6 +41,7 @@ pub mod recording;
 pub mod replay_diff;
 pub mod replay_settings;
 pub mod report;
+pub mod scan_wire;
 pub mod services;
 pub mod supervisor;
 pub mod tables;

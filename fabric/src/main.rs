@@ -39,7 +39,8 @@ enum Command {
     Table2(tables_cli::Table2Args),
     /// Run a team of processes: the supervisor here and one `dmvslam agent` per vehicle.
     Launch(fabric_cli::LaunchArgs),
-    /// One vehicle's process (started by `launch`).
+    /// One vehicle's process, or with `--centre` the fusion centre of a centralised algorithm
+    /// (started by `launch`).
     #[command(hide = true)]
     Agent(fabric_cli::AgentArgs),
     /// Benchmarks of the multi-process runtime.

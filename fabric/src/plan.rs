@@ -149,11 +149,6 @@ impl Plan {
             return Err(PlanError::Limits("subscriber_buffer must be at least 1".into()));
         }
         if let EstimatorSpec::Scenario { algorithm, .. } = self.estimator {
-            if algorithm.is_centralised() {
-                return Err(PlanError::Algorithm(
-                    crate::estimator::EstimatorError::Centralised { algorithm }.to_string(),
-                ));
-            }
             if self.record && algorithm != Algorithm::DmvPhdSlam {
                 return Err(PlanError::Algorithm(format!(
                     "--record records DMV-PHD-SLAM runs (the run log holds its GM maps, estimates and particle weights); {algorithm} cannot be recorded: drop --record"
@@ -184,6 +179,13 @@ impl Plan {
             EstimatorSpec::StandIn { .. } => WireFormat { algorithm: STANDIN_ALGORITHM, kind: MapKind::Gaussian },
             EstimatorSpec::Scenario { algorithm, .. } => algorithm.wire_format(),
         }
+    }
+
+    /// A centralised algorithm (C-EKF-SLAM(-KA)): the vehicles send their scans to a fusion
+    /// centre process ([`crate::centre`]), which runs the one estimator of the team.
+    #[must_use]
+    pub fn is_centralised(&self) -> bool {
+        self.algorithm().is_some_and(Algorithm::is_centralised)
     }
 
     /// The algorithm of a scenario run (`None`: the stand-in).
@@ -311,12 +313,14 @@ pub(crate) mod tests {
         assert!(p.validate().is_ok());
         p.limits.subscriber_buffer = 1;
         assert!(p.validate().unwrap_err().to_string().contains("subscriber_buffer of at least 2"));
-        // a baseline is not recorded; a centralised algorithm has no agents
+        // a baseline is not recorded; a centralised algorithm runs with a fusion centre
         let e = Plan { record: true, estimator: scenario(Algorithm::DFastSlamKa), ..plan() }.validate().unwrap_err();
         assert!(e.to_string().contains("D-FastSLAM-KA cannot be recorded"), "{e}");
         assert!(Plan { estimator: scenario(Algorithm::DFastSlamKa), ..plan() }.validate().is_ok());
-        let e = Plan { estimator: scenario(Algorithm::CEkfSlam), ..plan() }.validate().unwrap_err().to_string();
-        assert!(e.contains("C-EKF-SLAM is centralised") && e.contains("dmvslam run --algorithm c-ekf-slam"), "{e}");
+        let p = Plan { estimator: scenario(Algorithm::CEkfSlam), ..plan() };
+        assert!(p.validate().is_ok() && p.is_centralised() && !plan().is_centralised());
+        let e = Plan { record: true, estimator: scenario(Algorithm::CEkfSlamKa), ..plan() }.validate().unwrap_err();
+        assert!(e.to_string().contains("C-EKF-SLAM-KA cannot be recorded"), "{e}");
         // the wire format follows the algorithm
         assert_eq!(plan().wire_format().algorithm, STANDIN_ALGORITHM);
         let p = Plan { estimator: scenario(Algorithm::DFastSlam), ..plan() };

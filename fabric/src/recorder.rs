@@ -393,34 +393,7 @@ impl Context {
     }
 
     fn answer(&self, phase: Phase, step: u64, iteration: u32, code: u32) -> Status {
-        Status {
-            version: PROTOCOL_VERSION,
-            agent: self.plan.vehicles as u32,
-            run_id: self.plan.run_id,
-            step,
-            phase: phase as u32,
-            iteration,
-            code,
-            missing: 0,
-            rejects: [0; wire::RejectReason::COUNT],
-            pose: [0.0; 3],
-            map_len: 0,
-            digest: 0,
-            publisher: 0,
-            components_sent: 0,
-            scored: 0,
-            in_view: 0,
-            map_components: 0,
-            resampled: 0,
-            step_messages: 0,
-            position_error: 0.0,
-            ospa: 0.0,
-            local_ns: 0,
-            fusion_ns: 0,
-            step_components_sent: 0,
-            vm_hwm_kib: 0,
-            vm_rss_kib: 0,
-        }
+        Status::answer(&self.plan, self.plan.vehicles as u32, phase, step, iteration, code)
     }
 
     /// Records every step; the writer is finished (taken) after the last one.

@@ -9,12 +9,20 @@
 //! | `cmd/<i>` | [`Command`] | the supervisor | vehicle i, the recorder |
 //! | `status` | [`Status`] | every vehicle, the recorder | the supervisor |
 //! | `rec/<i>` | `[WireComponent]` + `StepRecordHeader` ([`crate::record_wire`]) | vehicle i | the recorder |
+//! | `scan/<i>` | `[WireMeasurement]` + `ScanHeader` ([`crate::scan_wire`]) | vehicle i (+1 spare) | the fusion centre (+1 spare) |
+//! | `cmd/centre` | [`Command`] | the supervisor | the fusion centre |
+//! | `map/centre` | `[WireComponent]` + `MapHeader` | the fusion centre (its final team map) | the supervisor |
+//!
+//! A centralised algorithm (C-EKF-SLAM(-KA), [`crate::centre`]) adds the fusion centre: its
+//! node is [`CENTRE_NODE`], it answers on the status service with agent id
+//! [`centre_agent_id`] (`N + 1`), and the `scan/<i>`, `cmd/centre` and `map/centre` services.
 //!
 //! The recorder (`launch --record`, [`crate::recorder`]) is a participant like the others: it
 //! subscribes to every map and command service, answers on the status service with agent id
 //! `N` (the team size), and its limits are counted in the numbers below.
 
 use crate::plan::{Plan, MAX_VEHICLES};
+use crate::scan_wire::{ScanHeader, ScanReject, WireMeasurement};
 use crate::wire::{MapHeader, RejectReason, WireComponent};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
@@ -33,9 +41,12 @@ pub type MapFactory = publish_subscribe::PortFactory<Svc, [WireComponent], MapHe
 pub type CmdFactory = publish_subscribe::PortFactory<Svc, Command, ()>;
 pub type StatusFactory = publish_subscribe::PortFactory<Svc, Status, ()>;
 pub type EventFactory = event::PortFactory<Svc>;
+pub type ScanPublisher = Publisher<Svc, [WireMeasurement], ScanHeader>;
+pub type ScanSubscriber = Subscriber<Svc, [WireMeasurement], ScanHeader>;
+pub type ScanFactory = publish_subscribe::PortFactory<Svc, [WireMeasurement], ScanHeader>;
 
 /// Version of the command and status layouts.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// What a command asks for, and which phase a status reports on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,14 +149,22 @@ impl Command {
 pub const CODE_OK: u32 = 0;
 /// The agent's estimator produced a map it cannot put on the wire.
 pub const CODE_ENCODE: u32 = 1;
+/// (fusion centre) the scan of vehicle `subject` did not come: the step cannot be taken.
+pub const CODE_NO_SCAN: u32 = 3;
 
-/// A vehicle's answer to a command (also its `Ready` announcement).
+/// [`Status::subject`] of a status about its sender itself (the centre's `Ready`, `Finish`).
+pub const SUBJECT_SELF: u32 = u32::MAX;
+
+/// A vehicle's answer to a command (also its `Ready` announcement), or the fusion centre's.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.Status.v4")]
+#[type_name("dmvslam.Status.v5")]
 pub struct Status {
     pub version: u32,
     pub agent: u32,
+    /// The vehicle the pose and scores are of: the agent itself, or for the fusion centre's
+    /// `Correct` answers each vehicle in turn ([`SUBJECT_SELF`] otherwise).
+    pub subject: u32,
     pub run_id: u64,
     pub step: u64,
     /// The [`Phase`] answered.
@@ -191,6 +210,52 @@ pub struct Status {
     pub vm_hwm_kib: u64,
     /// Resident set size at the time of the status, VmRSS [KiB] (`Finish` only).
     pub vm_rss_kib: u64,
+    /// The iceoryx2 id of a vehicle's scan publisher (centralised algorithms; 0 otherwise).
+    pub scan_publisher: u128,
+    /// Scan bytes so far on the wire ([`crate::scan_wire::scan_bytes`]): sent by a vehicle,
+    /// accepted by the fusion centre.
+    pub scan_bytes: u64,
+    /// Scan buffers the fusion centre rejected so far, per [`ScanReject::index`].
+    pub scan_rejects: [u64; ScanReject::COUNT],
+}
+
+impl Status {
+    /// A status of `agent` answering (phase, step, iteration) with `code`; everything else 0.
+    #[must_use]
+    pub fn answer(plan: &Plan, agent: u32, phase: Phase, step: u64, iteration: u32, code: u32) -> Self {
+        Self {
+            version: PROTOCOL_VERSION,
+            agent,
+            subject: SUBJECT_SELF,
+            run_id: plan.run_id,
+            step,
+            phase: phase as u32,
+            iteration,
+            code,
+            missing: 0,
+            rejects: [0; RejectReason::COUNT],
+            pose: [0.0; 3],
+            map_len: 0,
+            digest: 0,
+            publisher: 0,
+            components_sent: 0,
+            scored: 0,
+            in_view: 0,
+            map_components: 0,
+            resampled: 0,
+            step_messages: 0,
+            position_error: 0.0,
+            ospa: 0.0,
+            local_ns: 0,
+            fusion_ns: 0,
+            step_components_sent: 0,
+            vm_hwm_kib: 0,
+            vm_rss_kib: 0,
+            scan_publisher: 0,
+            scan_bytes: 0,
+            scan_rejects: [0; ScanReject::COUNT],
+        }
+    }
 }
 
 /// A failure to create or open a service or port.
@@ -297,7 +362,15 @@ pub fn cmd_service(
     plan: &Plan,
     i: usize,
 ) -> Result<(String, CmdFactory, EventFactory), ServiceError> {
-    let (s, name) = service_name(plan, &format!("cmd/{i}"))?;
+    command_service(node, plan, &format!("cmd/{i}"))
+}
+
+fn command_service(
+    node: &Node<Svc>,
+    plan: &Plan,
+    tail: &str,
+) -> Result<(String, CmdFactory, EventFactory), ServiceError> {
+    let (s, name) = service_name(plan, tail)?;
     let ps = node
         .service_builder(&name)
         .publish_subscribe::<Command>()
@@ -319,10 +392,11 @@ pub fn cmd_service(
 /// acknowledgement each round, so at most two commands queue for it (buffer 4).
 pub const CMD_SUBSCRIBERS: usize = 2;
 
-/// Buffer of the supervisor's status subscriber: a round's answers of the whole team fit.
+/// Buffer of the supervisor's status subscriber: a round's answers of the whole team fit (with
+/// a fusion centre, also its `Correct` answers, one per vehicle).
 #[must_use]
 pub fn status_buffer(plan: &Plan) -> usize {
-    2 * plan.vehicles + 4
+    3 * plan.vehicles + 4
 }
 
 /// The status service of the run.
@@ -332,17 +406,93 @@ pub fn status_service(node: &Node<Svc>, plan: &Plan) -> Result<(String, StatusFa
     let ps = node
         .service_builder(&name)
         .publish_subscribe::<Status>()
-        .max_publishers(n + 2)
+        .max_publishers(n + 3)
         .max_subscribers(1)
-        .max_nodes(n + 3)
+        .max_nodes(n + 4)
         .subscriber_max_buffer_size(status_buffer(plan))
         .subscriber_max_borrowed_samples(1)
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
         .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
-    let ev = event_service(node, &name, &s, n + 2, 1, n + 3)?;
+    let ev = event_service(node, &name, &s, n + 3, 1, n + 4)?;
     Ok((s, ps, ev))
+}
+
+/// Scan service of vehicle `owner` (centralised algorithms): the vehicle and one spare
+/// publisher (the hostile publisher of the tests); the fusion centre and one spare subscriber.
+/// One scan per step is in flight, and the centre drains the service every step.
+pub fn scan_service(
+    node: &Node<Svc>,
+    plan: &Plan,
+    owner: usize,
+) -> Result<(String, ScanFactory, EventFactory), ServiceError> {
+    let (s, name) = service_name(plan, &format!("scan/{owner}"))?;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<[WireMeasurement]>()
+        .user_header::<ScanHeader>()
+        .max_publishers(2)
+        .max_subscribers(2)
+        .max_nodes(4)
+        .subscriber_max_buffer_size(SCAN_BUFFER)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
+    let ev = event_service(node, &name, &s, 2, 2, 4)?;
+    Ok((s, ps, ev))
+}
+
+/// Samples the centre's scan subscriber buffers: the step's scan and stray ones (a hostile
+/// publisher's); safe overflow drops the oldest.
+pub const SCAN_BUFFER: usize = 4;
+
+/// Creates a vehicle's scan publisher (room for a few dozen measurements, grown by powers of two).
+pub fn scan_publisher(s: &str, f: &ScanFactory) -> Result<ScanPublisher, ServiceError> {
+    port(
+        s,
+        f.publisher_builder()
+            .initial_max_slice_len(64)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(1)
+            .create(),
+    )
+}
+
+/// Command service of the fusion centre.
+pub fn centre_cmd_service(node: &Node<Svc>, plan: &Plan) -> Result<(String, CmdFactory, EventFactory), ServiceError> {
+    command_service(node, plan, "cmd/centre")
+}
+
+/// The map service of the fusion centre's final team map (the centre and the supervisor).
+pub fn centre_map_service(node: &Node<Svc>, plan: &Plan) -> Result<(String, MapFactory, EventFactory), ServiceError> {
+    let (s, name) = service_name(plan, "map/centre")?;
+    let ps = node
+        .service_builder(&name)
+        .publish_subscribe::<[WireComponent]>()
+        .user_header::<MapHeader>()
+        .max_publishers(MAP_PUBLISHERS)
+        .max_subscribers(2)
+        .max_nodes(4)
+        .subscriber_max_buffer_size(plan.limits.subscriber_buffer)
+        .subscriber_max_borrowed_samples(MAP_BORROWED)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| ServiceError::Open { name: s.clone(), detail: format!("{e:?}") })?;
+    let ev = event_service(node, &name, &s, MAP_PUBLISHERS, 2, 4)?;
+    Ok((s, ps, ev))
+}
+
+/// Name of the fusion centre's node (centralised algorithms).
+pub const CENTRE_NODE: &str = "centre";
+
+/// The agent id the fusion centre answers with: `N + 1` (N is the recorder's).
+#[must_use]
+pub fn centre_agent_id(plan: &Plan) -> u32 {
+    plan.vehicles as u32 + 1
 }
 
 /// A pub/sub sender paired with its notifier.
@@ -440,6 +590,6 @@ mod tests {
     #[test]
     fn message_type_names_are_explicit() {
         assert_eq!(unsafe { <Command as ZeroCopySend>::type_name() }, "dmvslam.Command.v2");
-        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v4");
+        assert_eq!(unsafe { <Status as ZeroCopySend>::type_name() }, "dmvslam.Status.v5");
     }
 }

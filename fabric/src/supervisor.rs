@@ -1,7 +1,8 @@
 //! The supervisor: creates the run's services, drives the phases of every time step (topology,
 //! L consensus rounds, correction) and closes each with a barrier that has a deadline. Vehicles
 //! found dead (Node::list) or silent past the deadline are dropped from the adjacency, and the
-//! run goes on with the others; the report names each such vehicle and the step.
+//! run goes on with the others; the report names each such vehicle and the step. A centralised
+//! algorithm runs with a fusion centre process instead of consensus ([`centre_link`]).
 
 use crate::algorithms::Algorithm;
 use crate::codec::{final_landmarks, MapCodec};
@@ -16,6 +17,10 @@ use dmv_agent::Pose;
 use dmv_scenarios::{Scenario, SimRun};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
+
+#[path = "supervisor_centre.rs"]
+mod centre_link;
+use centre_link::CentreLink;
 
 /// Why the supervisor could not run the team.
 #[derive(Debug, thiserror::Error)]
@@ -32,6 +37,15 @@ pub enum SupervisorError {
     /// Fewer than two vehicles are left: there is no team any more.
     #[error("only {alive} vehicle(s) left at step {step}")]
     TeamLost { alive: usize, step: usize },
+    /// The fusion centre of a centralised algorithm died, failed or missed a deadline.
+    #[error("the fusion centre (`dmvslam agent --centre`) was lost at step {step} ({phase}): {cause}; the centralised estimator cannot go on without it")]
+    CentreLost { step: usize, phase: String, cause: String },
+    /// A vehicle of a centralised algorithm was dropped: the centre cannot step without its inputs.
+    #[error("vehicle {vehicle} dropped at step {step} ({cause}): {algorithm} is centralised, the fusion centre cannot step the team without its inputs")]
+    CentralisedVehicleLost { vehicle: usize, step: usize, cause: String, algorithm: String },
+    /// The fusion centre got no valid scan of a vehicle in a step (dead or late).
+    #[error("the fusion centre got no valid scan of vehicle {vehicle} at step {step}: the centralised estimator cannot step the team without it")]
+    CentreNoScan { vehicle: usize, step: usize },
 }
 
 /// Progress of a run, for the launcher's display.
@@ -77,6 +91,8 @@ pub struct Supervisor {
     /// The run's shared memory sampled after `Finish`.
     shm: ShmUsage,
     recorder: RecorderLink,
+    /// The fusion centre of a centralised algorithm.
+    centre: Option<CentreLink>,
 }
 
 /// The recorder of a recorded run ([`crate::recorder`]): it answers on the status service with
@@ -117,6 +133,7 @@ impl Supervisor {
             name: sn,
         };
         let n = plan.vehicles;
+        let centre = if plan.is_centralised() { Some(CentreLink::open(&node, plan)?) } else { None };
         let world = match &plan.estimator {
             crate::plan::EstimatorSpec::Scenario { scenario, trial, seed, steps, dataset, .. } => {
                 crate::estimator::load_scenario_with(scenario, dataset.as_deref(), Some(*seed), Some(*steps), *trial)
@@ -145,6 +162,7 @@ impl Supervisor {
             pids: vec![None; n],
             publishers: vec![0; n],
             recorder: RecorderLink { attached: plan.record, ..RecorderLink::default() },
+            centre,
         })
     }
 
@@ -156,13 +174,7 @@ impl Supervisor {
 
     /// Has the child process of vehicle `i` exited? (`waitid` with `WNOWAIT`: it stays waitable.)
     fn child_exited(&self, i: usize) -> bool {
-        let Some(pid) = self.pids[i] else { return false };
-        // SAFETY: waitid on our own child with an out-parameter we own; WNOWAIT reaps nothing.
-        unsafe {
-            let mut info: libc::siginfo_t = std::mem::zeroed();
-            libc::waitid(libc::P_PID, pid as libc::id_t, &mut info, libc::WEXITED | libc::WNOHANG | libc::WNOWAIT) == 0
-                && info.si_pid() != 0
-        }
+        self.pids[i].is_some_and(pid_exited)
     }
 
     fn alive_ids(&self) -> Vec<usize> {
@@ -186,6 +198,10 @@ impl Supervisor {
                     self.recorder.answers.push(s);
                     continue;
                 }
+                if let Some(c) = self.centre.as_mut().filter(|c| c.owns(&s, &self.plan)) {
+                    c.answers.push(s);
+                    continue;
+                }
                 let i = s.agent as usize;
                 if s.version != PROTOCOL_VERSION || s.run_id != self.plan.run_id || i >= self.plan.vehicles {
                     continue;
@@ -196,6 +212,9 @@ impl Supervisor {
                         self.missing[i] += u64::from(s.missing);
                         if phase == Phase::Ready {
                             self.publishers[i] = s.publisher;
+                            if let Some(c) = &mut self.centre {
+                                c.scan_publishers[i] = s.scan_publisher;
+                            }
                         }
                         self.last[i] = Some(s);
                         if s.code != CODE_OK {
@@ -247,9 +266,12 @@ impl Supervisor {
         let n = self.plan.vehicles;
         let edges = restrict(&self.plan.topology.edges(step, n), &self.alive);
         let w = metropolis_weights(n, &edges);
+        let centralised = self.centre.is_some();
         for i in self.alive_ids() {
             debug_assert_eq!(w[i].1.iter().map(|x| x.0).collect::<Vec<_>>(), neighbours(&edges, i));
-            let c = Command::new(phase, self.plan.run_id, step as u64, iteration, w[i].0, &w[i].1)
+            // the vehicles of a centralised algorithm fuse nothing: no neighbours
+            let (own, nb) = if centralised { (1.0, &[][..]) } else { (w[i].0, &w[i].1[..]) };
+            let c = Command::new(phase, self.plan.run_id, step as u64, iteration, own, nb)
                 .with_publishers(&self.publishers);
             self.cmds[i].send(c)?;
         }
@@ -279,19 +301,30 @@ impl Supervisor {
             let missing = self.faults.iter().map(|f| f.agent).collect();
             return Err(SupervisorError::Startup { missing, ms: self.plan.deadlines.startup_ms });
         }
+        let centralised = self.centre.is_some();
+        if centralised {
+            self.centre_phase(Phase::Ready, 0)?;
+        }
         let mut completed = 0;
         for t in 0..self.plan.steps {
             let step_start = Instant::now();
-            self.phase(Phase::Topology, t, 0)?;
             let links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
-            for l in 0..self.plan.consensus_steps {
+            if centralised {
+                // no consensus: the step is the centre's correction with every vehicle's scan
                 let start = Instant::now();
-                self.phase(Phase::Round, t, l as u32)?;
-                self.add_time(1, start);
+                self.centre_phase(Phase::Correct, t)?;
+                self.add_time(2, start);
+            } else {
+                self.phase(Phase::Topology, t, 0)?;
+                for l in 0..self.plan.consensus_steps {
+                    let start = Instant::now();
+                    self.phase(Phase::Round, t, l as u32)?;
+                    self.add_time(1, start);
+                }
+                let start = Instant::now();
+                self.phase(Phase::Correct, t, 0)?;
+                self.add_time(2, start);
             }
-            let start = Instant::now();
-            self.phase(Phase::Correct, t, 0)?;
-            self.add_time(2, start);
             self.add_time(0, step_start);
             completed = t + 1;
             self.score_step(t, links);
@@ -310,13 +343,22 @@ impl Supervisor {
                 errors,
             });
         }
-        self.phase(Phase::Finish, self.plan.steps, 0)?;
-        let finals = self.collect_final_maps()?;
+        let finals = if centralised {
+            self.centre_phase(Phase::Finish, self.plan.steps)?;
+            self.collect_final_maps()?;
+            self.centre_final_maps()?
+        } else {
+            self.phase(Phase::Finish, self.plan.steps, 0)?;
+            self.collect_final_maps()?
+        };
         // every segment of the run exists now and the agents are still attached
         self.shm = shm_usage(self.plan.run_id);
         for i in self.alive_ids() {
             let c = Command::new(Phase::Exit, self.plan.run_id, self.plan.steps as u64, 0, 1.0, &[]);
             self.cmds[i].send(c)?;
+        }
+        if let Some(c) = &self.centre {
+            c.exit(self.plan.run_id, self.plan.steps as u64);
         }
         Ok(self.report(completed, finals))
     }
@@ -413,8 +455,12 @@ impl Supervisor {
             truth_final_map: &truth_final_map,
         };
         let mut report = summarise_scores(s, self.plan.consensus_steps, crate::launch_report::MODE, &[scores]);
-        // named as `run --algorithm` names it (absent for DMV-PHD-SLAM)
-        report.algorithm = self.plan.algorithm().filter(|a| *a != Algorithm::DmvPhdSlam).map(|a| a.name().to_string());
+        // named as `run --algorithm` names it (absent for DMV-PHD-SLAM), with its note
+        let algorithm = self.plan.algorithm().filter(|a| *a != Algorithm::DmvPhdSlam);
+        report.algorithm = algorithm.map(|a| a.name().to_string());
+        if let Some(a) = algorithm.filter(|a| a.is_centralised()) {
+            report.notes.push(format!("{a} is centralised: one estimator for the team, L does not apply"));
+        }
         Ok((report, self.rows.len()))
     }
 
@@ -437,6 +483,7 @@ impl Supervisor {
                     pose: last.filter(|_| self.alive[i]).map(|s| s.pose),
                     map_digest: map.as_ref().map(WireMap::digest),
                     final_map: map.as_ref().map(dmv_agent::GmMap::decode),
+                    scan_bytes_sent: self.centre.as_ref().map(|_| last.map_or(0, |s| s.scan_bytes)),
                 }
             })
             .collect::<Vec<_>>();
@@ -448,7 +495,10 @@ impl Supervisor {
             })
             .collect();
         let mean_ms = |(d, k): (Duration, u32)| if k == 0 { 0.0 } else { d.as_secs_f64() * 1e3 / f64::from(k) };
+        let sent: u64 = agents.iter().filter_map(|a| a.scan_bytes_sent).sum();
+        let centre = self.centre.as_ref().map(|c| c.report(sent, self.plan.vehicles, completed));
         let mp = MultiProcess {
+            centre,
             run_id: format!("{:016x}", self.plan.run_id),
             team_size: self.plan.vehicles,
             completed_steps: completed,
@@ -530,16 +580,30 @@ impl Supervisor {
         Ok(())
     }
 
-    /// Tells every live agent to exit (best effort, after a failure or an interrupt).
+    /// Tells every live agent (and the fusion centre) to exit (best effort, after a failure or
+    /// an interrupt).
     pub fn abort(&mut self) {
         for i in self.alive_ids() {
             let c = Command::new(Phase::Exit, self.plan.run_id, 0, 0, 1.0, &[]);
             let _ = self.cmds[i].send(c);
+        }
+        if let Some(c) = &self.centre {
+            c.exit(self.plan.run_id, 0);
         }
     }
 
     /// Removes what dead nodes of this run left behind.
     pub fn cleanup_dead(&self) {
         self.node.try_cleanup_dead_nodes();
+    }
+}
+
+/// Has child process `pid` exited? (`waitid` with `WNOWAIT`: it stays waitable.)
+fn pid_exited(pid: libc::pid_t) -> bool {
+    // SAFETY: waitid on our own child with an out-parameter we own; WNOWAIT reaps nothing.
+    unsafe {
+        let mut info: libc::siginfo_t = std::mem::zeroed();
+        libc::waitid(libc::P_PID, pid as libc::id_t, &mut info, libc::WEXITED | libc::WNOHANG | libc::WNOWAIT) == 0
+            && info.si_pid() != 0
     }
 }

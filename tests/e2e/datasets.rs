@@ -132,6 +132,20 @@ fn mrclam_d_fastslam_ka_launch_equals_run() {
     assert!(err.contains("D-FastSLAM implements the unicycle model (54) only"), "{err}");
 }
 
+/// C-EKF-SLAM-KA on MRCLAM through `launch` (vehicle processes sending their scans, with the
+/// barcodes' labels, to the fusion centre) equals `run --algorithm c-ekf-slam-ka`.
+#[test]
+fn mrclam_c_ekf_slam_ka_launch_equals_run() {
+    let Some(dir) = data("mrclam/MRCLAM_Dataset6") else { return };
+    let d = dir.display().to_string();
+    let (_, sim) = load_scenario_with("mrclam", Some(&d), None, None, 0).unwrap();
+    let labelled = |st: &dmv_scenarios::SimStep| st.vehicles.iter().any(|v| v.labels.iter().any(Option::is_some));
+    let label = sim.steps.iter().position(labelled).expect("Dataset6 sees landmarks");
+    let r = run_and_launch("mrclam", &d, label + 10, 1, 4, &["--algorithm", "c-ekf-slam-ka"]);
+    assert_eq!(r["algorithm"], "C-EKF-SLAM-KA");
+    assert!(r["vehicles"].as_array().unwrap().iter().all(|v| !v["final_map"].as_array().unwrap().is_empty()));
+}
+
 #[test]
 fn dataset_option_errors_are_plain() {
     let out =

@@ -2,7 +2,8 @@ use crate::common::*;
 use dmv_fabric::launch::{plan_of, LaunchOptions};
 use dmv_fabric::plan::Plan;
 use dmv_fabric::recorder::RecordTarget;
-use dmv_fabric::services::{create_node, map_publisher, map_service};
+use dmv_fabric::scan_wire::{ScanHeader, WireMeasurement, SCAN_FORMAT_VERSION, SCAN_LABELLED};
+use dmv_fabric::services::{create_node, map_publisher, map_service, scan_publisher, scan_service};
 use dmv_fabric::topology::TopologySpec;
 use dmv_fabric::wire::{MapHeader, MapKind, RejectReason, WireComponent, NO_LABEL, WIRE_VERSION};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -82,6 +83,59 @@ pub fn start_hostile(plan: &Plan, l: usize, stop: Arc<AtomicBool>) -> std::threa
                 let mut out = publisher.loan_slice_uninit(comps.len()).unwrap();
                 *out.user_header_mut() = hh;
                 out.write_from_fn(|k| comps[k]).send().unwrap();
+                notifier.notify().unwrap();
+                sent += 1;
+            }
+        }
+        sent
+    });
+    ready_rx.recv().unwrap();
+    hostile
+}
+
+/// The defects the hostile scan publisher cycles through, each on a copy of vehicle 1's scan;
+/// the last is an exact copy (a forgery only its publisher id gives away).
+fn corrupt_scan(kind: usize, h: &mut ScanHeader, zs: &mut [WireMeasurement]) {
+    match kind {
+        0 => h.version = SCAN_FORMAT_VERSION + 1,
+        1 => h.run_id ^= 1,
+        2 => h.vehicle = 3,
+        3 => h.count += 1,
+        4 => zs[0].range = f64::NAN,
+        5 => h.flags ^= SCAN_LABELLED,
+        _ => {}
+    }
+}
+
+/// Kinds of [`corrupt_scan`].
+pub const SCAN_KINDS: usize = 7;
+
+/// A hostile publisher on vehicle 1's scan service (a centralised run): for every scan vehicle 1
+/// sends, a corrupted copy (the defects of [`corrupt_scan`], in turn; empty scans are left
+/// alone). Returns the thread (it answers how many it sent) once its ports exist.
+pub fn start_hostile_scans(plan: &Plan, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<usize> {
+    let p2 = plan.clone();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let hostile = std::thread::spawn(move || {
+        let node = create_node("hostile", &p2.iceoryx_config()).unwrap();
+        let (name, f, ev) = scan_service(&node, &p2, 1).unwrap();
+        let publisher = scan_publisher(&name, &f).unwrap();
+        let sub = f.subscriber_builder().create().unwrap();
+        let listener = ev.listener_builder().create().unwrap();
+        let notifier = ev.notifier_builder().create().unwrap();
+        ready_tx.send(()).unwrap();
+        let mut sent = 0usize;
+        while !stop.load(Ordering::Relaxed) {
+            listener.timed_wait(|_| {}, Duration::from_millis(100)).unwrap();
+            while let Some(s) = sub.receive().unwrap() {
+                if s.origin() == publisher.id() || s.payload().is_empty() {
+                    continue;
+                }
+                let (mut h, mut zs) = (*s.user_header(), s.payload().to_vec());
+                corrupt_scan(sent % SCAN_KINDS, &mut h, &mut zs);
+                let mut out = publisher.loan_slice_uninit(zs.len()).unwrap();
+                *out.user_header_mut() = h;
+                out.write_from_fn(|k| zs[k]).send().unwrap();
                 notifier.notify().unwrap();
                 sent += 1;
             }

@@ -1,5 +1,5 @@
 use crate::common::*;
-use crate::hostile::start_hostile;
+use crate::hostile::{start_hostile, start_hostile_scans, SCAN_KINDS};
 use crate::vehicle::{assert_same_metrics, run_report};
 use dmv_fabric::algorithms::Algorithm;
 use dmv_fabric::launch::{plan_of, LaunchOptions};
@@ -132,21 +132,11 @@ fn hostile_feature_maps_are_rejected_counted_and_never_fused() {
     assert_clean(id);
 }
 
-/// What `launch --algorithm` refuses, up front and by name: a centralised algorithm (no
-/// per-vehicle estimator: use `run`), an unknown name, a baseline with `--record`, and an
+/// What `launch --algorithm` refuses, up front and by name: an unknown name, a baseline with
+/// `--record` (C-EKF-SLAM too: it has a fusion centre now, but no run-log form), and an
 /// algorithm on the stand-in. Nothing is started and nothing is left.
 #[test]
 fn launch_algorithm_errors_are_clear() {
-    for (algorithm, name) in [("c-ekf-slam", "C-EKF-SLAM"), ("c-ekf-slam-ka", "C-EKF-SLAM-KA")] {
-        let id = run_id(84);
-        let out = run(&strings(&["launch", "--algorithm", algorithm, "--steps", "3", "--run-id", &format!("{id:x}")]));
-        assert!(!out.status.success());
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(&format!("{name} is centralised")), "{err}");
-        assert!(err.contains(&format!("dmvslam run --algorithm {algorithm}")), "{err}");
-        assert!(!String::from_utf8_lossy(&out.stdout).contains(" pid "), "an agent was started");
-        assert_clean(id);
-    }
     let out = run(&strings(&["launch", "--algorithm", "ekf-fastslam"]));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -159,9 +149,142 @@ fn launch_algorithm_errors_are_clear() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("D-FastSLAM-KA cannot be recorded"), "{err}");
     assert!(!log.exists(), "a log was written");
+    for (algorithm, name) in [("c-ekf-slam", "C-EKF-SLAM"), ("c-ekf-slam-ka", "C-EKF-SLAM-KA")] {
+        let id = run_id(84);
+        let args = ["launch", "--algorithm", algorithm, "--steps", "3", "--run-id", &format!("{id:x}")];
+        let mut args = strings(&args);
+        args.extend(strings(&["--record", log.to_str().unwrap()]));
+        let out = run(&args);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(&format!("{name} cannot be recorded")), "{err}");
+        assert!(!String::from_utf8_lossy(&out.stdout).contains(" pid "), "a process was started");
+        assert!(!log.exists(), "a log was written");
+        assert_clean(id);
+    }
 
     let out = run(&strings(&["launch", "--scenario", "standin", "--algorithm", "d-fastslam"]));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--algorithm d-fastslam needs a scenario"), "{err}");
+}
+
+/// C-EKF-SLAM and C-EKF-SLAM-KA with a fusion centre process: every vehicle process sends its
+/// scans over iceoryx2, the centre steps the team, and the report equals `run --algorithm`'s bit
+/// for bit (poses, the team map every vehicle reports, every metric; communication 0 as in the
+/// paper). 12 steps pass two false-landmark periods. The scan bytes on the wire are reported:
+/// what the vehicles sent is what the centre accepted, and nothing was rejected.
+#[test]
+fn centralised_algorithms_launch_with_a_fusion_centre_as_they_run() {
+    let ring = script("centre-ring", RING);
+    for (algorithm, tag) in [(Algorithm::CEkfSlam, 85u64), (Algorithm::CEkfSlamKa, 86)] {
+        let (r, json, in_process) = launch_and_run(&algorithm.cli_name(), 12, 1, &ring, tag, &[]);
+        assert!(r.faults.is_empty(), "{algorithm}: {:?}", r.faults);
+        assert_eq!(r.algorithm.as_deref(), Some(algorithm.name()));
+        let c = r.centre.as_ref().expect("a centre report");
+        assert!(c.finished, "{c:?}");
+        assert!(c.rejected.values().all(|n| *n == 0) && c.rejected.len() == 9, "{c:?}");
+        let sent: Vec<u64> = r.agents.iter().map(|a| a.scan_bytes_sent.unwrap()).collect();
+        // 12 headers of 48 bytes at least per vehicle, and measurements
+        assert!(sent.iter().all(|b| *b > 12 * 48), "{sent:?}");
+        assert_eq!(c.scan_bytes_sent, sent.iter().sum::<u64>());
+        assert_eq!(c.scan_bytes_received, c.scan_bytes_sent);
+        assert_eq!(c.scan_bytes_per_vehicle_step.to_bits(), (c.scan_bytes_sent as f64 / 48.0).to_bits());
+        assert!(r.notes.iter().any(|n| n.contains("not counted as communication")), "{:?}", r.notes);
+        assert!(c.peak_rss_kib.is_some_and(|k| k > 0));
+        // one team map, every vehicle's; nothing broadcast between vehicles
+        let m0 = r.agents[0].final_map.as_ref().unwrap();
+        assert!(!m0.is_empty());
+        assert!(r.agents.iter().all(|a| a.final_map.as_ref() == Some(m0) && a.components_sent == 0));
+        let s = r.summary.as_ref().unwrap();
+        assert_eq!((s.comm_bytes_per_step, s.comm_bytes_per_step_paper), (0.0, 0.0));
+        assert_eq!(r.timing.round_ms, 0.0, "no consensus rounds");
+        assert_same_metrics(&r, &json, &in_process);
+    }
+    std::fs::remove_file(&ring).unwrap();
+}
+
+/// SIGKILL of the fusion centre mid-run: the launch fails with an error that names the centre,
+/// the vehicles exit, and nothing of the run is left.
+#[test]
+fn sigkill_of_the_fusion_centre_fails_the_run_by_name() {
+    let id = run_id(87);
+    let report = report_path(id);
+    let mut child = std::process::Command::new(exe())
+        .args(strings(&["launch", "--scenario", "paper-sim", "--algorithm", "c-ekf-slam", "--run-id"]))
+        .arg(format!("{id:x}"))
+        .args(["--report", report.to_str().unwrap()])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = reader(&mut child);
+    let lines = read_until(&mut out, |l| l.starts_with("step 3/"));
+    let centre: Vec<i32> =
+        lines.iter().filter_map(|l| l.strip_prefix("centre pid ").and_then(|p| p.parse().ok())).collect();
+    let pids = agent_pids(&lines);
+    assert_eq!((centre.len(), pids.len()), (1, 4), "{lines:?}");
+    kill9(centre[0]);
+    read_until(&mut out, |_| false);
+    let output = child.wait_with_output().unwrap();
+    assert!(!output.status.success());
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(err.contains("the fusion centre (`dmvslam agent --centre`) was lost at step"), "{err}");
+    assert!(err.contains("process died"), "{err}");
+    for p in pids {
+        assert!(wait_foreign_exit(p, std::time::Duration::from_secs(60)), "vehicle pid {p} still running");
+    }
+    assert!(!report.exists(), "a report was written");
+    assert_clean(id);
+    assert!(!dmv_fabric::preflight::run_dir(id).exists());
+}
+
+/// A hostile publisher on vehicle 1's scan service of a C-EKF-SLAM team: every defect a
+/// forgery can have (version, run, vehicle, count, a NaN, the label flag, and an exact copy from
+/// another publisher) is rejected and counted by name by the fusion centre, and nothing of it is
+/// used: the team equals `run --algorithm c-ekf-slam` bit for bit.
+#[test]
+fn hostile_scans_are_rejected_counted_and_never_used() {
+    let (steps, tag) = (25usize, 88u64);
+    let ring = script("hostile-centre-ring", RING);
+    let id = run_id(tag);
+    let opts = LaunchOptions {
+        scenario: "paper-sim".into(),
+        run_id: Some(id),
+        steps: Some(steps),
+        consensus_steps: 1,
+        topology_script: Some(ring.clone()),
+        algorithm: Algorithm::CEkfSlam,
+        ..Default::default()
+    };
+    let plan = plan_of(&opts).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let hostile = start_hostile_scans(&plan, stop.clone());
+    let (steps_s, topo) = (steps.to_string(), ring.display().to_string());
+    let common = ["--algorithm", "c-ekf-slam", "--steps", &steps_s, "-L", "1", "--topology", &topo];
+    let mut args = strings(&["launch", "--quiet", "--scenario", "paper-sim", "--run-id", &format!("{id:x}")]);
+    args.extend(strings(&common));
+    args.extend(strings(&["--report", &report_path(id).display().to_string()]));
+    let out = run(&args);
+    stop.store(true, Ordering::Relaxed);
+    let sent = hostile.join().unwrap() as u64;
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(sent >= 2 * SCAN_KINDS as u64, "hostile sent only {sent}");
+    let (r, json) = read_report_json(id);
+    assert!(r.faults.is_empty(), "{:?}", r.faults);
+    let c = r.centre.as_ref().unwrap();
+    for reason in dmv_fabric::scan_wire::ScanReject::ALL.iter().take(SCAN_KINDS) {
+        assert!(c.rejected[reason.key()] > 0, "{}: {:?}", reason.key(), c.rejected);
+    }
+    // every forgery is counted once; the last one may come after the centre's last step
+    let total: u64 = c.rejected.values().sum();
+    assert!(total <= sent && total + 1 >= sent, "{total} rejected of {sent}: {:?}", c.rejected);
+    assert_eq!(c.scan_bytes_received, c.scan_bytes_sent, "a forgery was accepted");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("the fusion centre rejected scan buffers"));
+    let in_process = run_report(&common, id);
+    std::fs::remove_file(&ring).unwrap();
+    assert_same_metrics(&r, &json, &in_process);
+    dmv_fabric::preflight::remove_run_leftovers(id);
+    assert_clean(id);
 }

@@ -13,8 +13,9 @@ mod isolation;
 /// A full launch with the stand-in estimator equals the in-process reference bit for bit;
 /// time-varying topologies; a 32-vehicle team; CLI errors; `bench rounds`.
 mod launch;
-/// `dmvslam launch --algorithm`: D-FastSLAM(-KA) and V1 in processes equal `run --algorithm`;
-/// hostile feature maps; the centralised, unknown-name, `--record` and stand-in errors.
+/// `dmvslam launch --algorithm`: D-FastSLAM(-KA), V1 and (with a fusion centre process)
+/// C-EKF-SLAM(-KA) in processes equal `run --algorithm`; hostile feature maps; SIGKILL of the
+/// centre; the unknown-name, `--record` and stand-in errors.
 mod launch_algorithms;
 /// `dmvslam run --record`, `replay` (bit identity, another L, a changed byte, a truncated log)
 /// and `report` (summary, PNG and SVG plots) through the real binary.

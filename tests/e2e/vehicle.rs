@@ -246,5 +246,10 @@ pub fn assert_same_metrics(r: &dmv_fabric::launch_report::Report, json: &str, ru
         mem.shm.files > 0 && mem.shm.reserved_bytes >= mem.shm.touched_bytes && mem.shm.touched_bytes > 0,
         "{mem:?}"
     );
-    assert!(r.timing.round_ms > 0.0 && r.timing.step_ms >= r.timing.correct_ms, "{:?}", r.timing);
+    // a centralised run has no consensus rounds
+    assert!(
+        (r.timing.round_ms > 0.0 || r.centre.is_some()) && r.timing.step_ms >= r.timing.correct_ms,
+        "{:?}",
+        r.timing
+    );
 }
