@@ -19,7 +19,7 @@
 //! silent past the deadline) cannot be stepped: the centre answers `CODE_NO_SCAN` naming it and
 //! the supervisor stops the run with an error that names the vehicle.
 
-use crate::algorithms::{central_ekf, check_runnable, Algorithm};
+use crate::algorithms::{central_ekf, check_runnable};
 use crate::codec::MapCodec;
 use crate::estimator::{load_scenario_with, EstimatorError};
 use crate::inbox::{self, CommandWait};
@@ -323,12 +323,6 @@ impl<'a> Centre<'a> {
         })?;
         Ok(())
     }
-}
-
-/// The algorithm of a plan's fusion centre, if it has one.
-#[must_use]
-pub fn centre_algorithm(plan: &Plan) -> Option<Algorithm> {
-    plan.algorithm().filter(|a| a.is_centralised())
 }
 
 /// Takes every buffer waiting on the scan services: the first valid scan of each vehicle for the

@@ -204,11 +204,12 @@ fn centralised_algorithms_launch_with_a_fusion_centre_as_they_run() {
     std::fs::remove_file(&ring).unwrap();
 }
 
-/// SIGKILL of the fusion centre mid-run: the launch fails with an error that names the centre,
-/// the vehicles exit, and nothing of the run is left.
-#[test]
-fn sigkill_of_the_fusion_centre_fails_the_run_by_name() {
-    let id = run_id(87);
+/// Starts `launch --algorithm c-ekf-slam` on the whole of paper-sim, kills (SIGKILL) the process
+/// `victim` picks from (centre pid, vehicle pids) after step 3, and returns the launch's stderr
+/// once it has exited, which it must do with a failure, leaving no report, no process and no
+/// file of the run.
+fn kill_in_a_centralised_run(tag: u64, victim: impl Fn(i32, &[i32]) -> i32) -> String {
+    let id = run_id(tag);
     let report = report_path(id);
     let mut child = std::process::Command::new(exe())
         .args(strings(&["launch", "--scenario", "paper-sim", "--algorithm", "c-ekf-slam", "--run-id"]))
@@ -225,19 +226,38 @@ fn sigkill_of_the_fusion_centre_fails_the_run_by_name() {
         lines.iter().filter_map(|l| l.strip_prefix("centre pid ").and_then(|p| p.parse().ok())).collect();
     let pids = agent_pids(&lines);
     assert_eq!((centre.len(), pids.len()), (1, 4), "{lines:?}");
-    kill9(centre[0]);
+    kill9(victim(centre[0], &pids));
     read_until(&mut out, |_| false);
     let output = child.wait_with_output().unwrap();
     assert!(!output.status.success());
-    let err = String::from_utf8_lossy(&output.stderr);
-    assert!(err.contains("the fusion centre (`dmvslam agent --centre`) was lost at step"), "{err}");
-    assert!(err.contains("process died"), "{err}");
-    for p in pids {
-        assert!(wait_foreign_exit(p, std::time::Duration::from_secs(60)), "vehicle pid {p} still running");
+    for p in pids.iter().chain(&centre) {
+        assert!(wait_foreign_exit(*p, std::time::Duration::from_secs(60)), "pid {p} still running");
     }
     assert!(!report.exists(), "a report was written");
     assert_clean(id);
     assert!(!dmv_fabric::preflight::run_dir(id).exists());
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// SIGKILL of the fusion centre mid-run: the launch fails with an error that names the centre,
+/// the vehicles exit, and nothing of the run is left.
+#[test]
+fn sigkill_of_the_fusion_centre_fails_the_run_by_name() {
+    let err = kill_in_a_centralised_run(87, |centre, _| centre);
+    assert!(err.contains("the fusion centre (`dmvslam agent --centre`) was lost at step"), "{err}");
+    assert!(err.contains("process died"), "{err}");
+}
+
+/// SIGKILL of a vehicle of a centralised run: the centre cannot step the team without its
+/// scans, so the launch fails with an error that names the vehicle, and everything exits.
+#[test]
+fn sigkill_of_a_vehicle_of_a_centralised_run_fails_it_by_name() {
+    let err = kill_in_a_centralised_run(89, |_, vehicles| vehicles[2]);
+    assert!(err.contains("vehicle 2 dropped at step"), "{err}");
+    assert!(
+        err.contains("C-EKF-SLAM is centralised, the fusion centre cannot step the team without its inputs"),
+        "{err}"
+    );
 }
 
 /// A hostile publisher on vehicle 1's scan service of a C-EKF-SLAM team: every defect a
