@@ -322,7 +322,13 @@ impl Report {
             m.shm.touched_bytes as f64 / 1048576.0
         );
         if let Some(c) = &self.centre {
-            s += &format!("{}\n", centre_note(c));
+            // the traffic is in the notes the table prints
+            s += &format!(
+                "fusion centre: {}, scans accepted {} bytes, peak RSS {}\n",
+                if c.finished { "finished" } else { "lost" },
+                c.scan_bytes_received,
+                c.peak_rss_kib.map_or("?".to_string(), |k| format!("{:.1} MiB", mib(k)))
+            );
             let rej: Vec<String> =
                 c.rejected.iter().filter(|(_, v)| **v > 0).map(|(k, v)| format!("{k} {v}")).collect();
             if !rej.is_empty() {
@@ -466,5 +472,29 @@ mod tests {
         assert!(v["summary"].is_null() && v["ospa"].is_null() && v["truth"].is_null());
         assert_eq!(v["schema"], SCHEMA);
         assert!(r.summary().contains(NO_TRUTH_NOTE));
+    }
+
+    /// A centralised run's report carries the centre (JSON only when there is one), says in a
+    /// note that its scan traffic is not counted, and prints the centre's rejects.
+    #[test]
+    fn a_fusion_centre_is_reported_and_its_traffic_noted() {
+        let u = || Unscored { scenario: "standin".into(), seed: 1, consensus_steps: 1, steps: 2 };
+        let plain = serde_json::to_value(Report::assemble(Err(u()), mp(Vec::new()))).unwrap();
+        assert!(plain.get("centre").is_none() && plain["agents"][0].get("scan_bytes_sent").is_none());
+        let centre = CentreReport {
+            finished: true,
+            rejected: [("step".to_string(), 2), ("labels".to_string(), 0)].into_iter().collect(),
+            scan_bytes_received: 960,
+            scan_bytes_sent: 960,
+            scan_bytes_per_vehicle_step: 240.0,
+            peak_rss_kib: Some(2048),
+        };
+        let r = Report::assemble(Err(u()), MultiProcess { centre: Some(centre.clone()), ..mp(Vec::new()) });
+        assert!(r.notes.iter().any(|n| n.contains("240.0 bytes per vehicle per step") && n.contains("960 bytes")));
+        let text = r.summary();
+        assert!(text.contains("fusion centre: finished, scans accepted 960 bytes, peak RSS 2.0 MiB"), "{text}");
+        assert!(text.contains("the fusion centre rejected scan buffers: step 2\n"), "{text}");
+        let json = serde_json::to_string(&r).unwrap();
+        assert_eq!(serde_json::from_str::<Report>(&json).unwrap().centre, Some(centre));
     }
 }
