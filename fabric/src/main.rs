@@ -37,7 +37,8 @@ enum Command {
     Table1(tables_cli::Table1Args),
     /// The paper's Table II on MRCLAM: DMV-PHD-SLAM and D-FastSLAM-KA at L = 0, 1.
     Table2(tables_cli::Table2Args),
-    /// Run a team of processes: the supervisor here and one `dmvslam agent` per vehicle.
+    /// Run a team of processes: the supervisor here and one `dmvslam agent` per vehicle (and a
+    /// fusion centre process for the centralised C-EKF-SLAM).
     Launch(fabric_cli::LaunchArgs),
     /// One vehicle's process, or with `--centre` the fusion centre of a centralised algorithm
     /// (started by `launch`).

@@ -308,14 +308,16 @@ impl Supervisor {
         let mut completed = 0;
         for t in 0..self.plan.steps {
             let step_start = Instant::now();
-            let links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
+            let links;
             if centralised {
                 // no consensus: the step is the centre's correction with every vehicle's scan
+                links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
                 let start = Instant::now();
                 self.centre_phase(Phase::Correct, t)?;
                 self.add_time(2, start);
             } else {
                 self.phase(Phase::Topology, t, 0)?;
+                links = restrict(&self.plan.topology.edges(t, self.plan.vehicles), &self.alive).len();
                 for l in 0..self.plan.consensus_steps {
                     let start = Instant::now();
                     self.phase(Phase::Round, t, l as u32)?;
