@@ -81,7 +81,12 @@
 //! A second effect: without Δ, the other's grid component alone scales a transferred landmark,
 //! to ~0.013-0.027 depending on its offset from the bin centre (a hand estimate for a landmark
 //! of weight 1, P = 0.3 I, π = ½, with the one-to-one pairing), around the extraction
-//! threshold 0.02.
+//! threshold 0.02. That second effect is not what empties the maps: with the threshold lowered
+//! to 0.005 (`dmvslam run --algorithm dmv-phd-slam-v1 -L 1 --steps 200 --trials 1`, a
+//! `[filter] extraction_threshold = 0.005` copy of paper-sim) the final maps held 5, 4, 4, 5
+//! landmarks against 4, 3, 3, 4 at 0.02 (79 true), OSPA 18.10 m against 18.18 m, localization
+//! 3.13 m both; so the landmark weights fall far below both thresholds, as the Δ = 0 zeroing of
+//! unmatched components predicts.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
