@@ -15,10 +15,13 @@
 //!   unchanged: only the sampling is sharper. With ~4 landmarks per scan at σ_φ = 0.5° the
 //!   heading posterior is several times narrower than the prior's σ_Ω T = 0.02 rad, so motion-
 //!   prior sampling leaves few particles near the peak and the trajectory drifts.
+//! - The Victoria Park car (55)-(58) adds its noise `w ∈ R³` to the pose (`B = I₃`), and
+//!   [`sample_car`] runs the same EKF on it.
 
+use crate::ackermann::AckermannModel;
 use crate::gaussian::{symmetrize, Component};
 use crate::models::{wrap_angle, Control, Measurement, Pose, RangeBearingModel, UnicycleModel};
-use nalgebra::{Cholesky, Matrix2, Matrix3x2, Vector2};
+use nalgebra::{Cholesky, Matrix2, Matrix3, Matrix3x2, SMatrix, SVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -71,12 +74,12 @@ pub fn noise_to_pose(motion: &UnicycleModel, pose: &Pose) -> Matrix3x2<f64> {
     Matrix3x2::new(motion.dt * c, 0.0, motion.dt * s, 0.0, 0.0, motion.dt)
 }
 
-/// A measurement's best association so far.
-struct Candidate {
+/// A measurement's best association so far, for noise of dimension `N`.
+struct Candidate<const N: usize> {
     d2: f64,
     index: usize,
     nu: Vector2<f64>,
-    hw: Matrix2<f64>,
+    hw: SMatrix<f64, 2, N>,
     s: Matrix2<f64>,
     s_inv: Matrix2<f64>,
 }
@@ -93,18 +96,32 @@ pub fn noise_posterior(
     map: &[Component],
     zs: &[Measurement],
 ) -> Option<(Vector2<f64>, Matrix2<f64>, usize)> {
-    let q = prior_cov(motion);
-    Cholesky::new(q)?;
-    let mut mean = Vector2::zeros();
-    let mut cov = q;
     let b = noise_to_pose(motion, pose);
+    condition(cfg, &prior_cov(motion), &b, |w| apply(motion, pose, u, w), sensor, map, zs)
+}
+
+/// The EKF of [`ProposalKind::Linearized`] on a noise `w ∈ R^N` with prior `N(0, q)` and a pose
+/// `pose_at(w)` whose Jacobian in `w` is `b` (exact for both motion models: (54) is linear in
+/// its control noise, the car (55) adds its noise to the pose). `None` when `q` is singular.
+fn condition<const N: usize>(
+    cfg: &ProposalConfig,
+    q: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, 3, N>,
+    pose_at: impl Fn(&SVector<f64, N>) -> Pose,
+    sensor: &RangeBearingModel,
+    map: &[Component],
+    zs: &[Measurement],
+) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>, usize)> {
+    Cholesky::new(*q)?;
+    let mut mean = SVector::<f64, N>::zeros();
+    let mut cov = *q;
     let r = sensor.noise_cov();
     let mut used = vec![false; map.len()];
     let mut associated = 0;
     if cfg.kind == ProposalKind::Linearized {
         for z in zs {
-            let x = apply(motion, pose, u, &mean);
-            let mut best: Option<Candidate> = None;
+            let x = pose_at(&mean);
+            let mut best: Option<Candidate<N>> = None;
             for (j, c) in map.iter().enumerate() {
                 if used[j] || c.weight < cfg.min_weight {
                     continue;
@@ -131,10 +148,10 @@ pub fn noise_posterior(
                 associated += 1;
                 let k = cov * hw.transpose() * s_inv;
                 mean += k * nu;
-                let i_kh = Matrix2::identity() - k * hw;
+                let i_kh = SMatrix::<f64, N, N>::identity() - k * hw;
                 // Joseph form; R and the landmark's own spread enter as S − H_w Σ H_wᵀ.
-                cov =
-                    symmetrize(&(i_kh * cov * i_kh.transpose() + k * (s - hw * cov * hw.transpose()) * k.transpose()));
+                let joseph = i_kh * cov * i_kh.transpose() + k * (s - hw * cov * hw.transpose()) * k.transpose();
+                cov = (joseph + joseph.transpose()) * 0.5;
             }
         }
     }
@@ -186,14 +203,54 @@ pub fn sample(
     Sampled { pose: apply(motion, pose, u, &w), log_ratio: lp - lq, associated }
 }
 
-/// `log N(x; m, P)` for a 2-D Gaussian, `None` when `P` is not positive definite.
+/// `log N(x; m, P)` for an N-D Gaussian, `None` when `P` is not positive definite.
 #[must_use]
-pub fn log_normal(x: &Vector2<f64>, m: &Vector2<f64>, p: &Matrix2<f64>) -> Option<f64> {
+pub fn log_normal<const N: usize>(x: &SVector<f64, N>, m: &SVector<f64, N>, p: &SMatrix<f64, N, N>) -> Option<f64> {
     let chol = Cholesky::new(*p)?;
     let d = x - m;
     let y = chol.l().solve_lower_triangular(&d)?;
-    let log_det = 2.0 * (chol.l()[(0, 0)].ln() + chol.l()[(1, 1)].ln());
-    Some(-0.5 * y.norm_squared() - 0.5 * log_det - (2.0 * PI).ln())
+    let log_det = 2.0 * (0..N).fold(0.0, |acc, i| acc + chol.l()[(i, i)].ln());
+    Some(-0.5 * y.norm_squared() - 0.5 * log_det - (N as f64 * 0.5) * (2.0 * PI).ln())
+}
+
+/// The car (55)-(58) counterpart of [`sample`]: the process noise `w = [w_ξ, w_η, w_θ]` is added
+/// to the predicted pose, so `B = I₃` and the EKF of [`ProposalKind::Linearized`] runs on `w`
+/// directly, with prior `Q = diag(σ_ξ², σ_η², σ_θ²)`. `eps` are the three standard-normal
+/// draws of the step; without an associated measurement (or with `MotionPrior`) the pose is the
+/// motion prior's draw `f(x, u) + Q^½ eps`, as before.
+// the inputs are the particle's state and the step's data, as for `sample`
+#[allow(clippy::too_many_arguments)]
+#[must_use]
+pub fn sample_car(
+    cfg: &ProposalConfig,
+    car: &AckermannModel,
+    sensor: &RangeBearingModel,
+    pose: &Pose,
+    u: &Control,
+    map: &[Component],
+    zs: &[Measurement],
+    eps: [f64; 3],
+) -> Sampled {
+    let at = |w: &Vector3<f64>| car.propagate(pose, u.speed, u.turn_rate, [w.x, w.y, w.z]);
+    let scale = Vector3::new(car.sigma_x, car.sigma_y, car.sigma_theta);
+    let e = Vector3::new(eps[0], eps[1], eps[2]);
+    let prior = || Sampled { pose: at(&e.component_mul(&scale)), log_ratio: 0.0, associated: 0 };
+    if cfg.kind == ProposalKind::MotionPrior {
+        return prior();
+    }
+    let q = car.noise_cov();
+    let Some((mean, cov, associated)) = condition(cfg, &q, &Matrix3::identity(), at, sensor, map, zs) else {
+        return prior();
+    };
+    if associated == 0 {
+        return prior();
+    }
+    let Some(chol) = Cholesky::new(cov) else { return prior() };
+    let w = mean + chol.l() * e;
+    let (Some(lp), Some(lq)) = (log_normal(&w, &Vector3::zeros(), &q), log_normal(&w, &mean, &cov)) else {
+        return prior();
+    };
+    Sampled { pose: at(&w), log_ratio: lp - lq, associated }
 }
 
 #[cfg(test)]

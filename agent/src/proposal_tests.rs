@@ -128,3 +128,105 @@ fn proposal_weights_estimate_the_same_marginal_likelihood_as_the_prior() {
     assert!((mean_q / mean_p - 1.0).abs() < 0.02, "E_q[ζ p/q] = {mean_q}, E_p[ζ] = {mean_p}");
     assert!(sd_q / mean_q < 0.1, "coefficient of variation {}", sd_q / mean_q);
 }
+
+/// A car with the Victoria Park geometry but the noise of a test: σ_ξ = σ_η = 0.1 m, σ_θ = 0.01.
+fn car() -> AckermannModel {
+    AckermannModel { sigma_x: 0.1, sigma_y: 0.1, sigma_theta: 0.01, ..AckermannModel::victoria_park(0.025) }
+}
+
+#[test]
+fn car_motion_prior_is_the_car_model_with_zero_log_ratio() {
+    let (_, s) = models();
+    let c = car();
+    let cfg = ProposalConfig { kind: ProposalKind::MotionPrior, ..ProposalConfig::default() };
+    let pose = Pose { x: 1.0, y: 2.0, theta: 0.3 };
+    let u = Control::new(3.0, 0.1);
+    let map = [landmark(5.0, 3.0, 0.1)];
+    let out = sample_car(&cfg, &c, &s, &pose, &u, &map, &[Measurement::new(2.0, 0.1)], [0.5, -1.0, 2.0]);
+    assert_eq!(out.pose, c.propagate(&pose, 3.0, 0.1, [0.5 * 0.1, -0.1, 2.0 * 0.01]));
+    assert_eq!((out.log_ratio, out.associated), (0.0, 0));
+    // the linearized proposal with nothing to associate falls back to the same draw
+    let lin =
+        sample_car(&ProposalConfig::default(), &c, &s, &pose, &u, &[], &[Measurement::new(2.0, 0.1)], [0.5, -1.0, 2.0]);
+    assert_eq!(lin, out);
+}
+
+/// Hand-worked: a car standing still (speed 0, so f(x, u) = x) at the origin heading along x, a
+/// known landmark (P = 0) straight ahead at (10, 0). The car's noise is added to the pose, so
+/// `H_w = H_x`: the range row is (−1, 0, 0) and the bearing row (0, −1/10, −1), block-diagonal,
+/// so the joint update of z = (r, φ) splits. With ν = (δ_r, 0): the range part moves w_ξ alone, μ = (−q_ξ δ_r / (q_ξ + r_d), 0, 0), and
+/// Σ_ξξ = q_ξ r_d / (q_ξ + r_d); the bearing part (ν_φ = 0) leaves the mean and couples η, θ:
+/// with h = (−1/10, −1), Σ_ηθ = Q_ηθ − Q h hᵀ Q / (hᵀ Q h + r_φ).
+#[test]
+fn car_noise_posterior_matches_the_hand_worked_kalman_update() {
+    let (_, s) = models();
+    let c = car();
+    let cfg = ProposalConfig::default();
+    let pose = Pose { x: 0.0, y: 0.0, theta: 0.0 };
+    let map = [landmark(10.0, 0.0, 0.0)];
+    let delta = 0.05;
+    let at = |w: &Vector3<f64>| c.propagate(&pose, 0.0, 0.0, [w.x, w.y, w.z]);
+    let (mean, cov, n) =
+        condition(&cfg, &c.noise_cov(), &Matrix3::identity(), at, &s, &map, &[Measurement::new(10.0 + delta, 0.0)])
+            .unwrap();
+    assert_eq!(n, 1);
+    let (qx, qy, qt, rr, rb) = (0.01, 0.01, 1e-4, 0.09, 0.0004);
+    // ν_r = δ and H_ξ = −1: μ_ξ = q_ξ (−1) δ / (q_ξ + r_d)
+    assert!((mean - Vector3::new(-qx * delta / (qx + rr), 0.0, 0.0)).norm() < 1e-12, "{mean}");
+    assert!((cov[(0, 0)] - qx * rr / (qx + rr)).abs() < 1e-12, "{cov}");
+    let h = Vector2::new(-0.1, -1.0);
+    let q2 = Matrix2::new(qy, 0.0, 0.0, qt);
+    let expect = q2 - q2 * h * h.transpose() * q2 / ((h.transpose() * q2 * h)[(0, 0)] + rb);
+    let got = Matrix2::new(cov[(1, 1)], cov[(1, 2)], cov[(2, 1)], cov[(2, 2)]);
+    assert!((got - expect).norm() < 1e-12, "{got} vs {expect}");
+    assert_eq!((cov[(0, 1)], cov[(0, 2)]), (0.0, 0.0));
+}
+
+/// The importance correction keeps the target: E_q[ζ p/q] = E_p[ζ] for the car too (Monte
+/// Carlo, agreement within 2 %), and the conditioned draws spread less (coefficient of
+/// variation under 0.1).
+#[test]
+fn car_proposal_weights_estimate_the_same_marginal_likelihood_as_the_prior() {
+    let (_, s) = models();
+    let c = car();
+    let cfg = ProposalConfig::default();
+    let pose = Pose { x: 0.0, y: 0.0, theta: 0.0 };
+    let u = Control::new(4.0, 0.05);
+    let map = [landmark(20.0, 5.0, 0.05)];
+    let x = c.propagate(&pose, 4.0, 0.05, [0.0; 3]);
+    let z = s.predict(&Vector2::new(20.1, 5.1), &x);
+    let zeta = |p: &Pose| {
+        let hm = s.jacobian(&map[0].mean, p).unwrap();
+        let zh = s.predict(&map[0].mean, p);
+        let nu = Vector2::new(z.range - zh.range, wrap_angle(z.bearing - zh.bearing));
+        gaussian_pdf(&nu, &Vector2::zeros(), &(hm * map[0].cov * hm.transpose() + s.noise_cov()))
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut draw = || [(); 3].map(|()| StandardNormal.sample(&mut rng));
+    let n = 20_000;
+    let weights: Vec<f64> = (0..n)
+        .map(|_| {
+            let out = sample_car(&cfg, &c, &s, &pose, &u, &map, &[z], draw());
+            assert_eq!(out.associated, 1);
+            zeta(&out.pose) * out.log_ratio.exp()
+        })
+        .collect();
+    let mean_q = weights.iter().sum::<f64>() / f64::from(n);
+    let sd_q = (weights.iter().map(|w| (w - mean_q).powi(2)).sum::<f64>() / f64::from(n)).sqrt();
+    let prior = ProposalConfig { kind: ProposalKind::MotionPrior, ..cfg };
+    let n_p = 400_000;
+    let mean_p = (0..n_p).map(|_| zeta(&sample_car(&prior, &c, &s, &pose, &u, &map, &[z], draw()).pose)).sum::<f64>()
+        / f64::from(n_p);
+    assert!((mean_q / mean_p - 1.0).abs() < 0.02, "E_q[ζ p/q] = {mean_q}, E_p[ζ] = {mean_p}");
+    assert!(sd_q / mean_q < 0.1, "coefficient of variation {}", sd_q / mean_q);
+}
+
+#[test]
+fn log_normal_in_three_dimensions_is_the_product_of_independent_marginals() {
+    let p = Matrix3::from_diagonal(&Vector3::new(0.5, 2.0, 0.01));
+    let x = Vector3::new(0.3, -1.0, 0.05);
+    let got = log_normal(&x, &Vector3::zeros(), &p).unwrap();
+    let want: f64 = (0..3).map(|i| -0.5 * x[i] * x[i] / p[(i, i)] - 0.5 * (2.0 * PI * p[(i, i)]).ln()).sum();
+    assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+    assert!(log_normal(&x, &Vector3::zeros(), &Matrix3::zeros()).is_none());
+}

@@ -280,9 +280,9 @@ impl Vehicle {
         }
     }
 
-    /// Algorithm 1, steps 2-8: sample each particle's pose (the unicycle (54) through the
-    /// proposal of [`crate::proposal`], or the car (55)-(58) from its motion prior, per
-    /// `vehicle_model`) driven by the odometry, correct its map with the scan (48)-(50), reweight
+    /// Algorithm 1, steps 2-8: sample each particle's pose (the unicycle (54) or the car
+    /// (55)-(58), per `vehicle_model`, through the proposal of [`crate::proposal`]) driven by
+    /// the odometry, correct its map with the scan (48)-(50), reweight
     /// (6) in log space, estimate, and resample (low variance) when the ESS falls below the set
     /// fraction. With `empty_scan_is_no_scan`, a step without measurements only predicts.
     pub fn step(&mut self, control: &Control, zs: &[Measurement]) -> StepReport {
@@ -302,7 +302,10 @@ impl Vehicle {
             })
             .collect();
         let predict_only = zs.is_empty() && self.cfg.empty_scan_is_no_scan;
-        if let VehicleModel::Ackermann(car) = self.cfg.vehicle_model {
+        // The car samples from its motion prior up front when there is nothing to condition on
+        // (no scan, or the motion-prior proposal); otherwise through `proposal::sample_car` below.
+        let car_prior = predict_only || self.cfg.proposal.kind == proposal::ProposalKind::MotionPrior;
+        if let (VehicleModel::Ackermann(car), true) = (self.cfg.vehicle_model, car_prior) {
             for (p, e) in self.particles.iter_mut().zip(&eps) {
                 let w = [e[0] * car.sigma_x, e[1] * car.sigma_y, e[2] * car.sigma_theta];
                 p.pose = car.propagate(&p.pose, control.speed, control.turn_rate, w);
@@ -341,6 +344,10 @@ impl Vehicle {
                         zs,
                         [e[0], e[1]],
                     );
+                    p.pose = s.pose;
+                    s.log_ratio
+                } else if let (VehicleModel::Ackermann(car), false) = (cfg.vehicle_model, car_prior) {
+                    let s = proposal::sample_car(&cfg.proposal, &car, &cfg.sensor, &p.pose, control, &p.map, zs, e);
                     p.pose = s.pose;
                     s.log_ratio
                 } else {
