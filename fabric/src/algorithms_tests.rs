@@ -128,8 +128,8 @@ fn dmv_phd_slam_through_the_registry_is_runs_trial() {
     let reference = run_trial(&s, 1, 1, None);
     let sim = trial_inputs(&s, 1);
     let ours = run_algorithm_trial(Algorithm::DmvPhdSlam, &s, &sim, 1, 1, None).unwrap();
-    assert_eq!(ours.steps.len(), reference.steps.len());
-    for (a, b) in ours.steps.iter().flatten().zip(reference.steps.iter().flatten()) {
+    assert_eq!(ours.steps.len(), reference.scored.steps.len());
+    for (a, b) in ours.steps.iter().flatten().zip(reference.scored.steps.iter().flatten()) {
         assert_eq!(a.estimate, b.estimate);
         assert_eq!(a.position_error.to_bits(), b.position_error.to_bits());
         assert_eq!(a.ospa.to_bits(), b.ospa.to_bits());
@@ -138,9 +138,9 @@ fn dmv_phd_slam_through_the_registry_is_runs_trial() {
             (b.components_sent, b.messages_sent, b.map_components, b.resampled, b.in_view)
         );
     }
-    assert_eq!(ours.final_maps, reference.final_maps);
-    assert_eq!(ours.final_poses, reference.final_poses);
-    assert_eq!(ours.links, reference.links);
+    assert_eq!(ours.final_maps, reference.scored.final_maps);
+    assert_eq!(ours.final_poses, reference.scored.final_poses);
+    assert_eq!(ours.links, reference.scored.links);
 }
 
 #[test]

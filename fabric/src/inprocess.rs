@@ -2,6 +2,7 @@
 //! across trials; within a trial the team uses rayon across vehicles and particles), scored
 //! per vehicle and step, summarised in a [`Report`].
 
+use crate::algorithms::ScoredTrial;
 use crate::report::{OspaParams, Report, Series, Summary, TrialSummary, Truth, VehicleReport, SCHEMA};
 use dmv_agent::metrics::{ospa, paper_comm_bytes, position_error};
 use dmv_agent::slam::{vehicle_seed, Vehicle};
@@ -60,14 +61,9 @@ pub struct VehicleStepRecord {
 /// Everything one trial produced.
 #[derive(Clone, Debug)]
 pub struct TrialResult {
-    pub trial: u64,
-    /// `[step][vehicle]`.
-    pub steps: Vec<Vec<VehicleStepRecord>>,
-    pub links: Vec<usize>,
-    pub final_maps: Vec<Vec<Vector2<f64>>>,
-    pub final_poses: Vec<Pose>,
-    pub truth_final_poses: Vec<Pose>,
-    pub truth_final_map: Vec<Vector2<f64>>,
+    /// The scores, as every algorithm's trial has them.
+    pub scored: ScoredTrial,
+    /// The team at the end of the trial.
     pub team: Team,
 }
 
@@ -303,7 +299,7 @@ pub fn run_trial_scripted<E>(
         }
     }
     let last = sim.steps.last();
-    Ok(TrialResult {
+    let scored = ScoredTrial {
         trial,
         final_maps: team.vehicles().iter().map(Vehicle::landmarks).collect(),
         final_poses: team.vehicles().iter().map(Vehicle::pose_estimate).collect(),
@@ -311,8 +307,8 @@ pub fn run_trial_scripted<E>(
         truth_final_map: truths.last().map(|t| t.iter().map(|&i| sim.landmarks[i]).collect()).unwrap_or_default(),
         steps,
         links,
-        team,
-    })
+    };
+    Ok(TrialResult { scored, team })
 }
 
 /// Runs all trials (in parallel) and summarises them.
@@ -373,22 +369,6 @@ pub struct TrialScores<'a> {
     pub truth_final_map: &'a [Vector2<f64>],
 }
 
-impl TrialResult {
-    /// The scores of this trial.
-    #[must_use]
-    pub fn scores(&self) -> TrialScores<'_> {
-        TrialScores {
-            trial: self.trial,
-            steps: &self.steps,
-            links: &self.links,
-            final_maps: &self.final_maps,
-            final_poses: &self.final_poses,
-            truth_final_poses: &self.truth_final_poses,
-            truth_final_map: &self.truth_final_map,
-        }
-    }
-}
-
 /// What the report says about a dataset scenario's scoring (nothing for a simulation).
 fn dataset_notes(s: &Scenario, trials: &[TrialScores<'_>]) -> Vec<String> {
     let Some(d) = &s.dataset else { return Vec::new() };
@@ -405,7 +385,7 @@ fn dataset_notes(s: &Scenario, trials: &[TrialScores<'_>]) -> Vec<String> {
 /// Builds the report of a set of trials.
 #[must_use]
 pub fn summarise(s: &Scenario, consensus_steps: usize, mode: &str, trials: &[TrialResult]) -> Report {
-    let scores: Vec<TrialScores<'_>> = trials.iter().map(TrialResult::scores).collect();
+    let scores: Vec<TrialScores<'_>> = trials.iter().map(|t| t.scored.scores()).collect();
     summarise_scores(s, consensus_steps, mode, &scores)
 }
 

@@ -540,8 +540,8 @@ mod tests {
     fn recording_does_not_change_the_run_and_replays_bit_identically() {
         let (path, result) = recorded("identity", 2);
         let plain = crate::inprocess::run_trial(&small_scenario(), RECORDED_TRIAL, 2, None);
-        assert_eq!(result.final_poses, plain.final_poses);
-        assert_eq!(result.final_maps, plain.final_maps);
+        assert_eq!(result.scored.final_poses, plain.scored.final_poses);
+        assert_eq!(result.scored.final_maps, plain.scored.final_maps);
         let log = read_log(&path).unwrap();
         assert_eq!(log.steps.len(), 6);
         // L = 2 rounds of 4 vehicles.
