@@ -622,4 +622,65 @@ mod tests {
         assert_ne!(a, vehicle_seed(2, 0, 0));
         assert_eq!(a, vehicle_seed(1, 0, 0));
     }
+
+    /// The car (55)-(58) through the linearized proposal (`proposal::sample_car`): a car driving
+    /// a gentle arc past a row of landmarks with noisy encoder speed and steering, filtered with
+    /// additive pose noise of the car model. Returns the mean and the final position error of
+    /// the estimate, and the mean error of dead reckoning on the same odometry.
+    fn car_drive(kind: crate::proposal::ProposalKind, seed: u64) -> (f64, f64, f64) {
+        use crate::ackermann::AckermannModel;
+        let car =
+            AckermannModel { sigma_x: 0.05, sigma_y: 0.05, sigma_theta: 0.004, ..AckermannModel::victoria_park(0.1) };
+        let mut cfg = small_cfg();
+        cfg.vehicle_model = VehicleModel::Ackermann(car);
+        cfg.proposal.kind = kind;
+        let landmarks: Vec<Vector2<f64>> =
+            (0..15).map(|i| Vector2::new(10.0 * f64::from(i), if i % 2 == 0 { 12.0 } else { -10.0 })).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA7);
+        let (speed, steer) = (10.0, 0.002);
+        let ns = Normal::new(0.0, 0.3).unwrap();
+        let na = Normal::new(0.0, 0.01).unwrap();
+        let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
+        let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
+        let mut truth = Pose::new(0.0, 0.0, 0.0);
+        let mut dead = truth;
+        let mut v = Vehicle::new(0, cfg.clone(), truth, seed);
+        let (mut err, mut dead_err, mut last) = (0.0, 0.0, 0.0);
+        let steps = 120;
+        for _ in 0..steps {
+            truth = car.propagate(&truth, speed, steer, [0.0; 3]);
+            let odo = Control::new(speed + ns.sample(&mut rng), steer + na.sample(&mut rng));
+            dead = car.propagate(&dead, odo.speed, odo.turn_rate, [0.0; 3]);
+            let zs: Vec<Measurement> = landmarks
+                .iter()
+                .map(|m| cfg.sensor.predict(m, &truth))
+                .filter(|z| cfg.fov.contains(z))
+                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
+                .collect();
+            let est = v.step(&odo, &zs).pose;
+            last = (est.x - truth.x).hypot(est.y - truth.y);
+            err += last;
+            dead_err += (dead.x - truth.x).hypot(dead.y - truth.y);
+        }
+        (err / f64::from(steps), last, dead_err / f64::from(steps))
+    }
+
+    /// The car keeps its track through either proposal (the up-front motion-prior draw and
+    /// `proposal::sample_car`): over 120 steps (120 m) the estimate stays within 0.75 m on
+    /// average and 1.5 m at the end, and over three seeds its mean error is at most 3/4 of dead
+    /// reckoning's on the same odometry.
+    #[test]
+    fn car_tracks_a_drive_with_either_proposal() {
+        use crate::proposal::ProposalKind;
+        for kind in [ProposalKind::Linearized, ProposalKind::MotionPrior] {
+            let (mut sum, mut dead_sum) = (0.0, 0.0);
+            for seed in [1, 2, 3] {
+                let (mean, last, dead) = car_drive(kind, seed);
+                assert!(mean < 0.75 && last < 1.5, "{kind:?} seed {seed}: mean {mean} m, final {last} m");
+                sum += mean;
+                dead_sum += dead;
+            }
+            assert!(sum < 0.75 * dead_sum, "{kind:?}: {} m against dead reckoning {} m", sum / 3.0, dead_sum / 3.0);
+        }
+    }
 }
