@@ -94,27 +94,27 @@ fn log_normal_agrees_with_the_density() {
 /// ζ(w) p(w) / q(w) under the proposal has the mean E_p[ζ] of the motion-prior weight (the
 /// marginal likelihood); both estimated by Monte Carlo, agreement within 2 %. Its spread is
 /// small (coefficient of variation under 0.1) because q is the prior conditioned on ζ.
-#[test]
-fn proposal_weights_estimate_the_same_marginal_likelihood_as_the_prior() {
-    let (m, s) = models();
-    let cfg = ProposalConfig::default();
-    let pose = Pose { x: 0.0, y: 0.0, theta: 0.0 };
-    let u = Control::new(10.0, 0.0);
-    let map = [landmark(20.0, 5.0, 0.05)];
-    let x = m.propagate(&pose, &u, [0.0, 0.0]);
-    let z = s.predict(&Vector2::new(20.3, 5.2), &x);
+/// `draw(cfg, rng)` samples one pose with `cfg`, drawing its standard normals from `rng`; the
+/// proposal's 20 000 draws come first, then the prior's 400 000, from one stream seeded `seed`.
+fn assert_weights_keep_the_marginal_likelihood(
+    s: &RangeBearingModel,
+    landmark: &Component,
+    z: Measurement,
+    seed: u64,
+    mut draw: impl FnMut(&ProposalConfig, &mut rand_chacha::ChaCha8Rng) -> Sampled,
+) {
     let zeta = |p: &Pose| {
-        let hm = s.jacobian(&map[0].mean, p).unwrap();
-        let zh = s.predict(&map[0].mean, p);
+        let hm = s.jacobian(&landmark.mean, p).unwrap();
+        let zh = s.predict(&landmark.mean, p);
         let nu = Vector2::new(z.range - zh.range, wrap_angle(z.bearing - zh.bearing));
-        gaussian_pdf(&nu, &Vector2::zeros(), &(hm * map[0].cov * hm.transpose() + s.noise_cov()))
+        gaussian_pdf(&nu, &Vector2::zeros(), &(hm * landmark.cov * hm.transpose() + s.noise_cov()))
     };
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let mut draw = || [StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng)];
+    let cfg = ProposalConfig::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let n = 20_000;
     let weights: Vec<f64> = (0..n)
         .map(|_| {
-            let out = sample(&cfg, &m, &s, &pose, &u, &map, &[z], draw());
+            let out = draw(&cfg, &mut rng);
             assert_eq!(out.associated, 1);
             zeta(&out.pose) * out.log_ratio.exp()
         })
@@ -123,10 +123,23 @@ fn proposal_weights_estimate_the_same_marginal_likelihood_as_the_prior() {
     let sd_q = (weights.iter().map(|w| (w - mean_q).powi(2)).sum::<f64>() / f64::from(n)).sqrt();
     let prior = ProposalConfig { kind: ProposalKind::MotionPrior, ..cfg };
     let n_p = 400_000;
-    let mean_p = (0..n_p).map(|_| zeta(&sample(&prior, &m, &s, &pose, &u, &map, &[z], draw()).pose)).sum::<f64>()
-        / f64::from(n_p);
+    let mean_p = (0..n_p).map(|_| zeta(&draw(&prior, &mut rng).pose)).sum::<f64>() / f64::from(n_p);
     assert!((mean_q / mean_p - 1.0).abs() < 0.02, "E_q[ζ p/q] = {mean_q}, E_p[ζ] = {mean_p}");
     assert!(sd_q / mean_q < 0.1, "coefficient of variation {}", sd_q / mean_q);
+}
+
+#[test]
+fn proposal_weights_estimate_the_same_marginal_likelihood_as_the_prior() {
+    let (m, s) = models();
+    let pose = Pose { x: 0.0, y: 0.0, theta: 0.0 };
+    let u = Control::new(10.0, 0.0);
+    let map = [landmark(20.0, 5.0, 0.05)];
+    let x = m.propagate(&pose, &u, [0.0, 0.0]);
+    let z = s.predict(&Vector2::new(20.3, 5.2), &x);
+    assert_weights_keep_the_marginal_likelihood(&s, &map[0], z, 7, |cfg, rng| {
+        let e = [StandardNormal.sample(&mut *rng), StandardNormal.sample(&mut *rng)];
+        sample(cfg, &m, &s, &pose, &u, &map, &[z], e)
+    });
 }
 
 /// A car with the Victoria Park geometry but the noise of a test: σ_ξ = σ_η = 0.1 m, σ_θ = 0.01.
@@ -182,43 +195,20 @@ fn car_noise_posterior_matches_the_hand_worked_kalman_update() {
     assert_eq!((cov[(0, 1)], cov[(0, 2)]), (0.0, 0.0));
 }
 
-/// The importance correction keeps the target: E_q[ζ p/q] = E_p[ζ] for the car too (Monte
-/// Carlo, agreement within 2 %), and the conditioned draws spread less (coefficient of
-/// variation under 0.1).
+/// The importance identity of [`assert_weights_keep_the_marginal_likelihood`] for the car.
 #[test]
 fn car_proposal_weights_estimate_the_same_marginal_likelihood_as_the_prior() {
     let (_, s) = models();
     let c = car();
-    let cfg = ProposalConfig::default();
     let pose = Pose { x: 0.0, y: 0.0, theta: 0.0 };
     let u = Control::new(4.0, 0.05);
     let map = [landmark(20.0, 5.0, 0.05)];
     let x = c.propagate(&pose, 4.0, 0.05, [0.0; 3]);
     let z = s.predict(&Vector2::new(20.1, 5.1), &x);
-    let zeta = |p: &Pose| {
-        let hm = s.jacobian(&map[0].mean, p).unwrap();
-        let zh = s.predict(&map[0].mean, p);
-        let nu = Vector2::new(z.range - zh.range, wrap_angle(z.bearing - zh.bearing));
-        gaussian_pdf(&nu, &Vector2::zeros(), &(hm * map[0].cov * hm.transpose() + s.noise_cov()))
-    };
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-    let mut draw = || [(); 3].map(|()| StandardNormal.sample(&mut rng));
-    let n = 20_000;
-    let weights: Vec<f64> = (0..n)
-        .map(|_| {
-            let out = sample_car(&cfg, &c, &s, &pose, &u, &map, &[z], draw());
-            assert_eq!(out.associated, 1);
-            zeta(&out.pose) * out.log_ratio.exp()
-        })
-        .collect();
-    let mean_q = weights.iter().sum::<f64>() / f64::from(n);
-    let sd_q = (weights.iter().map(|w| (w - mean_q).powi(2)).sum::<f64>() / f64::from(n)).sqrt();
-    let prior = ProposalConfig { kind: ProposalKind::MotionPrior, ..cfg };
-    let n_p = 400_000;
-    let mean_p = (0..n_p).map(|_| zeta(&sample_car(&prior, &c, &s, &pose, &u, &map, &[z], draw()).pose)).sum::<f64>()
-        / f64::from(n_p);
-    assert!((mean_q / mean_p - 1.0).abs() < 0.02, "E_q[ζ p/q] = {mean_q}, E_p[ζ] = {mean_p}");
-    assert!(sd_q / mean_q < 0.1, "coefficient of variation {}", sd_q / mean_q);
+    assert_weights_keep_the_marginal_likelihood(&s, &map[0], z, 11, |cfg, rng| {
+        let e = [(); 3].map(|()| StandardNormal.sample(&mut *rng));
+        sample_car(cfg, &c, &s, &pose, &u, &map, &[z], e)
+    });
 }
 
 #[test]
