@@ -466,15 +466,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
         let mut truth = Pose::new(0.0, 0.0, 0.0);
         let mut v = Vehicle::new(0, cfg.clone(), truth, seed);
-        let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
-        let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
         if initial_scan {
-            let zs: Vec<Measurement> = landmarks
-                .iter()
-                .map(|m| cfg.sensor.predict(m, &truth))
-                .filter(|z| cfg.fov.contains(z))
-                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
-                .collect();
+            let zs = noisy_scan(cfg, &landmarks, &truth, &mut rng);
             v.observe_initial(&zs);
         }
         let mut path = Vec::new();
@@ -485,16 +478,29 @@ mod tests {
             truth = cfg.motion.propagate(&truth, &u, [0.0, 0.0]);
             let odo = Control::new(u.speed + ns.sample(&mut rng), u.turn_rate + nt.sample(&mut rng));
             dead_reckoning = cfg.motion.propagate(&dead_reckoning, &odo, [0.0, 0.0]);
-            let zs: Vec<Measurement> = landmarks
-                .iter()
-                .map(|m| cfg.sensor.predict(m, &truth))
-                .filter(|z| cfg.fov.contains(z))
-                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
-                .collect();
+            let zs = noisy_scan(cfg, &landmarks, &truth, &mut rng);
             v.step(&odo, &zs);
             path.push(truth);
         }
         (v, path, landmarks, dead_reckoning)
+    }
+
+    /// The scan of `landmarks` from `truth`: those in the field of view, range and bearing
+    /// perturbed by the sensor's noise (range then bearing, landmark by landmark, from `rng`).
+    fn noisy_scan(
+        cfg: &FilterConfig,
+        landmarks: &[Vector2<f64>],
+        truth: &Pose,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<Measurement> {
+        let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
+        let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
+        landmarks
+            .iter()
+            .map(|m| cfg.sensor.predict(m, truth))
+            .filter(|z| cfg.fov.contains(z))
+            .map(|z| Measurement::new(z.range + nr.sample(rng), wrap_angle(z.bearing + nb.sample(rng))))
+            .collect()
     }
 
     fn small_cfg() -> FilterConfig {
@@ -640,8 +646,6 @@ mod tests {
         let (speed, steer) = (10.0, 0.002);
         let ns = Normal::new(0.0, 0.3).unwrap();
         let na = Normal::new(0.0, 0.01).unwrap();
-        let nr = Normal::new(0.0, cfg.sensor.sigma_range).unwrap();
-        let nb = Normal::new(0.0, cfg.sensor.sigma_bearing).unwrap();
         let mut truth = Pose::new(0.0, 0.0, 0.0);
         let mut dead = truth;
         let mut v = Vehicle::new(0, cfg.clone(), truth, seed);
@@ -651,12 +655,7 @@ mod tests {
             truth = car.propagate(&truth, speed, steer, [0.0; 3]);
             let odo = Control::new(speed + ns.sample(&mut rng), steer + na.sample(&mut rng));
             dead = car.propagate(&dead, odo.speed, odo.turn_rate, [0.0; 3]);
-            let zs: Vec<Measurement> = landmarks
-                .iter()
-                .map(|m| cfg.sensor.predict(m, &truth))
-                .filter(|z| cfg.fov.contains(z))
-                .map(|z| Measurement::new(z.range + nr.sample(&mut rng), wrap_angle(z.bearing + nb.sample(&mut rng))))
-                .collect();
+            let zs = noisy_scan(&cfg, &landmarks, &truth, &mut rng);
             let est = v.step(&odo, &zs).pose;
             last = (est.x - truth.x).hypot(est.y - truth.y);
             err += last;
