@@ -66,6 +66,11 @@ pub fn spawn(args: &[String]) -> Child {
     Command::new(exe()).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap()
 }
 
+/// [`spawn`] with stderr piped too, for tests that read the launcher's error after it exits.
+pub fn spawn_piped(args: &[String]) -> Child {
+    Command::new(exe()).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
 pub fn read_report(run_id: u64) -> Report {
     read_report_json(run_id).0
 }

@@ -52,13 +52,7 @@ fn agents_exit_when_the_supervisor_dies() {
 #[test]
 fn sigint_stops_the_whole_team_cleanly() {
     let id = run_id(12);
-    let mut child = std::process::Command::new(exe())
-        .args(launch_args(id, 3, 100_000, 2, "ring"))
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_piped(&launch_args(id, 3, 100_000, 2, "ring"));
     let mut out = reader(&mut child);
     let lines = read_until(&mut out, |l| l.starts_with("step 2/"));
     let pids = agent_pids(&lines);

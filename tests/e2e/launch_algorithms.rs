@@ -211,15 +211,18 @@ fn centralised_algorithms_launch_with_a_fusion_centre_as_they_run() {
 fn kill_in_a_centralised_run(tag: u64, victim: impl Fn(i32, &[i32]) -> i32) -> String {
     let id = run_id(tag);
     let report = report_path(id);
-    let mut child = std::process::Command::new(exe())
-        .args(strings(&["launch", "--scenario", "paper-sim", "--algorithm", "c-ekf-slam", "--run-id"]))
-        .arg(format!("{id:x}"))
-        .args(["--report", report.to_str().unwrap()])
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run_id = format!("{id:x}");
+    let mut child = spawn_piped(&strings(&[
+        "launch",
+        "--scenario",
+        "paper-sim",
+        "--algorithm",
+        "c-ekf-slam",
+        "--run-id",
+        &run_id,
+        "--report",
+        report.to_str().unwrap(),
+    ]));
     let mut out = reader(&mut child);
     let lines = read_until(&mut out, |l| l.starts_with("step 3/"));
     let centre: Vec<i32> =

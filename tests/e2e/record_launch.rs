@@ -143,13 +143,7 @@ fn sigkill_of_an_agent_ends_the_log_and_the_launch_says_so() {
     let log = tmp("agent-killed.mcap");
     let mut args = launch_record(id, steps, &log);
     args.extend(strings(&["--report", &report_path(id).display().to_string()]));
-    let mut child = std::process::Command::new(exe())
-        .args(&args)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_piped(&args);
     let mut out = reader(&mut child);
     let lines = read_until(&mut out, |l| l.starts_with("step 3/"));
     let pids = agent_pids(&lines);
