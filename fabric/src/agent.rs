@@ -331,13 +331,8 @@ impl<'a> Agent<'a> {
     fn publish(&mut self, map: &WireMap, step: u64, iteration: u32, flags: u32) -> Result<(), AgentError> {
         map.check_capacity(self.plan.limits.max_components)
             .map_err(|source| AgentError::Encode { id: self.id, source })?;
-        let n = &self.map_name;
-        let mut sample = port(n, self.map_pub.loan_slice_uninit(map.components.len()))?;
-        *sample.user_header_mut() =
-            map.header(self.format.algorithm, self.plan.run_id, self.id as u32, step, iteration, flags);
-        let sample = sample.write_from_fn(|k| map.components[k]);
-        port(n, sample.send())?;
-        port(n, self.map_notifier.notify())?;
+        let header = map.header(self.format.algorithm, self.plan.run_id, self.id as u32, step, iteration, flags);
+        send_map(&self.map_name, &self.map_pub, &self.map_notifier, header, &map.components)?;
         Ok(())
     }
 

@@ -305,14 +305,9 @@ impl<'a> Centre<'a> {
                 return Ok(());
             }
         };
-        let n = &self.map_name;
-        let mut sample = port(n, self.map_pub.loan_slice_uninit(map.components.len()))?;
         let format = self.plan.wire_format();
-        *sample.user_header_mut() =
-            map.header(format.algorithm, self.plan.run_id, self.id, cmd.step, 0, wire::FLAG_FINAL);
-        let sample = sample.write_from_fn(|k| map.components[k]);
-        port(n, sample.send())?;
-        port(n, self.map_notifier.notify())?;
+        let header = map.header(format.algorithm, self.plan.run_id, self.id, cmd.step, 0, wire::FLAG_FINAL);
+        send_map(&self.map_name, &self.map_pub, &self.map_notifier, header, &map.components)?;
         let memory = crate::memory::own_rss_kib();
         self.status.send(Status {
             map_len: map.components.len() as u64,

@@ -37,6 +37,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 pub type Svc = ipc::Service;
 pub type MapPublisher = Publisher<Svc, [WireComponent], MapHeader>;
 pub type MapSubscriber = Subscriber<Svc, [WireComponent], MapHeader>;
+pub type MapSample = iceoryx2::sample::Sample<Svc, [WireComponent], MapHeader>;
 pub type MapFactory = publish_subscribe::PortFactory<Svc, [WireComponent], MapHeader>;
 pub type CmdFactory = publish_subscribe::PortFactory<Svc, Command, ()>;
 pub type StatusFactory = publish_subscribe::PortFactory<Svc, Status, ()>;
@@ -354,6 +355,26 @@ pub fn map_publisher(s: &str, f: &MapFactory, plan: &Plan) -> Result<MapPublishe
             .max_loaned_samples(MAP_LOANED)
             .create(),
     )
+}
+
+/// Sends `map` under `header` on a map service and wakes its listeners: the one way a map is
+/// published (vehicles in every round and at the end, the fusion centre at the end).
+///
+/// # Errors
+/// [`ServiceError`] when the loan, the send or the notification fails.
+pub fn send_map(
+    name: &str,
+    publisher: &MapPublisher,
+    notifier: &Notifier<Svc>,
+    header: MapHeader,
+    components: &[WireComponent],
+) -> Result<(), ServiceError> {
+    let mut sample = port(name, publisher.loan_slice_uninit(components.len()))?;
+    *sample.user_header_mut() = header;
+    let sample = sample.write_from_fn(|k| components[k]);
+    port(name, sample.send())?;
+    port(name, notifier.notify())?;
+    Ok(())
 }
 
 /// Command service of vehicle `i`.

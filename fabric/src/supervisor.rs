@@ -368,16 +368,10 @@ impl Supervisor {
     /// The final maps the vehicles published with `FLAG_FINAL`, checked like any other buffer.
     fn collect_final_maps(&mut self) -> Result<BTreeMap<usize, WireMap>, SupervisorError> {
         let mut out = BTreeMap::new();
-        let format = self.plan.wire_format();
         for (i, (name, _, sub, _)) in self.maps.iter().enumerate() {
             while let Some(s) = port(name, sub.receive())? {
                 let h = s.user_header();
-                let ok = h.flags & wire::FLAG_FINAL != 0
-                    && s.origin().value() == self.publishers[i]
-                    && h.agent as usize == i
-                    && h.run_id == self.plan.run_id
-                    && wire::validate_contents(h, s.payload(), self.plan.limits.max_components, format).is_ok();
-                if ok {
+                if is_final_map(&self.plan, &s, self.publishers[i], i as u32) {
                     out.insert(i, WireMap::of_sample(h, s.payload()));
                 }
             }
@@ -608,4 +602,16 @@ fn pid_exited(pid: libc::pid_t) -> bool {
         libc::waitid(libc::P_PID, pid as libc::id_t, &mut info, libc::WEXITED | libc::WNOHANG | libc::WNOWAIT) == 0
             && info.si_pid() != 0
     }
+}
+
+/// Whether a map sample is the final map of `agent`, sent by the publisher it announced
+/// (`publisher`) in this run, with valid contents: the one test of every final map (the
+/// vehicles', and the fusion centre's team map).
+pub(crate) fn is_final_map(plan: &Plan, s: &MapSample, publisher: u128, agent: u32) -> bool {
+    let h = s.user_header();
+    h.flags & wire::FLAG_FINAL != 0
+        && s.origin().value() == publisher
+        && h.agent == agent
+        && h.run_id == plan.run_id
+        && wire::validate_contents(h, s.payload(), plan.limits.max_components, plan.wire_format()).is_ok()
 }

@@ -13,7 +13,7 @@ use crate::launch_report::CentreReport;
 use crate::plan::Plan;
 use crate::scan_wire::ScanReject;
 use crate::services::*;
-use crate::wire::{self, WireMap};
+use crate::wire::WireMap;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -228,19 +228,11 @@ impl Supervisor {
     /// The team map the centre sent with `FLAG_FINAL`, checked like any other buffer, as every
     /// vehicle's final map.
     pub(super) fn centre_final_maps(&mut self) -> Result<BTreeMap<usize, WireMap>, SupervisorError> {
-        let format = self.plan.wire_format();
-        let (run_id, cap) = (self.plan.run_id, self.plan.limits.max_components);
-        let c = self.centre();
+        let c = self.centre.as_ref().expect("a centralised run has a centre link");
         let mut team = None;
         while let Some(s) = port(&c.map_name, c.map_sub.receive())? {
-            let h = s.user_header();
-            let ok = h.flags & wire::FLAG_FINAL != 0
-                && s.origin().value() == c.publisher
-                && h.agent == c.id
-                && h.run_id == run_id
-                && wire::validate_contents(h, s.payload(), cap, format).is_ok();
-            if ok {
-                team = Some(WireMap::of_sample(h, s.payload()));
+            if super::is_final_map(&self.plan, &s, c.publisher, c.id) {
+                team = Some(WireMap::of_sample(s.user_header(), s.payload()));
             }
         }
         let alive = self.alive_ids();
