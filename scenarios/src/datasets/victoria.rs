@@ -242,6 +242,48 @@ impl VictoriaPark {
             .all(|g| (g.x - fix.x).hypot(g.y - fix.y) <= GPS_MAX_SPEED * (g.t - fix.t).abs() + 2.0)
     }
 
+    /// Indices of the GPS fixes that disagree (in the sense of [`Self::gps_consistent`]'s speed
+    /// bound) with more of the fixes within [`GPS_NEIGHBOURHOOD_S`] seconds than they agree
+    /// with: isolated jumps of the receiver, such as the fix 141 m off the track at t = 1223.3 s.
+    /// A good fix next to one outlier agrees with the rest of its neighbourhood and stays; a fix
+    /// without neighbours is kept.
+    #[must_use]
+    pub fn gps_outliers(&self) -> Vec<usize> {
+        let agrees = |a: &GpsFix, b: &GpsFix| (a.x - b.x).hypot(a.y - b.y) <= GPS_MAX_SPEED * (a.t - b.t).abs() + 2.0;
+        (0..self.gps.len())
+            .filter(|&i| {
+                let fix = &self.gps[i];
+                let lo = self.gps.partition_point(|g| g.t < fix.t - GPS_NEIGHBOURHOOD_S);
+                let hi = self.gps.partition_point(|g| g.t <= fix.t + GPS_NEIGHBOURHOOD_S).max(lo);
+                let (mut yes, mut no) = (0usize, 0usize);
+                for (j, g) in self.gps[lo..hi].iter().enumerate() {
+                    if lo + j != i {
+                        if agrees(fix, g) {
+                            yes += 1;
+                        } else {
+                            no += 1;
+                        }
+                    }
+                }
+                no > yes
+            })
+            .collect()
+    }
+
+    /// This dataset without its [`Self::gps_outliers`], and the fixes removed (in time order).
+    /// Scoring, the adjacency and the initial-heading fit use it; the file is not changed.
+    #[must_use]
+    pub fn without_gps_outliers(&self) -> (VictoriaPark, Vec<GpsFix>) {
+        let out = self.gps_outliers();
+        let mut clean = self.clone();
+        let mut removed = Vec::with_capacity(out.len());
+        for &i in out.iter().rev() {
+            removed.push(clean.gps.remove(i));
+        }
+        removed.reverse();
+        (clean, removed)
+    }
+
     /// The inputs of `vehicle`.
     #[must_use]
     pub fn vehicle_inputs(&self, vehicle: &VirtualVehicle) -> &[ControlInput] {

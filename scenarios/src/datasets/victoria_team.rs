@@ -8,7 +8,8 @@
 //!   corrects with the detections of the scans stamped in that interval, bearings raw in the laser
 //!   frame (the filter's sensor adds the footnote-3 offset π/2), detections outside the FoV
 //!   (range above 75 m) dropped as the paper does.
-//! - **Truth**: GPS only. A step is scored where a GPS fix is stamped inside its interval (so
+//! - **Truth**: GPS only, without its outliers ([`VictoriaPark::gps_outliers`]; the report's notes
+//!   list them). A step is scored where a GPS fix is stamped inside its interval (so
 //!   the estimate and the fix are at most 25 ms apart); GPS gives no heading, so the truth pose's
 //!   heading is 0 and only the position is compared. There is no landmark truth.
 //! - **Adjacency**: map exchange at 1 Hz: links are up only on every `exchange_every`-th step
@@ -125,6 +126,19 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
         vec!["Victoria Park: no landmark ground truth, OSPA not scored; localization error against GPS at the steps \
          with a GPS fix inside the step"
             .to_string()];
+    // The cut is made on the file's GPS (it already refuses starts near an outlier); truth,
+    // links and headings come from the GPS without its outliers.
+    let (clean, removed) = vp.without_gps_outliers();
+    let vp = &clean;
+    if !removed.is_empty() {
+        let at: Vec<String> = removed.iter().map(|g| format!("{:.3} s ({:.1}, {:.1})", g.t, g.x, g.y)).collect();
+        notes.push(format!(
+            "GPS: {} outlier fix(es) not used as truth or for links (each disagrees with most fixes within {} s): {}",
+            removed.len(),
+            super::victoria::GPS_NEIGHBOURHOOD_S,
+            at.join(", ")
+        ));
+    }
     let mut initial_poses = Vec::with_capacity(cut.len());
     for (v, w) in cut.iter().enumerate() {
         let theta = match &spec.initial_headings {

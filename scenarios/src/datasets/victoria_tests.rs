@@ -55,6 +55,26 @@ fn gps_heading_points_along_the_track() {
 }
 
 #[test]
+fn gps_outliers_are_the_fixes_most_neighbours_disagree_with() {
+    // A track along x at 1 m per 0.2 s (5 m/s), one fix 100 m off at t = 1.0 s; a lone fix
+    // 20 s later has no neighbours and stays.
+    let mut gps: String = (0..11).map(|i| format!("{:.1} {}.0 0\n", 0.2 * f64::from(i), i)).collect();
+    gps = gps.replace("1.0 5.0 0\n", "1.0 5.0 100\n");
+    gps.push_str("22.0 500 0\n");
+    let vp = load_victoria_park(&fixture("outlier", "0 0 0\n", MEAS, &gps)).unwrap();
+    assert_eq!(vp.gps_outliers(), vec![5], "only the jump; its neighbours agree with each other");
+    let (clean, removed) = vp.without_gps_outliers();
+    assert_eq!(removed.iter().map(|g| (g.t, g.y)).collect::<Vec<_>>(), vec![(1.0, 100.0)]);
+    assert_eq!(clean.gps.len(), vp.gps.len() - 1);
+    assert!(clean.gps_outliers().is_empty());
+    assert_eq!((clean.inputs.len(), clean.detections.len()), (vp.inputs.len(), vp.detections.len()));
+    // Two fixes that disagree with each other and have no other neighbour: each has more
+    // disagreements than agreements (1 against 0), so neither is trusted.
+    let vp = load_victoria_park(&fixture("outlier2", "0 0 0\n", MEAS, "0 0 0\n0.2 100 0\n")).unwrap();
+    assert_eq!(vp.gps_outliers(), vec![0, 1]);
+}
+
+#[test]
 fn malformed_files_name_file_line_and_column() {
     let ok_in = "0.0 1 0\n";
     let e = load_victoria_park(&fixture("vbad1", "0.0 1 0\n0.025 x 0\n", MEAS, GPS)).unwrap_err();
@@ -116,6 +136,8 @@ fn real_victoria_park_facts_and_cut() {
     assert!(vp.scans.iter().all(|s| s.end > s.start && vp.scan_detections(s).iter().all(|d| d.t == s.t)));
     let gaps = vp.gps.windows(2).filter(|w| w[1].t - w[0].t > 5.0).count();
     assert_eq!(gaps, 41, "README: 41 GPS gaps longer than 5 s");
+    let outliers: Vec<f64> = vp.gps_outliers().iter().map(|&i| vp.gps[i].t).collect();
+    assert_eq!(outliers, vec![1223.284], "the one fix 141 m off the track");
     let (r_min, r_max) = vp.detections.iter().fold((f64::MAX, f64::MIN), |(a, b), d| (a.min(d.range), b.max(d.range)));
     assert!(r_min > 1.4 && r_max < 76.0, "{r_min} {r_max}");
     let span = vp.inputs[vp.inputs.len() - 1].t - vp.inputs[0].t;
