@@ -6,7 +6,7 @@ use clap::Args;
 use dmv_fabric::recording::{metric_means, replay_with, run_end_text, summary_table, ReplaySettings};
 use dmv_fabric::replay_diff::{compare, Setting};
 use dmv_fabric::replay_settings::FilterOverride;
-use dmv_replay::{read_log, read_log_lenient, render_all};
+use dmv_replay::{read_log, read_log_lenient, render_all, write_pose_table};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -37,7 +37,7 @@ pub struct ReplayArgs {
 pub struct ReportArgs {
     /// The run log (`dmvslam run --record FILE` or `launch --record FILE`).
     file: PathBuf,
-    /// Directory for the plots (PNG and SVG), created if missing.
+    /// Directory for the plots (PNG and SVG) and the pose table `poses.csv`, created if missing.
     #[arg(long)]
     out: PathBuf,
 }
@@ -105,5 +105,8 @@ pub fn cmd_report(a: ReportArgs) -> Result<()> {
     for p in &plots {
         println!("wrote {} and {}", p.png.display(), p.svg.display());
     }
+    let table = a.out.join("poses.csv");
+    let rows = write_pose_table(&log, &table).map_err(|e| anyhow::anyhow!("report: {e}"))?;
+    println!("wrote {} ({rows} rows: estimated and true pose per vehicle and step)", table.display());
     Ok(())
 }

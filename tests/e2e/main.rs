@@ -18,7 +18,7 @@ mod launch;
 /// centre; the unknown-name, `--record` and stand-in errors.
 mod launch_algorithms;
 /// `dmvslam run --record`, `replay` (bit identity, another L, a changed byte, a truncated log)
-/// and `report` (summary, PNG and SVG plots) through the real binary.
+/// and `report` (summary, PNG and SVG plots, the pose table) through the real binary.
 mod record;
 /// Run logs of `mrclam` and `victoria-park`: the dataset's scoring rules in `run --record` and
 /// `launch --record`, and `replay` from the recorded inputs without the dataset folder.

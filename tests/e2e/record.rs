@@ -102,7 +102,7 @@ fn a_truncated_log_names_the_last_complete_step() {
 }
 
 #[test]
-fn report_prints_the_summary_and_writes_png_and_svg() {
+fn report_prints_the_summary_and_writes_png_svg_and_the_pose_table() {
     let path = record("report.mcap");
     let dir = tmp("plots");
     let out = run(&args(&["report", &path.display().to_string(), "--out", &dir.display().to_string()]));
@@ -117,6 +117,24 @@ fn report_prints_the_summary_and_writes_png_and_svg() {
             assert!(std::fs::metadata(f).unwrap().len() > 100, "{} is empty", f.display());
             assert!(stdout.contains(&f.display().to_string()), "{} not listed", f.display());
         }
+    }
+    // the pose table: a header and one row per vehicle and step (20 steps × 4 vehicles of
+    // paper-sim); in simulation every row has truth, and its error is the distance it lists
+    let table = dir.join("poses.csv");
+    assert!(stdout.contains(&format!("wrote {} (80 rows", table.display())), "{stdout}");
+    let csv = std::fs::read_to_string(&table).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name}"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|f| if f == "true" { 1.0 } else { f.parse().unwrap_or(f64::NAN) }).collect())
+        .collect();
+    assert_eq!(rows.len(), 80);
+    for r in &rows {
+        assert_eq!(r[col("has_truth")], 1.0);
+        let d = (r[col("x")] - r[col("true_x")]).hypot(r[col("y")] - r[col("true_y")]);
+        assert!((d - r[col("position_error")]).abs() <= 1e-9 * (1.0 + d), "{d} vs {r:?}");
+        assert!(r[col("ospa")] >= 0.0 && r[col("ess")] > 0.0);
     }
     let _ = std::fs::remove_file(&path);
     let _ = std::fs::remove_dir_all(&dir);
