@@ -54,6 +54,12 @@ pub struct BaselineConfig {
     /// paper), provided it was inside the field of view more often than that (see
     /// [`crate::baselines::tracks`]).
     pub max_false_detections: u32,
+    /// The filter's [`FilterConfig::empty_scan_is_no_scan`]: in datasets an empty scan means "no
+    /// frame", and a step without a frame is no opportunity to detect a landmark in view. Without
+    /// it, MRCLAM's 50 Hz steps (a camera frame every ~0.23 s) would give a landmark in view ~250
+    /// opportunities per 5 s period against a handful of frames, and the false-landmark rule
+    /// would delete true landmarks at almost every period end.
+    pub empty_scan_is_no_scan: bool,
 }
 
 impl BaselineConfig {
@@ -73,6 +79,7 @@ impl BaselineConfig {
             fusion_radius: FUSION_RADIUS,
             removal_period: period,
             max_false_detections: 2,
+            empty_scan_is_no_scan: cfg.empty_scan_is_no_scan,
         }
     }
 

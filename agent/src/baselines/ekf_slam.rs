@@ -198,9 +198,11 @@ impl CentralEkfSlam {
         }
         self.batch_update(v, &assoc);
         let pose = self.pose(v);
+        // A step without a frame (dataset, `empty_scan_is_no_scan`) was no chance to see anything.
+        let sensed = !(zs.is_empty() && self.cfg.empty_scan_is_no_scan);
         for k in 0..self.tracks.len() {
             let est = LandmarkEstimate { label: 0, mean: self.landmark_mean(k), cov: Matrix2::identity() };
-            let seen = in_view(&sensor, &self.cfg.fov, &pose, &est);
+            let seen = sensed && in_view(&sensor, &self.cfg.fov, &pose, &est);
             // age counts steps, not scans: only the first vehicle's pass ages the landmark
             let mut t = self.tracks[k];
             t.tick(assoc.iter().any(|p| p.k == k), seen);

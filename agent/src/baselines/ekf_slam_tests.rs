@@ -106,6 +106,31 @@ fn false_landmark_leaves_the_state() {
     assert!(e.map_estimate().is_empty());
 }
 
+/// A confirmed landmark in view through a period of empty scans: a false landmark by the rule
+/// (five chances, no detection), unless empty scans mean "no frame" (`empty_scan_is_no_scan`,
+/// datasets), when those steps are no chances and it stays.
+#[test]
+fn empty_scans_are_no_chances_when_they_mean_no_frame() {
+    for no_frame in [false, true] {
+        let mut c = cfg(Association::Unknown);
+        c.empty_scan_is_no_scan = no_frame;
+        let mut e = CentralEkfSlam::new(c, &[Pose::new(0.0, 0.0, 0.0)]);
+        let z = [Measurement::new(30.0, 0.2)];
+        // period 1 (steps 1-5): born and seen twice more, so confirmed at its end
+        for k in 0..5 {
+            let scan = if k < 3 { &z[..] } else { &[] };
+            e.step_all(&[Control::default()], &[Scan::unlabelled(scan)]).unwrap();
+        }
+        assert_eq!(e.map_estimate().len(), 1);
+        assert!(e.tracks[0].confirmed);
+        // period 2 (steps 6-10): in view, nothing detected
+        for _ in 0..5 {
+            e.step_all(&[Control::default()], &[Scan::unlabelled(&[])]).unwrap();
+        }
+        assert_eq!(e.map_estimate().len(), usize::from(no_frame), "empty_scan_is_no_scan = {no_frame}");
+    }
+}
+
 /// Known association needs labels; with them, a label starts one landmark and then updates it
 /// even far outside the gate.
 #[test]

@@ -323,8 +323,10 @@ fn particle_step(
         }
         detected[k] = true;
     }
+    // A step without a frame (dataset, `empty_scan_is_no_scan`) was no chance to see anything.
+    let sensed = !(zs.is_empty() && cfg.empty_scan_is_no_scan);
     for (t, d) in p.map.iter_mut().zip(&detected) {
-        let seen = in_view(&cfg.sensor, &cfg.fov, &pose, &t.estimate);
+        let seen = sensed && in_view(&cfg.sensor, &cfg.fov, &pose, &t.estimate);
         t.tick(*d, seen);
     }
     for (j, z) in zs.iter().enumerate() {
@@ -358,6 +360,19 @@ mod tests {
     fn particle(mean: Vector2<f64>, cov: Matrix2<f64>) -> FastSlamParticle {
         let estimate = LandmarkEstimate { label: 5, mean, cov };
         FastSlamParticle { pose: Pose::new(0.0, 0.0, 0.0), map: vec![Track::born(estimate)] }
+    }
+
+    /// The particle step's counters: a step with an empty scan is a chance to see a landmark in
+    /// view unless empty scans mean "no frame" (`empty_scan_is_no_scan`).
+    #[test]
+    fn empty_scan_counts_as_a_chance_only_when_it_is_a_frame() {
+        for (no_frame, opportunities) in [(false, 2), (true, 1)] {
+            let mut c = cfg(Association::Unknown, 0.0);
+            c.empty_scan_is_no_scan = no_frame;
+            let mut p = particle(Vector2::new(10.0, 0.0), Matrix2::identity());
+            particle_step(&c, &mut p, &Control::default(), &[], None, &[0.0; 3]);
+            assert_eq!((p.map[0].detections, p.map[0].opportunities, p.map[0].age), (1, opportunities, 2));
+        }
     }
 
     /// Without motion noise the proposal is the prediction, and the particle step is the landmark
