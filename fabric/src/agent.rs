@@ -13,7 +13,7 @@
 
 use crate::codec::MapCodec;
 use crate::estimator::{build, AgentEstimator};
-use crate::inbox::{self, CommandWait};
+use crate::inbox::{self, CommandWait, Wake};
 use crate::plan::{Plan, PlanError};
 use crate::record_wire::{RecordSender, StepData};
 use crate::scan_wire::{ScanMessage, ScanReject};
@@ -22,7 +22,6 @@ use crate::wire::{self, Expectation, RejectReason, WireFormat, WireMap};
 use dmv_agent::GmMap;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -399,21 +398,11 @@ impl<'a> Agent<'a> {
                 break;
             }
             let slice = self.plan.deadlines.liveness().min(deadline - now);
-            let mut woke = false;
-            let r = waitset.wait_and_process_once_with_timeout(
-                |_| {
-                    woke = true;
-                    CallbackProgression::Continue
-                },
-                slice,
-            );
-            match port("waitset", r)? {
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
-                    return Err(AgentError::Terminated)
-                }
-                _ => {}
+            let wake = inbox::wait_slice(&waitset, slice)?;
+            if wake == Wake::Terminated {
+                return Err(AgentError::Terminated);
             }
-            if !woke {
+            if wake == Wake::Quiet {
                 self.check_supervisor()?;
                 let names: Vec<String> = outstanding.iter().map(|&j| agent_node_name(j as usize)).collect();
                 for (k, live) in node_liveness(&self.cfg, &names)?.into_iter().enumerate() {

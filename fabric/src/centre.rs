@@ -22,7 +22,7 @@
 use crate::algorithms::{central_ekf, check_runnable};
 use crate::codec::MapCodec;
 use crate::estimator::{load_scenario_with, EstimatorError};
-use crate::inbox::{self, CommandWait};
+use crate::inbox::{self, CommandWait, Wake};
 use crate::inprocess::{step_record, truth_sets, Scoring};
 use crate::plan::{EstimatorSpec, Plan, PlanError};
 use crate::scan_wire::{check_scan, ScanExpectation, ScanMessage, ScanReject};
@@ -35,7 +35,6 @@ use dmv_agent::baselines::{BaselineError, Scan};
 use dmv_scenarios::SimRun;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use nalgebra::Vector2;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -266,19 +265,12 @@ impl<'a> Centre<'a> {
             if now >= deadline {
                 return Ok(Err(first as u32));
             }
-            let mut woke = false;
             let slice = self.plan.deadlines.liveness().min(deadline - now);
-            let r = waitset.wait_and_process_once_with_timeout(
-                |_| {
-                    woke = true;
-                    CallbackProgression::Continue
-                },
-                slice,
-            );
-            if matches!(port("waitset", r)?, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            let wake = inbox::wait_slice(&waitset, slice)?;
+            if wake == Wake::Terminated {
                 return Err(CentreError::Waiting { step: cmd.step, source: CommandWait::Terminated });
             }
-            if !woke {
+            if wake == Wake::Quiet {
                 inbox::check_supervisor(&self.cfg).map_err(|source| CentreError::Waiting { step: cmd.step, source })?;
                 let outstanding: Vec<usize> = (0..n).filter(|&j| got[j].is_none()).collect();
                 let names: Vec<String> = outstanding.iter().map(|&j| agent_node_name(j)).collect();

@@ -43,6 +43,7 @@
 //! log with the steps it has, says why, and the supervisor detaches it; the team goes on.
 
 use crate::estimator::{load_scenario_with, EstimatorError};
+use crate::inbox::{self, Wake};
 use crate::inprocess::{score, Scoring};
 use crate::plan::{EstimatorSpec, Plan};
 use crate::record_wire::{self, RecordSubscriber, VehicleStep, RECORD_BUFFER, RECORD_HELLO, RECORD_OVER_CAPACITY};
@@ -59,7 +60,6 @@ use dmv_scenarios::{Scenario, SimRun};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use nalgebra::Vector2;
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -429,18 +429,11 @@ impl Context {
                 if now >= deadline {
                     return Err(Stop::Reason(format!("step {t}: {}", self.missing(&parts))));
                 }
-                let mut woke = false;
-                let r = waitset.wait_and_process_once_with_timeout(
-                    |_| {
-                        woke = true;
-                        CallbackProgression::Continue
-                    },
-                    self.plan.deadlines.liveness().min(deadline - now),
-                );
-                if matches!(port("waitset", r)?, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                let wake = inbox::wait_slice(&waitset, self.plan.deadlines.liveness().min(deadline - now))?;
+                if wake == Wake::Terminated {
                     return Err(Stop::Reason("interrupted".into()));
                 }
-                if !woke {
+                if wake == Wake::Quiet {
                     self.check_liveness(ports, &publishers, t)?;
                 }
             }
