@@ -113,18 +113,27 @@ mod tests {
     #[test]
     fn wait_slice_tells_an_event_from_a_quiet_slice() {
         let plan = Plan { run_id: crate::launch::fresh_run_id(), ..crate::plan::tests::plan() };
-        let node = create_node("inbox-wait-test", &plan.iceoryx_config()).unwrap();
-        let (name, _maps, events) = map_service(&node, &plan, 0).unwrap();
-        let listener = port(&name, events.listener_builder().create()).unwrap();
-        let notifier = port(&name, events.notifier_builder().create()).unwrap();
-        let waitset = port("waitset", WaitSetBuilder::new().create::<Svc>()).unwrap();
-        let guard = port(&name, waitset.attach_notification(&listener)).unwrap();
-        assert_eq!(wait_slice(&waitset, Duration::from_millis(5)).unwrap(), Wake::Quiet);
-        notifier.notify().unwrap();
-        assert_eq!(wait_slice(&waitset, Duration::from_secs(10)).unwrap(), Wake::Event);
-        port(&name, listener.try_wait(|_| {})).unwrap();
-        assert_eq!(wait_slice(&waitset, Duration::from_millis(5)).unwrap(), Wake::Quiet);
-        drop(guard);
+        {
+            let node = create_node("inbox-wait-test", &plan.iceoryx_config()).unwrap();
+            let (name, _maps, events) = map_service(&node, &plan, 0).unwrap();
+            let listener = port(&name, events.listener_builder().create()).unwrap();
+            let notifier = port(&name, events.notifier_builder().create()).unwrap();
+            let waitset = port("waitset", WaitSetBuilder::new().create::<Svc>()).unwrap();
+            let _guard = port(&name, waitset.attach_notification(&listener)).unwrap();
+            assert_eq!(wait_slice(&waitset, Duration::from_millis(5)).unwrap(), Wake::Quiet);
+            notifier.notify().unwrap();
+            assert_eq!(wait_slice(&waitset, Duration::from_secs(10)).unwrap(), Wake::Event);
+            port(&name, listener.try_wait(|_| {})).unwrap();
+            assert_eq!(wait_slice(&waitset, Duration::from_millis(5)).unwrap(), Wake::Quiet);
+        }
+        // every port and the node are gone: what is left of the run in /dev/shm can go
         crate::preflight::remove_run_leftovers(plan.run_id);
+        let prefix = format!("dmv{:016x}", plan.run_id);
+        let left: Vec<String> = std::fs::read_dir("/dev/shm")
+            .map(|d| {
+                d.filter_map(|e| e.ok()?.file_name().into_string().ok()).filter(|n| n.starts_with(&prefix)).collect()
+            })
+            .unwrap_or_default();
+        assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     }
 }
