@@ -121,6 +121,12 @@ pub enum CutError {
     Zero,
 }
 
+/// Whether two GPS fixes are consistent with the car's top speed: at most
+/// `GPS_MAX_SPEED · Δt + 2 m` apart (the car drives at most 6.6 m/s; 2 m of receiver noise).
+fn gps_agree(a: &GpsFix, b: &GpsFix) -> bool {
+    (a.x - b.x).hypot(a.y - b.y) <= GPS_MAX_SPEED * (a.t - b.t).abs() + 2.0
+}
+
 /// The Victoria Park dataset.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct VictoriaPark {
@@ -235,11 +241,16 @@ impl VictoriaPark {
     /// at most 6.6 m/s), so an outlier (a jump of tens of metres) is not taken as a start point.
     #[must_use]
     pub fn gps_consistent(&self, fix: &GpsFix) -> bool {
+        let (lo, hi) = self.gps_neighbourhood(fix);
+        self.gps[lo..hi].iter().all(|g| gps_agree(fix, g))
+    }
+
+    /// The index range of the fixes within [`GPS_NEIGHBOURHOOD_S`] seconds of `fix` (`fix`
+    /// itself included when it is one of them).
+    fn gps_neighbourhood(&self, fix: &GpsFix) -> (usize, usize) {
         let lo = self.gps.partition_point(|g| g.t < fix.t - GPS_NEIGHBOURHOOD_S);
         let hi = self.gps.partition_point(|g| g.t <= fix.t + GPS_NEIGHBOURHOOD_S);
-        self.gps[lo..hi.max(lo)]
-            .iter()
-            .all(|g| (g.x - fix.x).hypot(g.y - fix.y) <= GPS_MAX_SPEED * (g.t - fix.t).abs() + 2.0)
+        (lo, hi.max(lo))
     }
 
     /// Indices of the GPS fixes that disagree (in the sense of [`Self::gps_consistent`]'s speed
@@ -249,23 +260,13 @@ impl VictoriaPark {
     /// without neighbours is kept.
     #[must_use]
     pub fn gps_outliers(&self) -> Vec<usize> {
-        let agrees = |a: &GpsFix, b: &GpsFix| (a.x - b.x).hypot(a.y - b.y) <= GPS_MAX_SPEED * (a.t - b.t).abs() + 2.0;
         (0..self.gps.len())
             .filter(|&i| {
                 let fix = &self.gps[i];
-                let lo = self.gps.partition_point(|g| g.t < fix.t - GPS_NEIGHBOURHOOD_S);
-                let hi = self.gps.partition_point(|g| g.t <= fix.t + GPS_NEIGHBOURHOOD_S).max(lo);
-                let (mut yes, mut no) = (0usize, 0usize);
-                for (j, g) in self.gps[lo..hi].iter().enumerate() {
-                    if lo + j != i {
-                        if agrees(fix, g) {
-                            yes += 1;
-                        } else {
-                            no += 1;
-                        }
-                    }
-                }
-                no > yes
+                let (lo, hi) = self.gps_neighbourhood(fix);
+                let others = (lo..hi).filter(|&j| j != i);
+                let agreeing = others.clone().filter(|&j| gps_agree(fix, &self.gps[j])).count();
+                others.count() > 2 * agreeing
             })
             .collect()
     }
@@ -274,14 +275,10 @@ impl VictoriaPark {
     /// Scoring, the adjacency and the initial-heading fit use it; the file is not changed.
     #[must_use]
     pub fn without_gps_outliers(&self) -> (VictoriaPark, Vec<GpsFix>) {
-        let out = self.gps_outliers();
-        let mut clean = self.clone();
-        let mut removed = Vec::with_capacity(out.len());
-        for &i in out.iter().rev() {
-            removed.push(clean.gps.remove(i));
-        }
-        removed.reverse();
-        (clean, removed)
+        let out = self.gps_outliers(); // ascending
+        let removed = out.iter().map(|&i| self.gps[i]).collect();
+        let gps = self.gps.iter().enumerate().filter(|(i, _)| out.binary_search(i).is_err()).map(|(_, g)| *g).collect();
+        (VictoriaPark { gps, ..self.clone() }, removed)
     }
 
     /// The inputs of `vehicle`.
