@@ -2,7 +2,7 @@
 //! operations the fusion step needs: power (Remark 2), product of two Gaussians (47) and the
 //! Mahalanobis gate (45).
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, SMatrix, Vector2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -14,11 +14,11 @@ pub struct Component {
     pub cov: Matrix2<f64>,
 }
 
-/// Makes a 2x2 matrix exactly symmetric by averaging its off-diagonal entries.
+/// Makes a square matrix exactly symmetric by averaging each pair of off-diagonal entries
+/// (the diagonal is kept as it is).
 #[must_use]
-pub fn symmetrize(p: &Matrix2<f64>) -> Matrix2<f64> {
-    let off = 0.5 * (p[(0, 1)] + p[(1, 0)]);
-    Matrix2::new(p[(0, 0)], off, off, p[(1, 1)])
+pub fn symmetrize<const N: usize>(p: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
+    SMatrix::from_fn(|i, j| if i == j { p[(i, i)] } else { 0.5 * (p[(i, j)] + p[(j, i)]) })
 }
 
 /// Inverse of a symmetric 2x2 matrix; `None` unless it is positive definite.

@@ -150,8 +150,8 @@ fn condition<const N: usize>(
                 mean += k * nu;
                 let i_kh = SMatrix::<f64, N, N>::identity() - k * hw;
                 // Joseph form; R and the landmark's own spread enter as S − H_w Σ H_wᵀ.
-                let joseph = i_kh * cov * i_kh.transpose() + k * (s - hw * cov * hw.transpose()) * k.transpose();
-                cov = (joseph + joseph.transpose()) * 0.5;
+                cov =
+                    symmetrize(&(i_kh * cov * i_kh.transpose() + k * (s - hw * cov * hw.transpose()) * k.transpose()));
             }
         }
     }
