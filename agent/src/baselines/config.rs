@@ -3,7 +3,7 @@
 //! so that every algorithm is run on the same world model.
 
 use crate::config::{validate_particle_filter, ConfigError, FilterConfig};
-use crate::models::{FieldOfView, RangeBearingModel, UnicycleModel};
+use crate::models::{FieldOfView, Measurement, RangeBearingModel, UnicycleModel};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -81,6 +81,13 @@ impl BaselineConfig {
             max_false_detections: 2,
             empty_scan_is_no_scan: cfg.empty_scan_is_no_scan,
         }
+    }
+
+    /// Whether the scan `zs` was a chance to detect the landmarks in view: always, unless it is
+    /// empty and empty scans mean "no frame" ([`Self::empty_scan_is_no_scan`]).
+    #[must_use]
+    pub fn is_frame(&self, zs: &[Measurement]) -> bool {
+        !(zs.is_empty() && self.empty_scan_is_no_scan)
     }
 
     /// The likelihood `ln p₀` that FastSLAM gives a measurement that starts a new landmark

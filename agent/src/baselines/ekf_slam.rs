@@ -198,8 +198,7 @@ impl CentralEkfSlam {
         }
         self.batch_update(v, &assoc);
         let pose = self.pose(v);
-        // A step without a frame (dataset, `empty_scan_is_no_scan`) was no chance to see anything.
-        let sensed = !(zs.is_empty() && self.cfg.empty_scan_is_no_scan);
+        let sensed = self.cfg.is_frame(zs);
         for k in 0..self.tracks.len() {
             let est = LandmarkEstimate { label: 0, mean: self.landmark_mean(k), cov: Matrix2::identity() };
             let seen = sensed && in_view(&sensor, &self.cfg.fov, &pose, &est);

@@ -323,8 +323,7 @@ fn particle_step(
         }
         detected[k] = true;
     }
-    // A step without a frame (dataset, `empty_scan_is_no_scan`) was no chance to see anything.
-    let sensed = !(zs.is_empty() && cfg.empty_scan_is_no_scan);
+    let sensed = cfg.is_frame(zs);
     for (t, d) in p.map.iter_mut().zip(&detected) {
         let seen = sensed && in_view(&cfg.sensor, &cfg.fov, &pose, &t.estimate);
         t.tick(*d, seen);
