@@ -96,10 +96,15 @@ pub const COLUMNS: [&str; 16] = [
     "measurements",
 ];
 
+/// Every row of `log`, step by step, without collecting them.
+fn rows(log: &RunLog) -> impl Iterator<Item = PoseRow> + '_ {
+    log.steps.iter().flat_map(step_rows)
+}
+
 /// Every row of `log`, step by step.
 #[must_use]
 pub fn pose_rows(log: &RunLog) -> Vec<PoseRow> {
-    log.steps.iter().flat_map(step_rows).collect()
+    rows(log).collect()
 }
 
 /// Writes [`pose_rows`] of `log` to `path` as CSV with a header row; returns the number of rows.
@@ -111,7 +116,7 @@ pub fn write_pose_table(log: &RunLog, path: &Path) -> Result<usize, PoseTableErr
     let csv_err = |source| PoseTableError::Csv { path: path.to_path_buf(), source };
     w.write_record(COLUMNS).map_err(csv_err)?;
     let mut n = 0;
-    for row in log.steps.iter().flat_map(step_rows) {
+    for row in rows(log) {
         w.serialize(&row).map_err(csv_err)?;
         n += 1;
     }
