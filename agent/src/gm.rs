@@ -94,6 +94,51 @@ pub fn merge_moments<'a>(parts: impl IntoIterator<Item = &'a Component> + Clone)
     Some(Component { weight: w, mean, cov: symmetrize(&cov) })
 }
 
+/// The mixture `parts` with the components of one Gaussian (the same mean and covariance, bit
+/// for bit) summed into one: `Σ_i w_i N(m; μ, P) = (Σ_i w_i) N(m; μ, P)`, an identity of the GM.
+/// Components keep the order of their first appearance and their weights are summed in order of
+/// appearance, so the result is a function of the sequence alone.
+///
+#[must_use]
+pub fn sum_identical(parts: impl IntoIterator<Item = Component>) -> Vec<Component> {
+    let mut index: crate::component_key::KeyMap<usize> = Default::default();
+    let mut out: Vec<Component> = Vec::new();
+    for c in parts {
+        match index.entry(crate::component_key::shape_key(&c)) {
+            std::collections::hash_map::Entry::Occupied(e) => out[*e.get()].weight += c.weight,
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(out.len());
+                out.push(c);
+            }
+        }
+    }
+    out
+}
+
+/// The EAP map PHD (9), `Σ_i w_i D_i`, of maps `D_i` held with total weights `w_i`, reduced.
+/// Distinct particle maps still share most components bit for bit (everything outside the
+/// field of view since they split), so those are summed first ([`sum_identical`]); the
+/// reducer then sees each shared landmark once instead of once per map.
+#[must_use]
+pub fn eap_mixture(held: &[(f64, &[Component])], cfg: &ReducerConfig) -> Vec<Component> {
+    let mut all = sum_identical(
+        held.iter().flat_map(|&(w, map)| map.iter().map(move |c| Component { weight: c.weight * w, ..*c })),
+    );
+    reduce_components(&mut all, cfg);
+    all
+}
+
+/// [`eap_mixture`] without [`sum_identical`]: every weighted component of every map goes to the
+/// reducer. The same mixture before reduction; the reference of the tests and the baseline of
+/// the `map_estimate` benchmark.
+#[must_use]
+pub fn eap_mixture_reference(held: &[(f64, &[Component])], cfg: &ReducerConfig) -> Vec<Component> {
+    let mut all: Vec<Component> =
+        held.iter().flat_map(|&(w, map)| map.iter().map(move |c| Component { weight: c.weight * w, ..*c })).collect();
+    reduce_components(&mut all, cfg);
+    all
+}
+
 /// Relative slack on the merging pre-test of [`reduce_components`]: it only guards against the
 /// rounding of `d_x² / P_xx` against that of the full quadratic form (relative error
 /// ≲ cond(P)·ε_mach, covered up to cond(P) ~ 10⁶), so the pre-test never rejects a pair the
@@ -292,6 +337,52 @@ mod tests {
             rest = far.into_iter().map(|(_, x)| *x).collect();
         }
         out
+    }
+
+    #[test]
+    fn sum_identical_hand_values() {
+        // Two copies of one Gaussian (weights 0.25 and 0.5) become one of weight 0.75 at the
+        // place of the first; a component of the same mean but another covariance stays apart.
+        let a = comp(0.25, 1.0, 2.0, 0.5);
+        let b = comp(0.5, 1.0, 2.0, 0.5);
+        let c = comp(0.125, 1.0, 2.0, 0.6);
+        let d = comp(1.0, -3.0, 0.0, 0.5);
+        let out = sum_identical([a, d, c, b]);
+        assert_eq!(out, vec![comp(0.75, 1.0, 2.0, 0.5), d, c]);
+        assert!(sum_identical(std::iter::empty()).is_empty());
+    }
+
+    /// Maps that share components: each of `n` maps holds the `shared` components and one own.
+    fn shared_maps(shared: &[Component], own: &[Component]) -> Vec<Vec<Component>> {
+        own.iter().map(|o| shared.iter().copied().chain(std::iter::once(*o)).collect()).collect()
+    }
+
+    proptest! {
+        /// `eap_mixture` is the mixture of `eap_mixture_reference` reduced in another order: the
+        /// same total weight (no pruning: 1e-12 rel) and the same first moment Σ w μ (1e-9 abs
+        /// per unit weight), valid covariances; and the same components bit for bit when no
+        /// component is shared (one map of distinct components: nothing to sum).
+        #[test]
+        fn eap_mixture_keeps_the_mixture(
+            shared in prop::collection::vec((0.0..1.0f64, -50.0..50.0f64, -5.0..5.0f64, 0.1..3.0f64), 0..15),
+            own in prop::collection::vec((0.0..1.0f64, -50.0..50.0f64, -5.0..5.0f64, 0.1..3.0f64, 0.01..1.0f64), 1..6),
+        ) {
+            let cfg = ReducerConfig { prune_threshold: 0.0, ..CFG };
+            let shared: Vec<Component> = shared.iter().map(|&(w, x, y, s)| comp(w, x, y, s)).collect();
+            let own_c: Vec<Component> = own.iter().map(|&(w, x, y, s, _)| comp(w, x, y, s)).collect();
+            let maps = shared_maps(&shared, &own_c);
+            let held: Vec<(f64, &[Component])> = maps.iter().zip(&own).map(|(m, o)| (o.4, &m[..])).collect();
+            let fast = eap_mixture(&held, &cfg);
+            let slow = eap_mixture_reference(&held, &cfg);
+            let moments = |cs: &[Component]| cs.iter().fold((0.0, Vector2::zeros()), |(w, m), c| (w + c.weight, m + c.mean * c.weight));
+            let (wf, mf) = moments(&fast);
+            let (ws, ms) = moments(&slow);
+            prop_assert!((wf - ws).abs() <= 1e-12 * ws.max(1.0), "{} vs {}", wf, ws);
+            prop_assert!((mf - ms).norm() <= 1e-9 * ws.max(1.0), "{} vs {}", mf, ms);
+            for c in &fast { prop_assert!(crate::gaussian::is_valid_cov(&c.cov)); }
+            let one = [(0.5, &own_c[..])];
+            prop_assert_eq!(eap_mixture(&one, &cfg), eap_mixture_reference(&one, &cfg));
+        }
     }
 
     proptest! {

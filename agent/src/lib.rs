@@ -8,6 +8,7 @@
 
 pub mod ackermann;
 pub mod baselines;
+mod component_key;
 pub mod config;
 pub mod consensus;
 pub mod fusion;

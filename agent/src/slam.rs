@@ -12,7 +12,7 @@
 use crate::config::{EstimateKind, FilterConfig, VehicleModel};
 use crate::fusion::{FusionConfig, Neighbourhood};
 use crate::gaussian::Component;
-use crate::gm::{reduce_components, GmMap};
+use crate::gm::{eap_mixture, reduce_components, GmMap};
 use crate::models::{wrap_angle, Control, Measurement, Pose};
 use crate::proposal;
 use crate::resample::{effective_sample_size, resample_if_degenerate, reweight};
@@ -187,7 +187,7 @@ impl Vehicle {
             EstimateKind::Eap => {
                 // Resampled copies share one map (consecutive after resampling and fusion): each
                 // distinct map enters once with the summed weight of its holders.
-                let mut all: Vec<Component> = Vec::new();
+                let mut held: Vec<(f64, &[Component])> = Vec::new();
                 let mut i = 0;
                 while i < self.particles.len() {
                     let map = &self.particles[i].map;
@@ -196,10 +196,9 @@ impl Vehicle {
                         w += self.log_weights[i].exp();
                         i += 1;
                     }
-                    all.extend(map.iter().map(|c| Component { weight: c.weight * w, ..*c }));
+                    held.push((w, &map[..]));
                 }
-                reduce_components(&mut all, &self.cfg.reducer);
-                all
+                eap_mixture(&held, &self.cfg.reducer)
             }
         };
         GmMap { components, delta: self.cfg.delta }

@@ -1,5 +1,6 @@
 //! Criterion benches of the estimator on a realistic state: the paper-sim team after 300 steps
-//! with L = 1, then one vehicle's local step (all M particles) and one fusion iteration.
+//! with L = 1, then one vehicle's local step (all M particles), its broadcast EAP estimate (9)
+//! against the reference reduction, and one fusion iteration.
 //! Run with `cargo bench -p dmv-fabric --bench estimator`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
@@ -26,6 +27,30 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("paper-sim");
     g.bench_function("local_step_vehicle0", |b| {
         b.iter_batched(|| v0.clone(), |mut v| v.step(&control, &scan), BatchSize::LargeInput)
+    });
+    // The broadcast EAP estimate (9): shared components summed before reducing, against
+    // reducing every particle map's copy (`eap_mixture_reference`, the previous code).
+    let held_maps: Vec<(f64, Vec<dmv_agent::gaussian::Component>)> = {
+        let w = v0.weights();
+        let mut out: Vec<(f64, Vec<dmv_agent::gaussian::Component>)> = Vec::new();
+        let ps = v0.particles();
+        let mut i = 0;
+        while i < ps.len() {
+            let mut sum = 0.0;
+            let map = &ps[i].map;
+            while i < ps.len() && std::sync::Arc::ptr_eq(&ps[i].map, map) {
+                sum += w[i];
+                i += 1;
+            }
+            out.push((sum, map.to_vec()));
+        }
+        out
+    };
+    let held: Vec<(f64, &[dmv_agent::gaussian::Component])> = held_maps.iter().map(|(w, m)| (*w, &m[..])).collect();
+    let reducer = v0.config().reducer;
+    g.bench_function("map_estimate_vehicle0", |b| b.iter(|| dmv_agent::gm::eap_mixture(&held, &reducer)));
+    g.bench_function("map_estimate_vehicle0_reference", |b| {
+        b.iter(|| dmv_agent::gm::eap_mixture_reference(&held, &reducer))
     });
     // Fusion with every other vehicle as a neighbour (full connection: the worst case).
     let n = team.vehicles().len();

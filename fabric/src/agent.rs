@@ -337,7 +337,11 @@ impl<'a> Agent<'a> {
 
     /// One consensus round; returns the number of neighbour maps that did not arrive.
     fn round(&mut self, cmd: &Command) -> Result<u32, AgentError> {
+        // Computing the broadcast estimate (Algorithm 2, steps 2 and 9) counts as fusion time,
+        // as in the in-process team.
+        let start = Instant::now();
         let map = self.est.publish().map_err(|source| AgentError::Encode { id: self.id, source })?;
+        self.this_step.fusion += start.elapsed();
         self.publish(&map, cmd.step, cmd.iteration, 0)?;
         let nw = cmd.neighbour_weights().unwrap_or_default();
         if !nw.is_empty() {

@@ -63,7 +63,17 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
         let mut fusion_seconds = vec![0.0; n];
         let mut sent = vec![0usize; n];
         for round in 0..self.consensus_steps {
-            let published: Vec<E::Message> = self.members.par_iter().map(E::broadcast).collect();
+            // Computing the broadcast estimate (Algorithm 2, steps 2 and 9) is part of the
+            // consensus iteration's cost, so it is timed as fusion.
+            let (published, broadcast_seconds): (Vec<E::Message>, Vec<f64>) = self
+                .members
+                .par_iter()
+                .map(|v| {
+                    let start = Instant::now();
+                    let m = v.broadcast();
+                    (m, start.elapsed().as_secs_f64())
+                })
+                .unzip();
             on_round(round, &published);
             let times: Vec<f64> = self
                 .members
@@ -78,7 +88,7 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
                 })
                 .collect();
             for r in 0..n {
-                fusion_seconds[r] += times[r];
+                fusion_seconds[r] += broadcast_seconds[r] + times[r];
                 if !weights.neighbours[r].is_empty() {
                     sent[r] += E::message_len(&published[r]);
                 }

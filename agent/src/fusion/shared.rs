@@ -9,7 +9,7 @@
 //! - a function of the component alone (and of the step: π, Δ, the prepared neighbour map, the
 //!   gate): its power (43), its unmatched form (40), and its gated partners with their
 //!   distances (45) (Algorithm 3, lines 2-9). These are memoised here, keyed by the exact bits
-//!   of the component ([`ComponentKey`]), so a component shared by many maps costs one hash
+//!   of the component (`component_key::ComponentKey`), so a component shared by many maps costs one hash
 //!   lookup after the first;
 //! - a function of the whole map: the Remark 4 copies (greedy in (k, n) order), the
 //!   [`Pairing::OneToOne`](super::Pairing) selection (greedy over all pairs), which components
@@ -19,63 +19,10 @@
 //! The result is therefore bit-identical to [`Neighbourhood::fuse`] map by map (tested).
 
 use super::{assemble, gated_partners, ChainStep, FusionConfig, GatedPair, Neighbourhood, UnmatchedRule};
+use crate::component_key::{key, KeyMap};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
 use rayon::prelude::*;
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
-
-/// The exact bits of a component: weight, mean, and all four covariance entries. Two
-/// components with the same key are the same value, so any pure function of the component may
-/// be shared between them (`-0.0` and `0.0` differ, which only costs a duplicate entry).
-#[derive(Clone, Copy, PartialEq, Eq)]
-struct ComponentKey([u64; 7]);
-
-impl std::hash::Hash for ComponentKey {
-    /// Word by word: the array's own `Hash` would write its length and then the bytes.
-    fn hash<H: Hasher>(&self, state: &mut H) {
-        for &w in &self.0 {
-            state.write_u64(w);
-        }
-    }
-}
-
-fn key(c: &Component) -> ComponentKey {
-    ComponentKey([
-        c.weight.to_bits(),
-        c.mean.x.to_bits(),
-        c.mean.y.to_bits(),
-        c.cov[(0, 0)].to_bits(),
-        c.cov[(1, 0)].to_bits(),
-        c.cov[(0, 1)].to_bits(),
-        c.cov[(1, 1)].to_bits(),
-    ])
-}
-
-/// A multiply-rotate hasher for [`ComponentKey`]s (the bits of floating-point values, already
-/// well mixed in the mantissa): much cheaper than SipHash, and the table is private to one
-/// fusion, so collision attacks are not a concern. Lookups only: nothing iterates the table,
-/// so its order never reaches the math.
-#[derive(Default)]
-struct WordHasher(u64);
-
-impl Hasher for WordHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        for chunk in bytes.chunks(8) {
-            let mut word = [0u8; 8];
-            word[..chunk.len()].copy_from_slice(chunk);
-            self.write_u64(u64::from_le_bytes(word));
-        }
-    }
-
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-    }
-}
 
 /// What one own component contributes to a chain step, whatever map it is in.
 #[derive(Clone, Copy, Debug)]
@@ -93,7 +40,7 @@ struct Entry {
 /// configuration), i.e. for one [`ChainStep`] of one [`Neighbourhood`].
 #[derive(Default)]
 struct StepCache {
-    index: HashMap<ComponentKey, usize, BuildHasherDefault<WordHasher>>,
+    index: KeyMap<usize>,
     entries: Vec<Entry>,
     partners: Vec<(usize, f64)>,
 }

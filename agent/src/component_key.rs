@@ -1,0 +1,77 @@
+//! Exact-bits keys of Gaussian components and a cheap hasher for them, for the memo tables that
+//! share work between bit-identical components (the particle maps of one vehicle hold most of
+//! their components in common).
+
+use crate::gaussian::Component;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// The exact bits of a component: weight, mean, and all four covariance entries (or, for
+/// [`shape_key`], a zero in place of the weight). Two components with the same key are the same
+/// value, so any pure function of the component may be shared between them (`-0.0` and `0.0`
+/// differ, which only costs a duplicate entry).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ComponentKey([u64; 7]);
+
+impl std::hash::Hash for ComponentKey {
+    /// Word by word: the array's own `Hash` would write its length and then the bytes.
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        for &w in &self.0 {
+            state.write_u64(w);
+        }
+    }
+}
+
+/// The key of the whole component.
+pub(crate) fn key(c: &Component) -> ComponentKey {
+    ComponentKey([
+        c.weight.to_bits(),
+        c.mean.x.to_bits(),
+        c.mean.y.to_bits(),
+        c.cov[(0, 0)].to_bits(),
+        c.cov[(1, 0)].to_bits(),
+        c.cov[(0, 1)].to_bits(),
+        c.cov[(1, 1)].to_bits(),
+    ])
+}
+
+/// The key of the component's Gaussian alone (mean and covariance), whatever its weight.
+pub(crate) fn shape_key(c: &Component) -> ComponentKey {
+    ComponentKey([
+        0,
+        c.mean.x.to_bits(),
+        c.mean.y.to_bits(),
+        c.cov[(0, 0)].to_bits(),
+        c.cov[(1, 0)].to_bits(),
+        c.cov[(0, 1)].to_bits(),
+        c.cov[(1, 1)].to_bits(),
+    ])
+}
+
+/// A multiply-rotate hasher for [`ComponentKey`]s (the bits of floating-point values, already
+/// well mixed in the mantissa): much cheaper than SipHash, and the tables are private to one
+/// computation, so collision attacks are not a concern. Lookups only: nothing iterates the
+/// tables, so their order never reaches the math.
+#[derive(Default)]
+pub(crate) struct WordHasher(u64);
+
+impl Hasher for WordHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(word));
+        }
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// A lookup table keyed by component bits.
+pub(crate) type KeyMap<V> = HashMap<ComponentKey, V, BuildHasherDefault<WordHasher>>;
