@@ -37,15 +37,9 @@ pub(crate) fn key(c: &Component) -> ComponentKey {
 
 /// The key of the component's Gaussian alone (mean and covariance), whatever its weight.
 pub(crate) fn shape_key(c: &Component) -> ComponentKey {
-    ComponentKey([
-        0,
-        c.mean.x.to_bits(),
-        c.mean.y.to_bits(),
-        c.cov[(0, 0)].to_bits(),
-        c.cov[(1, 0)].to_bits(),
-        c.cov[(0, 1)].to_bits(),
-        c.cov[(1, 1)].to_bits(),
-    ])
+    let mut k = key(c);
+    k.0[0] = 0;
+    k
 }
 
 /// A multiply-rotate hasher for [`ComponentKey`]s (the bits of floating-point values, already
