@@ -27,7 +27,8 @@ pub struct Summary {
     pub ospa_m: f64,
     /// Mean wall time of one local step per vehicle [ms].
     pub local_slam_ms_per_step: f64,
-    /// Mean wall time of the fusion (all L iterations) per vehicle per step [ms].
+    /// Mean wall time of the fusion (all L iterations: computing the broadcast estimate and
+    /// fusing the neighbours' maps) per vehicle per step [ms].
     pub fusion_ms_per_step: f64,
     /// Mean bytes broadcast per vehicle per step in our wire layout.
     pub comm_bytes_per_step: f64,
