@@ -98,7 +98,6 @@ pub fn merge_moments<'a>(parts: impl IntoIterator<Item = &'a Component> + Clone)
 /// for bit) summed into one: `Σ_i w_i N(m; μ, P) = (Σ_i w_i) N(m; μ, P)`, an identity of the GM.
 /// Components keep the order of their first appearance and their weights are summed in order of
 /// appearance, so the result is a function of the sequence alone.
-///
 #[must_use]
 pub fn sum_identical(parts: impl IntoIterator<Item = Component>) -> Vec<Component> {
     let mut index: crate::component_key::KeyMap<usize> = Default::default();
@@ -115,15 +114,18 @@ pub fn sum_identical(parts: impl IntoIterator<Item = Component>) -> Vec<Componen
     out
 }
 
+/// Every component of every map in `held`, its weight scaled by its map's weight, in order.
+fn weighted<'a>(held: &'a [(f64, &'a [Component])]) -> impl Iterator<Item = Component> + 'a {
+    held.iter().flat_map(|&(w, map)| map.iter().map(move |c| Component { weight: c.weight * w, ..*c }))
+}
+
 /// The EAP map PHD (9), `Σ_i w_i D_i`, of maps `D_i` held with total weights `w_i`, reduced.
 /// Distinct particle maps still share most components bit for bit (everything outside the
 /// field of view since they split), so those are summed first ([`sum_identical`]); the
 /// reducer then sees each shared landmark once instead of once per map.
 #[must_use]
 pub fn eap_mixture(held: &[(f64, &[Component])], cfg: &ReducerConfig) -> Vec<Component> {
-    let mut all = sum_identical(
-        held.iter().flat_map(|&(w, map)| map.iter().map(move |c| Component { weight: c.weight * w, ..*c })),
-    );
+    let mut all = sum_identical(weighted(held));
     reduce_components(&mut all, cfg);
     all
 }
@@ -133,8 +135,7 @@ pub fn eap_mixture(held: &[(f64, &[Component])], cfg: &ReducerConfig) -> Vec<Com
 /// the `map_estimate` benchmark.
 #[must_use]
 pub fn eap_mixture_reference(held: &[(f64, &[Component])], cfg: &ReducerConfig) -> Vec<Component> {
-    let mut all: Vec<Component> =
-        held.iter().flat_map(|&(w, map)| map.iter().map(move |c| Component { weight: c.weight * w, ..*c })).collect();
+    let mut all: Vec<Component> = weighted(held).collect();
     reduce_components(&mut all, cfg);
     all
 }

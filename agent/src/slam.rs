@@ -179,27 +179,31 @@ impl Vehicle {
         m
     }
 
+    /// The distinct particle maps, each with the summed weight of its holders, in particle
+    /// order: resampled copies share one map, consecutive after resampling and fusion, so each
+    /// distinct map enters the EAP mixture (9) once.
+    #[must_use]
+    pub fn held_maps(&self) -> Vec<(f64, &[Component])> {
+        let mut held: Vec<(f64, &[Component])> = Vec::new();
+        let mut i = 0;
+        while i < self.particles.len() {
+            let map = &self.particles[i].map;
+            let mut w = 0.0;
+            while i < self.particles.len() && Arc::ptr_eq(&self.particles[i].map, map) {
+                w += self.log_weights[i].exp();
+                i += 1;
+            }
+            held.push((w, &map[..]));
+        }
+        held
+    }
+
     /// The unconditional map PHD `D̂` (9) or (12).
     #[must_use]
     pub fn map_estimate(&self) -> GmMap {
         let components = match self.cfg.estimate {
             EstimateKind::Map => self.particles[self.best].map.to_vec(),
-            EstimateKind::Eap => {
-                // Resampled copies share one map (consecutive after resampling and fusion): each
-                // distinct map enters once with the summed weight of its holders.
-                let mut held: Vec<(f64, &[Component])> = Vec::new();
-                let mut i = 0;
-                while i < self.particles.len() {
-                    let map = &self.particles[i].map;
-                    let mut w = 0.0;
-                    while i < self.particles.len() && Arc::ptr_eq(&self.particles[i].map, map) {
-                        w += self.log_weights[i].exp();
-                        i += 1;
-                    }
-                    held.push((w, &map[..]));
-                }
-                eap_mixture(&held, &self.cfg.reducer)
-            }
+            EstimateKind::Eap => eap_mixture(&self.held_maps(), &self.cfg.reducer),
         };
         GmMap { components, delta: self.cfg.delta }
     }

@@ -30,23 +30,7 @@ fn bench(c: &mut Criterion) {
     });
     // The broadcast EAP estimate (9): shared components summed before reducing, against
     // reducing every particle map's copy (`eap_mixture_reference`, the previous code).
-    let held_maps: Vec<(f64, Vec<dmv_agent::gaussian::Component>)> = {
-        let w = v0.weights();
-        let mut out: Vec<(f64, Vec<dmv_agent::gaussian::Component>)> = Vec::new();
-        let ps = v0.particles();
-        let mut i = 0;
-        while i < ps.len() {
-            let mut sum = 0.0;
-            let map = &ps[i].map;
-            while i < ps.len() && std::sync::Arc::ptr_eq(&ps[i].map, map) {
-                sum += w[i];
-                i += 1;
-            }
-            out.push((sum, map.to_vec()));
-        }
-        out
-    };
-    let held: Vec<(f64, &[dmv_agent::gaussian::Component])> = held_maps.iter().map(|(w, m)| (*w, &m[..])).collect();
+    let held = v0.held_maps();
     let reducer = v0.config().reducer;
     g.bench_function("map_estimate_vehicle0", |b| b.iter(|| dmv_agent::gm::eap_mixture(&held, &reducer)));
     g.bench_function("map_estimate_vehicle0_reference", |b| {

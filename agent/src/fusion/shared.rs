@@ -9,8 +9,8 @@
 //! - a function of the component alone (and of the step: π, Δ, the prepared neighbour map, the
 //!   gate): its power (43), its unmatched form (40), and its gated partners with their
 //!   distances (45) (Algorithm 3, lines 2-9). These are memoised here, keyed by the exact bits
-//!   of the component (`component_key::ComponentKey`), so a component shared by many maps costs one hash
-//!   lookup after the first;
+//!   of the component (`component_key::ComponentKey`), so a component shared by many maps
+//!   costs one hash lookup after the first;
 //! - a function of the whole map: the Remark 4 copies (greedy in (k, n) order), the
 //!   [`Pairing::OneToOne`](super::Pairing) selection (greedy over all pairs), which components
 //!   end unmatched, the products (47) and the reduction. These are computed for every map by
