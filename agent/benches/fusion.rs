@@ -42,7 +42,10 @@ fn pair_of_maps(j: usize, rng: &mut ChaCha8Rng) -> (GmMap, GmMap) {
     let mut other: Vec<Component> = shared.iter().map(|c| perturbed(c, rng)).collect();
     own.extend((own.len()..j).map(|_| landmark(rng)));
     other.extend((other.len()..j).map(|_| landmark(rng)));
-    (GmMap { components: own, delta: DELTA }, GmMap { components: other, delta: DELTA })
+    (
+        GmMap { components: own, delta: DELTA, viewpoint: None },
+        GmMap { components: other, delta: DELTA, viewpoint: None },
+    )
 }
 
 fn bench_pair(c: &mut Criterion) {
@@ -73,6 +76,7 @@ fn bench_neighbourhood(c: &mut Criterion) {
             .map(|_| GmMap {
                 components: own.components.iter().map(|c| perturbed(c, &mut rng)).collect(),
                 delta: DELTA,
+                viewpoint: None,
             })
             .collect();
         // One neighbour (π^rr = π^rs = ½) and, in steady state, the same map again (Remark 4).
@@ -111,6 +115,7 @@ fn bench_shared(c: &mut Criterion) {
                     .map(|c| if rng.random_range(0.0..1.0) < 0.05 { perturbed(c, &mut rng) } else { *c })
                     .collect(),
                 delta: DELTA,
+                viewpoint: None,
             })
             .collect();
         let slices: Vec<&[Component]> = particles.iter().map(|p| &p.components[..]).collect();

@@ -87,6 +87,9 @@ pub struct FilterConfig {
     pub fusion_keep_min_weight: f64,
     /// Which gated pairs are multiplied in (47): see [`crate::fusion::Pairing`].
     pub fusion_pairing: crate::fusion::Pairing,
+    /// Which part of the map a pairwise fusion touches: the whole map or, per Remark 4, the
+    /// collective field of view of the two vehicles: see [`crate::fusion::FusionScope`].
+    pub fusion_scope: crate::fusion::FusionScope,
     /// Remark 4: matched pairs with a distance (45) at or below this are copied, not fused.
     pub consensus_epsilon: f64,
     /// Remark 3: every particle takes the fused estimate.
@@ -127,6 +130,7 @@ impl Default for FilterConfig {
             broadcast_threshold: 1e-3,
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
+            fusion_scope: crate::fusion::FusionScope::CollectiveFov,
             fusion_own_unmatched: crate::fusion::OwnUnmatched::Scaled,
             fusion_keep_min_weight: 0.0,
             consensus_epsilon: 1e-9,

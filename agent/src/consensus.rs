@@ -173,6 +173,7 @@ mod tests {
             pairing: crate::fusion::Pairing::OneToOne,
             own_unmatched: crate::fusion::OwnUnmatched::Scaled,
             keep_min_weight: 0.0,
+            scope: None,
         };
         let delta = 1e-4;
         let start = [
@@ -182,7 +183,8 @@ mod tests {
             Component::new(1.1, Vector2::new(10.1, 5.2), Matrix2::new(3.0, 1.0, 1.0, 1.2)),
         ];
         let weights = metropolis_weights(4, &[(0, 1), (1, 2), (2, 3)]).unwrap();
-        let mut maps: Vec<GmMap> = start.iter().map(|c| GmMap { components: vec![*c], delta }).collect();
+        let mut maps: Vec<GmMap> =
+            start.iter().map(|c| GmMap { components: vec![*c], delta, viewpoint: None }).collect();
         for _ in 0..200 {
             let prev = maps.clone();
             maps = (0..4)

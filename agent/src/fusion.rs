@@ -12,6 +12,8 @@
 use crate::config::FilterConfig;
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, total_order_key, GmMap, ReducerConfig};
+use crate::models::Pose;
+pub use scope::{CollectiveFov, FusionScope, Sight};
 
 /// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
 /// of the gate (see [`PoweredMap`]); the slack only guards against the rounding of the bounds
@@ -37,6 +39,10 @@ pub struct FusionConfig {
     /// With [`OwnUnmatched::Kept`], only own unmatched components at least this heavy are
     /// kept; lighter ones (clutter remnants, fresh births) follow (40).
     pub keep_min_weight: f64,
+    /// With `Some`, each pairwise fusion is restricted to the collective field of view of its
+    /// two vehicles seen through this geometry (Remark 4, [`FusionScope::CollectiveFov`]);
+    /// `None` fuses the whole map.
+    pub scope: Option<Sight>,
 }
 
 impl FusionConfig {
@@ -106,6 +112,10 @@ impl From<&FilterConfig> for FusionConfig {
             pairing: c.fusion_pairing,
             own_unmatched: c.fusion_own_unmatched,
             keep_min_weight: c.fusion_keep_min_weight,
+            scope: match c.fusion_scope {
+                FusionScope::WholeMap => None,
+                FusionScope::CollectiveFov => Some(Sight { sensor: c.sensor, fov: c.fov }),
+            },
         }
     }
 }
@@ -227,7 +237,7 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
         return own.clone();
     }
     if pi_own <= 0.0 {
-        return GmMap { components: other.components.clone(), delta: own.delta };
+        return GmMap { components: other.components.clone(), delta: own.delta, viewpoint: None };
     }
     let prepared = PoweredMap::new(other, 1.0 - pi_own);
     fuse_powered(&own.components, own.delta, pi_own, &prepared, cfg)
@@ -238,7 +248,7 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
 fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, cfg: &FusionConfig) -> GmMap {
     if pi_own.is_nan() || pi_own <= 0.0 {
         // [A]^0 = 1: only the other side remains (exponent 1 in a chain).
-        return GmMap { components: other.powered.clone(), delta };
+        return GmMap { components: other.powered.clone(), delta, viewpoint: None };
     }
     // Step 2: gated pairs, in (k, n) order.
     let mut pairs: Vec<GatedPair> = Vec::new();
@@ -259,7 +269,7 @@ fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, 
         |k| own[k].power(pi_own),
         |k, a| cfg.own_unmatched_component(&own[k], a, &rule),
     );
-    GmMap { components, delta }
+    GmMap { components, delta, viewpoint: None }
 }
 
 /// Step 2 of [`fuse_pair`] for one own component `c`: appends its gated partners `(n, T)` in
@@ -391,7 +401,26 @@ fn select_pairs(pairs: &[GatedPair], own_copied: &[bool], other_copied: &[bool],
 #[derive(Clone, Debug)]
 struct ChainStep {
     own_exponent: f64,
+    /// The neighbour's map raised to its exponent; with a scope, only its part inside.
     other: PoweredMap,
+    /// The collective field of view of the step (Remark 4), or `None` for the whole map.
+    scope: Option<CollectiveFov>,
+}
+
+impl ChainStep {
+    /// The step applied to `acc` by `fuse_inside` (the fusion (39)-(47) followed by the
+    /// reduction): on the whole of `acc` without a scope; with one, on the components inside
+    /// the collective field of view, those outside coming first, unchanged and in order.
+    fn apply(&self, acc: &[Component], fuse_inside: impl FnOnce(&[Component]) -> Vec<Component>) -> Vec<Component> {
+        match &self.scope {
+            None => fuse_inside(acc),
+            Some(scope) => {
+                let (mut outside, inside) = scope.split(acc);
+                outside.extend(fuse_inside(&inside));
+                outside
+            }
+        }
+    }
 }
 
 /// The neighbours of one vehicle for one consensus iteration ℓ, prepared once and applied to
@@ -418,6 +447,20 @@ impl Neighbourhood {
     /// skipped (exact, `D^0 = 1`), and a zero own weight drops the particle's own map.
     #[must_use]
     pub fn new(own_weight: f64, neighbours: &[(f64, &GmMap)], cfg: FusionConfig) -> Self {
+        Self::viewed_from(None, own_weight, neighbours, cfg)
+    }
+
+    /// [`Neighbourhood::new`] for a vehicle whose pose estimate is `own_view`: with a scope in
+    /// `cfg`, every step whose neighbour map carries its sender's viewpoint is restricted to the
+    /// two vehicles' collective field of view (Remark 4); steps without both viewpoints fuse
+    /// the whole map.
+    #[must_use]
+    pub fn viewed_from(
+        own_view: Option<Pose>,
+        own_weight: f64,
+        neighbours: &[(f64, &GmMap)],
+        cfg: FusionConfig,
+    ) -> Self {
         let valid = |w: f64| w.is_finite() && w > 0.0;
         let mut c = if valid(own_weight) { own_weight } else { 0.0 };
         let mut steps = Vec::with_capacity(neighbours.len());
@@ -426,7 +469,15 @@ impl Neighbourhood {
                 continue;
             }
             let next = c + w;
-            steps.push(ChainStep { own_exponent: c / next, other: PoweredMap::new(map, w / next) });
+            let scope = match (cfg.scope, own_view, map.viewpoint) {
+                (Some(sight), Some(own), Some(other)) => Some(CollectiveFov { sight, own, other }),
+                _ => None,
+            };
+            let other = match &scope {
+                None => PoweredMap::new(map, w / next),
+                Some(s) => PoweredMap::new(&GmMap { components: s.inside(&map.components), ..*map }, w / next),
+            };
+            steps.push(ChainStep { own_exponent: c / next, other, scope });
             c = next;
         }
         Self { cfg, steps }
@@ -447,16 +498,18 @@ impl Neighbourhood {
     /// The consensus step (30) for one particle map `own` = `D^{r,i}_{ℓ−1}`.
     #[must_use]
     pub fn fuse(&self, own: &GmMap) -> GmMap {
-        let Some((first, rest)) = self.steps.split_first() else {
+        if self.steps.is_empty() {
             return own.clone();
-        };
-        let mut acc = fuse_powered(&own.components, own.delta, first.own_exponent, &first.other, &self.cfg);
-        reduce_components(&mut acc.components, &self.cfg.reducer);
-        for step in rest {
-            acc = fuse_powered(&acc.components, acc.delta, step.own_exponent, &step.other, &self.cfg);
-            reduce_components(&mut acc.components, &self.cfg.reducer);
         }
-        acc
+        let mut acc = own.components.clone();
+        for step in &self.steps {
+            acc = step.apply(&acc, |inside| {
+                let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
+                reduce_components(&mut f, &self.cfg.reducer);
+                f
+            });
+        }
+        GmMap { components: acc, delta: own.delta, viewpoint: None }
     }
 }
 
@@ -514,9 +567,10 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
         out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta));
     }
-    GmMap { components: out, delta: d }
+    GmMap { components: out, delta: d, viewpoint: None }
 }
 
+mod scope;
 mod shared;
 
 #[cfg(test)]

@@ -12,6 +12,12 @@ pub struct GmMap {
     pub components: Vec<Component>,
     /// The uniform term Δ: the expected number of undiscovered landmarks per unit area.
     pub delta: f64,
+    /// Where the sender stood: the pose estimate of the vehicle that broadcast this map, whose
+    /// field of view bounds the "collective FoV" of Remark 4 in a scoped fusion
+    /// ([`crate::fusion::FusionScope`]). `None` for a particle's own map and for maps whose
+    /// sender gave no pose; fusion then treats the map as covering the whole map space.
+    #[serde(default)]
+    pub viewpoint: Option<crate::models::Pose>,
 }
 
 /// Parameters of the pruning and merging reducer (Vo & Ma 2006, Table II).
@@ -28,7 +34,7 @@ pub struct ReducerConfig {
 impl GmMap {
     #[must_use]
     pub fn new(delta: f64) -> Self {
-        Self { components: Vec::new(), delta }
+        Self { components: Vec::new(), delta, viewpoint: None }
     }
 
     #[must_use]
@@ -304,6 +310,7 @@ mod tests {
         let m = GmMap {
             components: vec![comp(0.4, 0.0, 0.0, 1.0), comp(0.7, 1.0, 0.0, 1.0), comp(2.2, 2.0, 0.0, 1.0)],
             delta: 1e-4,
+            viewpoint: None,
         };
         let e = m.extract(0.5);
         assert_eq!(e.len(), 3);

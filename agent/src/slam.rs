@@ -176,6 +176,7 @@ impl Vehicle {
     pub fn broadcast_map(&self) -> GmMap {
         let mut m = self.map_estimate();
         m.components.retain(|c| c.weight >= self.cfg.broadcast_threshold);
+        m.viewpoint = Some(self.pose_estimate());
         m
     }
 
@@ -205,7 +206,7 @@ impl Vehicle {
             EstimateKind::Map => self.particles[self.best].map.to_vec(),
             EstimateKind::Eap => eap_mixture(&self.held_maps(), &self.cfg.reducer),
         };
-        GmMap { components, delta: self.cfg.delta }
+        GmMap { components, delta: self.cfg.delta, viewpoint: None }
     }
 
     /// Landmark estimates (Algorithm 1, step 7), extracted from the MAP particle's map (12)
@@ -220,7 +221,7 @@ impl Vehicle {
     /// The map the landmark estimates are extracted from: the MAP particle's (12).
     #[must_use]
     pub fn landmark_map(&self) -> GmMap {
-        GmMap { components: self.particles[self.best].map.to_vec(), delta: self.cfg.delta }
+        GmMap { components: self.particles[self.best].map.to_vec(), delta: self.cfg.delta, viewpoint: None }
     }
 
     /// One consensus iteration (30): every particle's conditional map raised to `own_weight`
@@ -232,9 +233,14 @@ impl Vehicle {
             return;
         }
         let delta = self.cfg.delta;
-        let nb = Neighbourhood::new(own_weight, neighbours, FusionConfig::from(&self.cfg));
+        let nb = Neighbourhood::viewed_from(
+            Some(self.pose_estimate()),
+            own_weight,
+            neighbours,
+            FusionConfig::from(&self.cfg),
+        );
         if self.cfg.remark3 {
-            let own = GmMap { components: self.map_estimate().components, delta };
+            let own = GmMap { components: self.map_estimate().components, delta, viewpoint: None };
             let fused = Arc::new(nb.fuse(&own).components);
             for p in &mut self.particles {
                 p.map = Arc::clone(&fused);
@@ -618,7 +624,7 @@ mod tests {
         fused.fuse(0.5, &[(0.5, &nb_map)]);
         let nb = Neighbourhood::new(0.5, &[(0.5, &nb_map)], FusionConfig::from(&cfg));
         for (p, f) in v.particles().iter().zip(fused.particles()) {
-            let expect = nb.fuse(&GmMap { components: p.map.to_vec(), delta: cfg.delta }).components;
+            let expect = nb.fuse(&GmMap { components: p.map.to_vec(), delta: cfg.delta, viewpoint: None }).components;
             assert_eq!(*f.map, expect);
         }
     }

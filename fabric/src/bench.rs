@@ -86,7 +86,7 @@ pub fn bench_map(id: usize, n: usize) -> GmMap {
             Component::new(0.5 + 1e-6 * x, Vector2::new(x, id as f64), Matrix2::new(2.0, 0.1, 0.1, 1.0 + 1e-9 * x))
         })
         .collect();
-    GmMap { components: comps, delta: 1e-4 }
+    GmMap { components: comps, delta: 1e-4, viewpoint: None }
 }
 
 const DEADLINE: Duration = Duration::from_secs(30);

@@ -36,11 +36,19 @@ impl MapCodec for GmMap {
 
     fn encode(&self) -> Result<WireMap, EncodeError> {
         wire::check_encodable(self, usize::MAX)?;
-        Ok(WireMap { delta: self.delta, components: self.components.iter().map(wire::encode_component).collect() })
+        Ok(WireMap {
+            delta: self.delta,
+            components: self.components.iter().map(wire::encode_component).collect(),
+            viewpoint: self.viewpoint.map(|p| [p.x, p.y, p.theta]),
+        })
     }
 
     fn decode(map: &WireMap) -> Self {
-        GmMap { components: map.components.iter().map(wire::decode_component).collect(), delta: map.delta }
+        GmMap {
+            components: map.components.iter().map(wire::decode_component).collect(),
+            delta: map.delta,
+            viewpoint: map.viewpoint.map(|[x, y, theta]| dmv_agent::Pose::new(x, y, theta)),
+        }
     }
 }
 
@@ -67,7 +75,7 @@ impl MapCodec for Vec<LandmarkEstimate> {
                 })
             })
             .collect::<Result<_, _>>()?;
-        Ok(WireMap { delta: 0.0, components })
+        Ok(WireMap { delta: 0.0, components, viewpoint: None })
     }
 
     fn decode(map: &WireMap) -> Self {
@@ -162,6 +170,7 @@ mod tests {
                 Component::new(2.2, Vector2::new(-1.0, 0.0), Matrix2::identity()),
             ],
             delta: 1e-4,
+            viewpoint: None,
         };
         let w = m.encode().unwrap();
         assert!(w.components.iter().all(|c| c.label == NO_LABEL));
@@ -203,7 +212,11 @@ mod tests {
         check(&|h, _| h.delta = 1e-6, KA, RejectReason::BadLandmark);
         check(&|_, c| c[0].cov_xy = 10.0, KA, RejectReason::BadCovariance);
         // a GM map (unlabelled, any weights, Δ > 0) sent to a feature-map receiver of the same code
-        let gm = GmMap { components: vec![Component::new(0.4, Vector2::zeros(), Matrix2::identity())], delta: 1e-4 };
+        let gm = GmMap {
+            components: vec![Component::new(0.4, Vector2::zeros(), Matrix2::identity())],
+            delta: 1e-4,
+            viewpoint: None,
+        };
         let gw = gm.encode().unwrap();
         let h = gw.header(KA.algorithm, 9, 1, 4, 0, 0);
         assert_eq!(validate_contents(&h, &gw.components, 8, KA), Err(RejectReason::BadLandmark));
@@ -230,6 +243,9 @@ mod tests {
             delta: 0.0,
             algorithm: KA.algorithm,
             reserved: 0,
+            view_x: 0.0,
+            view_y: 0.0,
+            view_theta: 0.0,
         };
         assert_eq!(validate(&h, &[good, good], &exp(KA)), Ok(()));
         assert_eq!(validate(&h, &[good, zero_weight], &exp(KA)), Err(RejectReason::BadLandmark));

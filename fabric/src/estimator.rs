@@ -90,7 +90,11 @@ impl StandIn {
                 Component::new(w, mean, Matrix2::new(c, 0.1, 0.1, 2.0 + 0.01 * k as f64))
             })
             .collect();
-        Self { id, map: GmMap { components: comps, delta: 1e-4 * (1 + id) as f64 }, pose: [id as f64, 0.0, 0.0] }
+        Self {
+            id,
+            map: GmMap { components: comps, delta: 1e-4 * (1 + id) as f64, viewpoint: None },
+            pose: [id as f64, 0.0, 0.0],
+        }
     }
 }
 

@@ -26,7 +26,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
 
 /// Version of the step-record layout; bumped with every change (also in the type name).
-pub const RECORD_VERSION: u32 = 2;
+pub const RECORD_VERSION: u32 = 3;
 /// The maps of a record: DMV-PHD-SLAM's (only its runs are recorded, `crate::plan::Plan::validate`).
 pub const RECORDED_FORMAT: WireFormat = crate::algorithms::Algorithm::DmvPhdSlam.wire_format();
 /// Largest scan a step record carries.
@@ -42,7 +42,7 @@ pub const RECORD_BUFFER: usize = 2;
 /// The user header of a step record.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dmvslam.StepRecordHeader.v2")]
+#[type_name("dmvslam.StepRecordHeader.v3")]
 pub struct StepRecordHeader {
     /// [`RECORD_VERSION`] of the sender.
     pub version: u32,
@@ -385,7 +385,7 @@ mod tests {
 
     fn map() -> GmMap {
         let c = Component { weight: 0.75, mean: Vector2::new(1.5, -2.25), cov: Matrix2::new(2.0, 0.5, 0.5, 3.0) };
-        GmMap { components: vec![c, Component { weight: 0.125, ..c }], delta: 1e-6 }
+        GmMap { components: vec![c, Component { weight: 0.125, ..c }], delta: 1e-6, viewpoint: None }
     }
 
     fn report() -> StepReport {
@@ -485,6 +485,6 @@ mod tests {
         let hello = hello_header(9, 3, 1234);
         assert_eq!((hello.flags, hello.map_publisher, hello.step), (RECORD_HELLO, 1234, 0));
         assert_eq!(validate(&hello, &[], 9, 3, 0, 16), Ok(()));
-        assert_eq!(unsafe { <StepRecordHeader as ZeroCopySend>::type_name() }, "dmvslam.StepRecordHeader.v2");
+        assert_eq!(unsafe { <StepRecordHeader as ZeroCopySend>::type_name() }, "dmvslam.StepRecordHeader.v3");
     }
 }

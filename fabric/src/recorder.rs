@@ -681,7 +681,7 @@ mod tests {
         let mut p = StepParts::new(0, n, 1);
         for i in 0..n {
             p.weights[i] = Some((1.0, vec![]));
-            p.maps[0][i] = Some(GmMap { components: vec![], delta: 1e-6 });
+            p.maps[0][i] = Some(GmMap { components: vec![], delta: 1e-6, viewpoint: None });
             let truth = st.vehicles[i].true_pose;
             p.records[i] = Some(VehicleStep {
                 control: st.vehicles[i].odometry,
@@ -690,7 +690,7 @@ mod tests {
                 ess: 10.0,
                 max_weight: 0.5,
                 resampled: false,
-                map: GmMap { components: vec![], delta: 1e-6 },
+                map: GmMap { components: vec![], delta: 1e-6, viewpoint: None },
                 local_ms: 1.0,
                 fusion_ms: 2.0,
                 components_sent: 5,

@@ -10,15 +10,23 @@
 //! may reallocate its data segment at most 255 times (the segment id is a u8); doubling from the
 //! initial length reaches any capacity below 2^64 in fewer than 64 steps, so the limit is never hit.
 
-use dmv_agent::{Component, GmMap};
+use dmv_agent::{Component, GmMap, Pose};
 use iceoryx2::prelude::*;
 use nalgebra::{Matrix2, Vector2};
 
 /// Version of the map wire format; bumped with every layout change (also in the type names).
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 
 /// Header flag: this is the vehicle's final map, sent once at the end of the run for the report.
 pub const FLAG_FINAL: u32 = 1;
+
+/// Header flag: `view_x/view_y/view_theta` hold the sender's pose estimate
+/// (`GmMap::viewpoint`, the field of view Remark 4's scoped fusion needs); without it the
+/// three fields are zero.
+pub const FLAG_VIEWPOINT: u32 = 2;
+
+/// Every flag this version defines; another set bit is a later layout.
+const KNOWN_FLAGS: u32 = FLAG_FINAL | FLAG_VIEWPOINT;
 
 /// The label of a component that has none (every component of a Gaussian-mixture map). Never a
 /// landmark label: known association numbers its own labels down from `u64::MAX − 1`
@@ -49,7 +57,7 @@ pub struct WireFormat {
 /// The user header of a map sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("dmvslam.MapHeader.v2")]
+#[type_name("dmvslam.MapHeader.v3")]
 pub struct MapHeader {
     /// [`WIRE_VERSION`] of the sender.
     pub version: u32,
@@ -71,6 +79,10 @@ pub struct MapHeader {
     pub algorithm: u32,
     /// Zero in this version (a set bit is a later layout: rejected as [`RejectReason::BadVersion`]).
     pub reserved: u32,
+    /// The sender's pose estimate `[ξ η θ]` when [`FLAG_VIEWPOINT`] is set (since version 3).
+    pub view_x: f64,
+    pub view_y: f64,
+    pub view_theta: f64,
 }
 
 /// One weighted Gaussian component `α N(m; μ, P)` with the symmetric `P` stored once, or one
@@ -234,20 +246,22 @@ pub struct WireMap {
     /// Δ of (26); 0 in a feature map.
     pub delta: f64,
     pub components: Vec<WireComponent>,
+    /// The sender's pose estimate `[ξ η θ]`, if it sent one ([`FLAG_VIEWPOINT`]).
+    pub viewpoint: Option<[f64; 3]>,
 }
 
 impl WireMap {
     /// The buffer's contents as received (the caller has validated them).
     #[must_use]
     pub fn of_sample(h: &MapHeader, comps: &[WireComponent]) -> Self {
-        Self { delta: h.delta, components: comps.to_vec() }
+        Self { delta: h.delta, components: comps.to_vec(), viewpoint: header_viewpoint(h) }
     }
 
     /// The header of this map as sent by `agent` of `algorithm` in round (step, iteration).
     #[must_use]
     pub fn header(&self, algorithm: u32, run_id: u64, agent: u32, step: u64, iteration: u32, flags: u32) -> MapHeader {
         let round = Round { run_id, agent, step, iteration, flags };
-        map_header(self.components.len(), self.delta, algorithm, round)
+        map_header(self.components.len(), self.delta, self.viewpoint, algorithm, round)
     }
 
     /// Number of components (Gaussian components or landmarks).
@@ -309,7 +323,8 @@ pub fn header_for(
     iteration: u32,
     flags: u32,
 ) -> MapHeader {
-    map_header(map.components.len(), map.delta, algorithm, Round { run_id, agent, step, iteration, flags })
+    let view = map.viewpoint.map(|p| [p.x, p.y, p.theta]);
+    map_header(map.components.len(), map.delta, view, algorithm, Round { run_id, agent, step, iteration, flags })
 }
 
 /// Who sends a map, and in which round.
@@ -321,12 +336,13 @@ struct Round {
     flags: u32,
 }
 
-/// The header of a map of `count` components with uniform term `delta` ([`header_for`],
-/// [`WireMap::header`]).
-fn map_header(count: usize, delta: f64, algorithm: u32, r: Round) -> MapHeader {
+/// The header of a map of `count` components with uniform term `delta` and the sender's
+/// viewpoint ([`header_for`], [`WireMap::header`]).
+fn map_header(count: usize, delta: f64, view: Option<[f64; 3]>, algorithm: u32, r: Round) -> MapHeader {
+    let [view_x, view_y, view_theta] = view.unwrap_or_default();
     MapHeader {
         version: WIRE_VERSION,
-        flags: r.flags,
+        flags: if view.is_some() { r.flags | FLAG_VIEWPOINT } else { r.flags & !FLAG_VIEWPOINT },
         run_id: r.run_id,
         agent: r.agent,
         iteration: r.iteration,
@@ -335,7 +351,16 @@ fn map_header(count: usize, delta: f64, algorithm: u32, r: Round) -> MapHeader {
         delta,
         algorithm,
         reserved: 0,
+        view_x,
+        view_y,
+        view_theta,
     }
+}
+
+/// The sender's viewpoint of a (validated) header, if it carries one.
+#[must_use]
+pub fn header_viewpoint(h: &MapHeader) -> Option<[f64; 3]> {
+    (h.flags & FLAG_VIEWPOINT != 0).then_some([h.view_x, h.view_y, h.view_theta])
 }
 
 /// Checks that `map` can be encoded exactly within `capacity` components.
@@ -386,7 +411,11 @@ pub fn decode_component(w: &WireComponent) -> Component {
 /// The Gaussian-mixture map of a (validated) header and slice.
 #[must_use]
 pub fn decode_map(header: &MapHeader, comps: &[WireComponent]) -> GmMap {
-    GmMap { components: comps.iter().map(decode_component).collect(), delta: header.delta }
+    GmMap {
+        components: comps.iter().map(decode_component).collect(),
+        delta: header.delta,
+        viewpoint: header_viewpoint(header).map(|[x, y, theta]| Pose::new(x, y, theta)),
+    }
 }
 
 /// Structural checks that need no round context: version, algorithm, capacity, count, values,
@@ -397,8 +426,16 @@ pub fn validate_contents(
     capacity: usize,
     format: WireFormat,
 ) -> Result<(), RejectReason> {
-    if h.version != WIRE_VERSION || h.reserved != 0 {
+    if h.version != WIRE_VERSION || h.reserved != 0 || h.flags & !KNOWN_FLAGS != 0 {
         return Err(RejectReason::BadVersion);
+    }
+    let view = [h.view_x, h.view_y, h.view_theta];
+    if h.flags & FLAG_VIEWPOINT == 0 {
+        if view.iter().any(|v| v.to_bits() != 0) {
+            return Err(RejectReason::BadVersion);
+        }
+    } else if !view.iter().all(|v| v.is_finite()) {
+        return Err(RejectReason::NonFinite);
     }
     if h.algorithm != format.algorithm {
         return Err(RejectReason::WrongAlgorithm);
@@ -486,6 +523,7 @@ mod tests {
                 Component::new(1e-300, Vector2::new(f64::MAX, 0.0), Matrix2::new(1e-5, -1e-6, -1e-6, 4.0)),
             ],
             delta: 85.0 / (900.0 * 900.0),
+            viewpoint: None,
         }
     }
 
@@ -501,12 +539,48 @@ mod tests {
 
     #[test]
     fn layout_is_fixed() {
-        // six f64 and the u64 label; the v1 header plus the algorithm and a reserved u32
+        // six f64 and the u64 label; the v1 header plus the algorithm and a reserved u32, and
+        // since v3 the sender's viewpoint (three f64). The component layout is that of v2.
         assert_eq!(COMPONENT_BYTES, 56);
-        assert_eq!(core::mem::size_of::<MapHeader>(), 56);
-        assert_eq!(unsafe { <MapHeader as ZeroCopySend>::type_name() }, "dmvslam.MapHeader.v2");
+        assert_eq!(core::mem::size_of::<MapHeader>(), 80);
+        assert_eq!(unsafe { <MapHeader as ZeroCopySend>::type_name() }, "dmvslam.MapHeader.v3");
         assert_eq!(unsafe { <WireComponent as ZeroCopySend>::type_name() }, "dmvslam.WireComponent.v2");
-        assert_eq!(WIRE_VERSION, 2);
+        assert_eq!(WIRE_VERSION, 3);
+    }
+
+    #[test]
+    fn the_viewpoint_travels_in_the_header() {
+        let mut m = map();
+        let (h, w) = wire(&m);
+        assert_eq!((h.flags & FLAG_VIEWPOINT, h.view_x, h.view_y, h.view_theta), (0, 0.0, 0.0, 0.0));
+        assert_eq!(decode_map(&h, &w).viewpoint, None);
+        m.viewpoint = Some(Pose::new(-0.1 - 0.2, 1e300, -std::f64::consts::PI));
+        let (h, w) = wire(&m);
+        assert_eq!(h.flags, FLAG_VIEWPOINT);
+        assert_eq!(validate(&h, &w, &exp(&[2])), Ok(()));
+        let back = decode_map(&h, &w);
+        assert_eq!(back, m, "bit-exact, the viewpoint included");
+        assert_eq!(WireMap::of_sample(&h, &w).viewpoint, Some([-0.1 - 0.2, 1e300, -std::f64::consts::PI]));
+        // the digest is over Δ and the components only
+        assert_eq!(map_digest(&back), map_digest(&map()));
+        // a final map keeps both flags
+        let fin = header_for(&m, GM.algorithm, 7, 2, 3, 1, FLAG_FINAL);
+        assert_eq!(fin.flags, FLAG_FINAL | FLAG_VIEWPOINT);
+    }
+
+    #[test]
+    fn a_bad_viewpoint_is_rejected() {
+        let mut m = map();
+        m.viewpoint = Some(Pose::new(1.0, 2.0, 0.5));
+        let (h, w) = wire(&m);
+        let e = exp(&[2]);
+        assert_eq!(validate(&MapHeader { view_y: f64::NAN, ..h }, &w, &e), Err(RejectReason::NonFinite));
+        assert_eq!(validate(&MapHeader { view_theta: f64::INFINITY, ..h }, &w, &e), Err(RejectReason::NonFinite));
+        // view fields without the flag, or a flag this version does not know: a later layout
+        assert_eq!(validate(&MapHeader { flags: 0, ..h }, &w, &e), Err(RejectReason::BadVersion));
+        assert_eq!(validate(&MapHeader { flags: FLAG_VIEWPOINT | 4, ..h }, &w, &e), Err(RejectReason::BadVersion));
+        let (plain, _) = wire(&map());
+        assert_eq!(validate(&MapHeader { view_x: -0.0, ..plain }, &w, &e), Err(RejectReason::BadVersion));
     }
 
     #[test]

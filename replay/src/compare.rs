@@ -171,7 +171,14 @@ mod tests {
             adjacency: Adjacency { t: 4, edges: vec![(0, 1)], weights: vec![] },
             maps: (0..2)
                 .flat_map(|round| {
-                    (0..2).map(move |vehicle| MapMessage { t: 4, round, vehicle, delta: 1e-6, components: vec![c; 3] })
+                    (0..2).map(move |vehicle| MapMessage {
+                        t: 4,
+                        round,
+                        vehicle,
+                        delta: 1e-6,
+                        components: vec![c; 3],
+                        viewpoint: None,
+                    })
                 })
                 .collect(),
             estimates: vec![],

@@ -179,17 +179,32 @@ pub struct MapMessage {
     /// The uniform term Δ of `D(m) = G(m) + Δ` (26).
     pub delta: f64,
     pub components: Vec<ComponentRecord>,
+    /// The publisher's pose estimate sent with the map (`GmMap::viewpoint`), `null` if none;
+    /// absent in logs written before it was recorded.
+    #[serde(default)]
+    pub viewpoint: Option<Pose>,
 }
 
 impl MapMessage {
     /// The message for `map`; fails on a covariance that is not exactly symmetric.
     pub fn from_map(t: u64, round: u32, vehicle: usize, map: &GmMap) -> Result<Self, AsymmetricCovariance> {
-        Ok(Self { t, round, vehicle, delta: map.delta, components: component_records(&map.components)? })
+        Ok(Self {
+            t,
+            round,
+            vehicle,
+            delta: map.delta,
+            components: component_records(&map.components)?,
+            viewpoint: map.viewpoint,
+        })
     }
 
     #[must_use]
     pub fn to_map(&self) -> GmMap {
-        GmMap { components: self.components.iter().map(ComponentRecord::to_component).collect(), delta: self.delta }
+        GmMap {
+            components: self.components.iter().map(ComponentRecord::to_component).collect(),
+            delta: self.delta,
+            viewpoint: self.viewpoint,
+        }
     }
 }
 
@@ -214,7 +229,11 @@ impl Estimate {
     /// The estimated map PHD `Σ w N(·) + Δ` of this record.
     #[must_use]
     pub fn to_map(&self) -> GmMap {
-        GmMap { components: self.components.iter().map(ComponentRecord::to_component).collect(), delta: self.delta }
+        GmMap {
+            components: self.components.iter().map(ComponentRecord::to_component).collect(),
+            delta: self.delta,
+            viewpoint: None,
+        }
     }
 }
 
@@ -515,7 +534,7 @@ mod tests {
     #[test]
     fn maps_convert_both_ways() {
         let c = Component { weight: 0.25, mean: Vector2::new(3.0, 4.0), cov: Matrix2::new(1.0, -0.5, -0.5, 2.0) };
-        let map = GmMap { components: vec![c, c], delta: 1e-7 };
+        let map = GmMap { components: vec![c, c], delta: 1e-7, viewpoint: None };
         let m = MapMessage::from_map(2, 1, 3, &map).unwrap();
         assert_eq!((m.t, m.round, m.vehicle, m.components.len()), (2, 1, 3, 2));
         assert_eq!(m.to_map(), map);
@@ -536,7 +555,7 @@ mod tests {
 
     #[test]
     fn non_finite_fields_are_named() {
-        let mut m = MapMessage { t: 3, round: 0, vehicle: 1, delta: 1e-6, components: vec![] };
+        let mut m = MapMessage { t: 3, round: 0, vehicle: 1, delta: 1e-6, components: vec![], viewpoint: None };
         assert_eq!(m.first_non_finite(), None);
         m.components = vec![ComponentRecord { w: 1.0, mx: 0.0, my: 0.0, pxx: 1.0, pxy: f64::NAN, pyy: 1.0 }; 2];
         let (field, v) = m.first_non_finite().unwrap();

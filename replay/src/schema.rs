@@ -30,6 +30,14 @@ fn pose() -> Value {
     object("Planar pose [x y theta]", json!({ "x": num("x [m]"), "y": num("y [m]"), "theta": num("heading [rad]") }))
 }
 
+/// `schema` that also admits `null`.
+fn nullable(mut schema: Value, description: &str) -> Value {
+    let ty = schema["type"].clone();
+    schema["type"] = json!([ty, "null"]);
+    schema["description"] = json!(description);
+    schema
+}
+
 fn components() -> Value {
     json!({
         "type": "array",
@@ -160,6 +168,7 @@ pub fn schema_for(topic: &str) -> Option<(&'static str, Value)> {
                     "vehicle": int("publishing vehicle"),
                     "delta": num("uniform term Delta"),
                     "components": components(),
+                    "viewpoint": nullable(pose(), "publisher's pose estimate sent with the map, or null"),
                 }),
             ),
         ),
@@ -355,8 +364,15 @@ pub(crate) mod tests {
             ),
             (
                 "/maps",
-                serde_json::to_value(MapMessage { t: 1, round: 0, vehicle: 1, delta: 0.1, components: vec![c] })
-                    .unwrap(),
+                serde_json::to_value(MapMessage {
+                    t: 1,
+                    round: 0,
+                    vehicle: 1,
+                    delta: 0.1,
+                    components: vec![c],
+                    viewpoint: Some(dmv_agent::Pose::new(1.0, 2.0, 0.5)),
+                })
+                .unwrap(),
             ),
             (
                 "/estimates",

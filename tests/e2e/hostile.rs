@@ -5,7 +5,9 @@ use dmv_fabric::recorder::RecordTarget;
 use dmv_fabric::scan_wire::{ScanHeader, WireMeasurement, SCAN_FORMAT_VERSION, SCAN_LABELLED};
 use dmv_fabric::services::{create_node, map_publisher, map_service, scan_publisher, scan_service};
 use dmv_fabric::topology::TopologySpec;
-use dmv_fabric::wire::{MapHeader, MapKind, RejectReason, WireComponent, NO_LABEL, WIRE_VERSION};
+use dmv_fabric::wire::{
+    MapHeader, MapKind, RejectReason, WireComponent, FLAG_FINAL, FLAG_VIEWPOINT, NO_LABEL, WIRE_VERSION,
+};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -41,6 +43,8 @@ fn corrupt(kind: usize, map: MapKind, h: &mut MapHeader, c: &mut [WireComponent]
         13 if map == MapKind::Gaussian => c[0].label = 42,
         13 => c[0].label = NO_LABEL,
         14 if map == MapKind::Landmarks => c[0].weight = 0.5,
+        // the sender's viewpoint (what a scoped fusion reads the neighbour's FoV from)
+        14 if h.flags & FLAG_VIEWPOINT != 0 => h.view_theta = f64::NAN,
         15 if map == MapKind::Landmarks => h.delta = 1e-3,
         _ => {} // an exact copy of vehicle 1's map of this round
     }
@@ -73,7 +77,7 @@ pub fn start_hostile(plan: &Plan, l: usize, stop: Arc<AtomicBool>) -> std::threa
             listener.timed_wait(|_| {}, Duration::from_millis(100)).unwrap();
             while let Some(s) = sub.receive().unwrap() {
                 let h = *s.user_header();
-                if s.origin() == publisher.id() || h.agent != 1 || h.flags != 0 || s.payload().is_empty() {
+                if s.origin() == publisher.id() || h.agent != 1 || h.flags & FLAG_FINAL != 0 || s.payload().is_empty() {
                     continue;
                 }
                 let mut comps: Vec<WireComponent> = s.payload().to_vec();

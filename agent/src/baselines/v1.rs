@@ -353,7 +353,7 @@ impl V1Vehicle {
             .collect();
         all.append(&mut rest);
         reduce_components(&mut all, &cfg.reducer);
-        GmMap { components: all, delta: cfg.delta }
+        GmMap { components: all, delta: cfg.delta, viewpoint: None }
     }
 
     /// What V1 broadcasts: `D̂` without the components lighter than the broadcast threshold (the

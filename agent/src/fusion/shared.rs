@@ -51,7 +51,7 @@ impl StepCache {
     fn fuse(&mut self, own: &[Component], delta: f64, step: &ChainStep, cfg: &FusionConfig) -> GmMap {
         let pi = step.own_exponent;
         if pi.is_nan() || pi <= 0.0 {
-            return GmMap { components: step.other.powered.clone(), delta };
+            return GmMap { components: step.other.powered.clone(), delta, viewpoint: None };
         }
         let rule = UnmatchedRule::new(pi, delta);
         let mut ids = Vec::with_capacity(own.len());
@@ -77,7 +77,7 @@ impl StepCache {
         let entries = &self.entries;
         let components =
             assemble(own, &mut pairs, &step.other, cfg, |k| entries[ids[k]].power, |k, _| entries[ids[k]].unmatched);
-        GmMap { components, delta }
+        GmMap { components, delta, viewpoint: None }
     }
 }
 
@@ -92,7 +92,7 @@ impl Neighbourhood {
     #[must_use]
     pub fn fuse_many(&self, maps: &[&[Component]], delta: f64) -> Vec<GmMap> {
         if self.steps.is_empty() {
-            return maps.iter().map(|m| GmMap { components: m.to_vec(), delta }).collect();
+            return maps.iter().map(|m| GmMap { components: m.to_vec(), delta, viewpoint: None }).collect();
         }
         let run = maps.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
         let fused: Vec<Vec<GmMap>> = maps
@@ -107,15 +107,14 @@ impl Neighbourhood {
 
     /// The chain of [`Neighbourhood::fuse`] for one map, each step through its memo.
     fn fuse_cached(&self, own: &[Component], delta: f64, caches: &mut [StepCache]) -> GmMap {
-        let mut acc: Option<GmMap> = None;
+        let mut acc = own.to_vec();
         for (step, cache) in self.steps.iter().zip(caches.iter_mut()) {
-            let mut next = match &acc {
-                None => cache.fuse(own, delta, step, &self.cfg),
-                Some(a) => cache.fuse(&a.components, a.delta, step, &self.cfg),
-            };
-            reduce_components(&mut next.components, &self.cfg.reducer);
-            acc = Some(next);
+            acc = step.apply(&acc, |inside| {
+                let mut f = cache.fuse(inside, delta, step, &self.cfg).components;
+                reduce_components(&mut f, &self.cfg.reducer);
+                f
+            });
         }
-        acc.unwrap_or_else(|| GmMap { components: own.to_vec(), delta })
+        GmMap { components: acc, delta, viewpoint: None }
     }
 }

@@ -14,6 +14,7 @@ const CFG: FusionConfig = FusionConfig {
     pairing: Pairing::AllGated,
     own_unmatched: OwnUnmatched::Scaled,
     keep_min_weight: 0.0,
+    scope: None,
 };
 /// Remark 4 off, to exercise the products themselves.
 const NO_R4: FusionConfig = FusionConfig { consensus_epsilon: -1.0, ..CFG };
@@ -23,7 +24,7 @@ fn comp(w: f64, x: f64, y: f64, cov: Matrix2<f64>) -> Component {
 }
 
 fn map(delta: f64, comps: Vec<Component>) -> GmMap {
-    GmMap { components: comps, delta }
+    GmMap { components: comps, delta, viewpoint: None }
 }
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
@@ -147,7 +148,7 @@ fn exponent_edge_cases_are_exact() {
 fn by_mean(m: &GmMap) -> GmMap {
     let mut c = m.components.clone();
     c.sort_by(|a, b| a.mean.x.total_cmp(&b.mean.x).then(a.mean.y.total_cmp(&b.mean.y)));
-    GmMap { components: c, delta: m.delta }
+    GmMap { components: c, delta: m.delta, viewpoint: None }
 }
 
 fn arb_cov() -> impl Strategy<Value = Matrix2<f64>> {
@@ -342,8 +343,8 @@ fn chain_output_is_reduced() {
 #[test]
 fn one_to_one_pairing_does_not_inflate() {
     let c = |w: f64, x: f64| Component::new(w, Vector2::new(x, 0.0), Matrix2::identity());
-    let own = GmMap { components: vec![c(0.5, 0.0), c(0.5, 0.4)], delta: 1e-4 };
-    let other = GmMap { components: vec![c(0.5, 0.05), c(0.5, 0.45)], delta: 1e-4 };
+    let own = GmMap { components: vec![c(0.5, 0.0), c(0.5, 0.4)], delta: 1e-4, viewpoint: None };
+    let other = GmMap { components: vec![c(0.5, 0.05), c(0.5, 0.45)], delta: 1e-4, viewpoint: None };
     let all = fuse_pair(&own, 0.5, &other, &NO_R4);
     let one = fuse_pair(&own, 0.5, &other, &FusionConfig { pairing: Pairing::OneToOne, ..NO_R4 });
     assert_eq!(all.len(), 4);
@@ -353,8 +354,8 @@ fn one_to_one_pairing_does_not_inflate() {
     assert!((one.components[1].mean.x - 0.425).abs() < 1e-12);
     assert!(one.total_weight() < 0.75 * all.total_weight());
     // a heavy landmark and a light remnant beside it against one neighbour component
-    let own = GmMap { components: vec![c(1.0, 0.0), c(0.01, 1.0)], delta: 1e-4 };
-    let other = GmMap { components: vec![c(1.0, 0.1)], delta: 1e-4 };
+    let own = GmMap { components: vec![c(1.0, 0.0), c(0.01, 1.0)], delta: 1e-4, viewpoint: None };
+    let other = GmMap { components: vec![c(1.0, 0.1)], delta: 1e-4, viewpoint: None };
     let one = fuse_pair(&own, 0.5, &other, &FusionConfig { pairing: Pairing::OneToOne, ..NO_R4 });
     assert_eq!(one.len(), 2);
     let remnant = one.components[1];
@@ -451,7 +452,8 @@ proptest! {
                                         weights in prop::collection::vec(0.05..1.0f64, 2..5),
                                         eps in prop::sample::select(vec![-1.0, 1e-9, 0.3]),
                                         pairing in prop::sample::select(vec![Pairing::AllGated, Pairing::OneToOne]),
-                                        own_unmatched in prop::sample::select(vec![OwnUnmatched::Scaled, OwnUnmatched::Kept])) {
+                                        own_unmatched in prop::sample::select(vec![OwnUnmatched::Scaled, OwnUnmatched::Kept]),
+                                        views in prop::option::of(prop::collection::vec((-9.0..9.0f64, -4.0..4.0f64, -PI..PI), 4))) {
         // Neighbour maps: some components copied from the particle maps (Remark 4 pairs) and
         // some of their own.
         let mut nb_comps: Vec<Component> = extra.components.clone();
@@ -461,12 +463,22 @@ proptest! {
                 nb_comps.push(*c);
             }
         }
-        let nb_maps: Vec<GmMap> =
+        // With `views`, the fusion is scoped (Remark 4) to 6 m half discs around the own and the
+        // neighbours' viewpoints, so components fall inside and outside; one neighbour of
+        // three sends no viewpoint and is fused whole.
+        let pose = |v: &(f64, f64, f64)| Pose::new(v.0, v.1, v.2);
+        let mut nb_maps: Vec<GmMap> =
             (0..weights.len() - 1).map(|s| map(1e-4, nb_comps.iter().skip(s).step_by(s + 1).copied().collect())).collect();
+        if let Some(v) = &views {
+            for (s, m) in nb_maps.iter_mut().enumerate() {
+                m.viewpoint = (s != 1).then(|| pose(&v[s + 1]));
+            }
+        }
         let total: f64 = weights.iter().sum();
         let nb: Vec<(f64, &GmMap)> = weights[1..].iter().zip(&nb_maps).map(|(&w, m)| (w / total, m)).collect();
-        let cfg = FusionConfig { consensus_epsilon: eps, pairing, own_unmatched, keep_min_weight: 0.5, ..CFG };
-        let n = Neighbourhood::new(weights[0] / total, &nb, cfg);
+        let scope = views.as_ref().map(|_| small_sight());
+        let cfg = FusionConfig { consensus_epsilon: eps, pairing, own_unmatched, keep_min_weight: 0.5, scope, ..CFG };
+        let n = Neighbourhood::viewed_from(views.as_ref().map(|v| pose(&v[0])), weights[0] / total, &nb, cfg);
         let slices: Vec<&[Component]> = maps.iter().map(|m| &m.components[..]).collect();
         let many = n.fuse_many(&slices, 1e-4);
         let each: Vec<GmMap> = maps.iter().map(|m| n.fuse(m)).collect();
@@ -489,4 +501,64 @@ fn fuse_many_of_repeated_maps_with_remark4_copies() {
         let slices: Vec<&[Component]> = (0..40).map(|_| &own.components[..]).collect();
         assert!(n.fuse_many(&slices, 1e-4).iter().all(|m| *m == expect));
     }
+}
+
+/// A sensor that sees the half disc of radius `r` ahead.
+fn sight(r: f64) -> Sight {
+    Sight {
+        sensor: crate::models::RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.01, bearing_offset: 0.0 },
+        fov: crate::models::FieldOfView { min_range: 0.0, max_range: r, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
+    }
+}
+
+fn small_sight() -> Sight {
+    sight(6.0)
+}
+
+/// Remark 4 scoping, hand-built: own at the origin facing +x sees x ∈ [0, 10], the neighbour
+/// at (30, 0) facing −x sees x ∈ [20, 30]. Own B (x = 15) is outside both and stays as it is;
+/// neighbour D (x = −15) is outside both and is not imported; the rest is the whole-map fusion
+/// of the two restricted maps, after the untouched own components.
+#[test]
+fn scoped_fusion_leaves_the_outside_alone() {
+    let i = Matrix2::identity();
+    let (a, b, c) = (comp(1.0, 5.0, 0.0, i), comp(1.0, 15.0, 0.0, i), comp(0.9, 21.0, 0.0, i));
+    let (a2, d, e) = (comp(0.8, 5.1, 0.0, i), comp(1.0, -15.0, 0.0, i), comp(0.7, 29.0, 0.0, i));
+    let own = map(1e-4, vec![a, b, c]);
+    let mut other = map(1e-4, vec![a2, d, e]);
+    other.viewpoint = Some(Pose::new(30.0, 0.0, PI));
+    let cfg = FusionConfig { scope: Some(sight(10.0)), ..CFG };
+    let own_view = Some(Pose::new(0.0, 0.0, 0.0));
+    let scoped = Neighbourhood::viewed_from(own_view, 0.5, &[(0.5, &other)], cfg).fuse(&own);
+    let inside = Neighbourhood::new(0.5, &[(0.5, &map(1e-4, vec![a2, e]))], CFG).fuse(&map(1e-4, vec![a, c]));
+    let mut expect = vec![b];
+    expect.extend(inside.components);
+    assert_eq!(scoped.components, expect);
+    assert_eq!(scoped.components.len(), 4, "A·A', B, C by (40), E by (41): {scoped:?}");
+    assert!(!scoped.components.iter().any(|x| x.mean.x < 0.0), "D imported: {scoped:?}");
+    // and unscoped, B decays by (40) and D is imported by (41)
+    let whole = Neighbourhood::new(0.5, &[(0.5, &other)], CFG).fuse(&own);
+    assert!(!whole.components.contains(&b));
+    assert!(whole.components.iter().any(|x| x.mean.x < 0.0));
+}
+
+/// Without both viewpoints, or without a scope in the configuration, a scoped neighbourhood
+/// fuses the whole map.
+#[test]
+fn scoped_fusion_falls_back_to_the_whole_map() {
+    let i = Matrix2::identity();
+    let own = map(1e-4, vec![comp(1.0, 5.0, 0.0, i), comp(1.0, 15.0, 0.0, i)]);
+    let mut other = map(1e-4, vec![comp(0.8, 5.1, 0.0, i), comp(1.0, -15.0, 0.0, i)]);
+    let whole = Neighbourhood::new(0.5, &[(0.5, &other)], CFG).fuse(&own);
+    let scoped = FusionConfig { scope: Some(sight(10.0)), ..CFG };
+    let view = Some(Pose::new(0.0, 0.0, 0.0));
+    // the neighbour sent no viewpoint
+    assert_eq!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], scoped).fuse(&own), whole);
+    other.viewpoint = Some(Pose::new(30.0, 0.0, PI));
+    // no own viewpoint
+    assert_eq!(Neighbourhood::viewed_from(None, 0.5, &[(0.5, &other)], scoped).fuse(&own), whole);
+    // no scope configured
+    let whole_with_view = Neighbourhood::new(0.5, &[(0.5, &other)], CFG).fuse(&own);
+    assert_eq!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], CFG).fuse(&own), whole_with_view);
+    assert_eq!(whole_with_view, whole);
 }

@@ -130,6 +130,8 @@ pub fn step(t: u64, n: usize, comps: usize, rounds: u32, with_truth: bool) -> St
                 vehicle: v,
                 delta,
                 components: components(t + u64::from(round), v, comps),
+                // every other message carries its publisher's pose, the rest none
+                viewpoint: (v % 2 == 0).then(|| true_pose(t, v)),
             });
         }
     }
