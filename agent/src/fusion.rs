@@ -501,15 +501,34 @@ impl Neighbourhood {
         if self.steps.is_empty() {
             return own.clone();
         }
-        let mut acc = own.components.clone();
+        let components = self.chain(&own.components, |step, inside| {
+            let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
+            reduce_components(&mut f, &self.cfg.reducer);
+            f
+        });
+        GmMap { components, delta: own.delta, viewpoint: None }
+    }
+
+    /// The chain of steps over `own`, `fuse_step` fusing (and reducing) the part a step
+    /// touches. When every step is scoped, the components outside all their collective fields
+    /// of view (most of a map) are set aside first and come first in the result, unchanged and
+    /// in order: no step would touch them, and the parts the steps fuse are the same as in the
+    /// step-by-step chain, in the same order.
+    fn chain(
+        &self,
+        own: &[Component],
+        mut fuse_step: impl FnMut(&ChainStep, &[Component]) -> Vec<Component>,
+    ) -> Vec<Component> {
+        let scopes: Option<Vec<&CollectiveFov>> = self.steps.iter().map(|s| s.scope.as_ref()).collect();
+        let (mut aside, mut acc) = match scopes {
+            Some(scopes) if !scopes.is_empty() => own.iter().partition(|c| !scopes.iter().any(|s| s.covers(&c.mean))),
+            _ => (Vec::new(), own.to_vec()),
+        };
         for step in &self.steps {
-            acc = step.apply(&acc, |inside| {
-                let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
-                reduce_components(&mut f, &self.cfg.reducer);
-                f
-            });
+            acc = step.apply(&acc, |inside| fuse_step(step, inside));
         }
-        GmMap { components: acc, delta: own.delta, viewpoint: None }
+        aside.append(&mut acc);
+        aside
     }
 }
 

@@ -126,13 +126,17 @@ fn condition<const N: usize>(
                 if used[j] || c.weight < cfg.min_weight {
                     continue;
                 }
+                // cheap pre-gate on range before the 2x2 algebra
+                let range_gate = 10.0 * sensor.sigma_range + 3.0 * c.cov[(0, 0)].sqrt().max(c.cov[(1, 1)].sqrt()) + 5.0;
+                if outside_range_shell(&c.mean, &x, z.range, range_gate) {
+                    continue;
+                }
                 let (Some(hm), Some(hx)) = (sensor.jacobian(&c.mean, &x), sensor.pose_jacobian(&c.mean, &x)) else {
                     continue;
                 };
                 let zh = sensor.predict(&c.mean, &x);
                 let nu = Vector2::new(z.range - zh.range, wrap_angle(z.bearing - zh.bearing));
-                // cheap pre-gate on range before the 2x2 algebra
-                if nu.x.abs() > 10.0 * sensor.sigma_range + 3.0 * c.cov[(0, 0)].sqrt().max(c.cov[(1, 1)].sqrt()) + 5.0 {
+                if nu.x.abs() > range_gate {
                     continue;
                 }
                 let hw = hx * b;
@@ -156,6 +160,19 @@ fn condition<const N: usize>(
         }
     }
     Some((mean, cov, associated))
+}
+
+/// Whether landmark `m` is surely outside the shell `|‖m − x‖ − range| ≤ gate` around the
+/// sensor at `x`: the range pre-gate of [`condition`] on the squared distance, without the
+/// `hypot` and `atan2` of a prediction (most of a map is far from any measurement). The shell
+/// is widened by a relative 1e-9 against the rounding of `sqrt(d²)` versus `hypot`, so a
+/// landmark this rejects would fail the exact pre-gate too, and the results do not change.
+#[must_use]
+fn outside_range_shell(m: &Vector2<f64>, x: &Pose, range: f64, gate: f64) -> bool {
+    let (dx, dy) = (m.x - x.x, m.y - x.y);
+    let d2 = dx * dx + dy * dy;
+    let (outer, inner) = ((range + gate) * (1.0 + 1e-9), (range - gate) * (1.0 - 1e-9));
+    d2 > outer * outer || (inner > 0.0 && d2 < inner * inner)
 }
 
 /// The pose for noise `w`: `x̄_t + B w` with the heading wrapped, i.e. (54) driven by `u + w`.

@@ -220,3 +220,26 @@ fn log_normal_in_three_dimensions_is_the_product_of_independent_marginals() {
     assert!((got - want).abs() < 1e-12, "{got} vs {want}");
     assert!(log_normal(&x, &Vector3::zeros(), &Matrix3::zeros()).is_none());
 }
+
+/// The squared-distance shell test never rejects a landmark the exact range pre-gate keeps
+/// (`|z − ‖m − x‖| ≤ gate`, with the predicted range), at the shell's edges included.
+#[test]
+fn range_shell_pretest_rejects_only_what_the_exact_gate_rejects() {
+    let (_, sensor) = models();
+    let x = Pose::new(3.0, -1.0, 0.4);
+    let (range, gate) = (40.0, 7.5);
+    for i in 0..3000 {
+        let a = f64::from(i) * 0.0021;
+        for d in [0.0, 1e-3, 32.5, 32.5 + 1e-13, 32.5 - 1e-13, 40.0, 47.5, 47.5 + 1e-13, 47.5 - 1e-13, 60.0] {
+            let m = Vector2::new(x.x + d * a.cos(), x.y + d * a.sin());
+            let exact_keeps = (range - sensor.predict(&m, &x).range).abs() <= gate;
+            if exact_keeps {
+                assert!(!outside_range_shell(&m, &x, range, gate), "d {d}, angle {a}");
+            }
+        }
+        // well inside and well outside the shell it does reject
+        let far = Vector2::new(x.x + 80.0 * a.cos(), x.y + 80.0 * a.sin());
+        let near = Vector2::new(x.x + 10.0 * a.cos(), x.y + 10.0 * a.sin());
+        assert!(outside_range_shell(&far, &x, range, gate) && outside_range_shell(&near, &x, range, gate));
+    }
+}

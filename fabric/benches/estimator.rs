@@ -36,15 +36,22 @@ fn bench(c: &mut Criterion) {
     g.bench_function("map_estimate_vehicle0_reference", |b| {
         b.iter(|| dmv_agent::gm::eap_mixture_reference(&held, &reducer))
     });
-    // Fusion with every other vehicle as a neighbour (full connection: the worst case).
+    // Fusion with every other vehicle as a neighbour (full connection: the worst case), on the
+    // maps they broadcast: scoped to the collective field of view of each pair (Remark 4, the
+    // default), and the same maps without their viewpoints, which fuses the whole maps.
     let n = team.vehicles().len();
     let edges: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
     let w = metropolis_weights(n, &edges).expect("valid graph");
-    let maps: Vec<GmMap> = team.vehicles().iter().map(|v| v.map_estimate()).collect();
-    let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
-    g.bench_function("fusion_vehicle0_all_neighbours", |b| {
-        b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
-    });
+    let maps: Vec<GmMap> = team.vehicles().iter().map(|v| v.broadcast_map()).collect();
+    let whole: Vec<GmMap> = maps.iter().map(|m| GmMap { viewpoint: None, ..m.clone() }).collect();
+    for (name, maps) in
+        [("fusion_vehicle0_all_neighbours", &maps), ("fusion_vehicle0_all_neighbours_whole_map", &whole)]
+    {
+        let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
+        g.bench_function(name, |b| {
+            b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
+        });
+    }
     g.finish();
 }
 

@@ -47,8 +47,18 @@ pub struct Sight {
 
 impl Sight {
     /// Whether a sensor at `pose` has `m` in its field of view.
+    ///
+    /// Most of a map is far beyond the sensor's range, so a squared-distance test comes first;
+    /// its bound has a relative slack of 1e-9 over the range (the predicted range is `hypot`,
+    /// whose rounding differs from `sqrt(d²)` by an ulp or so), and anything it keeps gets the
+    /// full test, so the answer is that of the full test alone.
     #[must_use]
     pub fn sees(&self, pose: &Pose, m: &Vector2<f64>) -> bool {
+        let (dx, dy) = (m.x - pose.x, m.y - pose.y);
+        let reach = self.fov.max_range * (1.0 + 1e-9);
+        if dx * dx + dy * dy > reach * reach {
+            return false;
+        }
         self.fov.contains(&self.sensor.predict(m, pose))
     }
 }
@@ -104,6 +114,20 @@ mod tests {
         assert!(!s.sees(&p, &Vector2::new(10.5, 0.0)), "out of range");
         // turned to face −x, the point behind is ahead
         assert!(s.sees(&Pose::new(0.0, 0.0, PI), &Vector2::new(-1.0, 0.0)));
+    }
+
+    /// The distance pre-test changes no answer, at the range boundary included.
+    #[test]
+    fn the_distance_pretest_agrees_with_the_full_test() {
+        let s = sight();
+        let p = Pose::new(1.5, -2.0, 0.3);
+        for i in 0..2000 {
+            let a = f64::from(i) * 0.0137;
+            for r in [9.999_999_999, 10.0, 10.000_000_001, 10.0 + 1e-15, 3.0, 12.0] {
+                let m = Vector2::new(p.x + r * a.cos(), p.y + r * a.sin());
+                assert_eq!(s.sees(&p, &m), s.fov.contains(&s.sensor.predict(&m, &p)), "r {r}, angle {a}");
+            }
+        }
     }
 
     #[test]

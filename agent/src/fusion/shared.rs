@@ -107,14 +107,13 @@ impl Neighbourhood {
 
     /// The chain of [`Neighbourhood::fuse`] for one map, each step through its memo.
     fn fuse_cached(&self, own: &[Component], delta: f64, caches: &mut [StepCache]) -> GmMap {
-        let mut acc = own.to_vec();
-        for (step, cache) in self.steps.iter().zip(caches.iter_mut()) {
-            acc = step.apply(&acc, |inside| {
-                let mut f = cache.fuse(inside, delta, step, &self.cfg).components;
-                reduce_components(&mut f, &self.cfg.reducer);
-                f
-            });
-        }
-        GmMap { components: acc, delta, viewpoint: None }
+        let mut caches = caches.iter_mut();
+        let components = self.chain(own, |step, inside| {
+            let cache = caches.next().expect("one memo per step");
+            let mut f = cache.fuse(inside, delta, step, &self.cfg).components;
+            reduce_components(&mut f, &self.cfg.reducer);
+            f
+        });
+        GmMap { components, delta, viewpoint: None }
     }
 }
