@@ -112,23 +112,61 @@ fn condition<const N: usize>(
     map: &[Component],
     zs: &[Measurement],
 ) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>, usize)> {
+    condition_within(cfg, q, b, pose_at, sensor, map, zs, NEAR_SHIFT)
+}
+
+/// [`condition`] trusting its list of nearby components while the pose stays within
+/// `near_shift` of the noiseless prediction (`f64::INFINITY`: the list is the whole map, so
+/// every measurement scans everything; the tests compare the two).
+// `condition`'s seven inputs and the one tuning constant the tests vary
+#[allow(clippy::too_many_arguments)]
+fn condition_within<const N: usize>(
+    cfg: &ProposalConfig,
+    q: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, 3, N>,
+    pose_at: impl Fn(&SVector<f64, N>) -> Pose,
+    sensor: &RangeBearingModel,
+    map: &[Component],
+    zs: &[Measurement],
+    near_shift: f64,
+) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>, usize)> {
     Cholesky::new(*q)?;
     let mut mean = SVector::<f64, N>::zeros();
     let mut cov = *q;
     let r = sensor.noise_cov();
     let mut used = vec![false; map.len()];
     let mut associated = 0;
-    if cfg.kind == ProposalKind::Linearized {
+    if cfg.kind == ProposalKind::Linearized && !zs.is_empty() {
+        let range_gate =
+            |c: &Component| 10.0 * sensor.sigma_range + 3.0 * c.cov[(0, 0)].sqrt().max(c.cov[(1, 1)].sqrt()) + 5.0;
+        // The components that can pass the range pre-gate of some measurement while the pose
+        // stays within `near_shift` of the noiseless prediction x0 (triangle inequality, with
+        // 1e-6 m for rounding); a measurement met after a larger shift scans the whole map.
+        // Same components, same order, so the same association as scanning the whole map.
+        let x0 = pose_at(&mean);
+        let r_max = zs.iter().map(|z| z.range).fold(0.0, f64::max);
+        let r_min = zs.iter().map(|z| z.range).fold(f64::INFINITY, f64::min);
+        let near: Vec<usize> = (0..map.len())
+            .filter(|&j| {
+                let c = &map[j];
+                c.weight >= cfg.min_weight
+                    && !outside_range_annulus(&c.mean, &x0, (r_min, r_max), range_gate(c) + near_shift + 1e-6)
+            })
+            .collect();
+        let everything: Vec<usize> = (0..map.len()).collect();
         for z in zs {
             let x = pose_at(&mean);
             let mut best: Option<Candidate<N>> = None;
-            for (j, c) in map.iter().enumerate() {
+            let shift = (x.x - x0.x).hypot(x.y - x0.y);
+            let scan = if shift <= near_shift { &near } else { &everything };
+            for &j in scan {
+                let c = &map[j];
                 if used[j] || c.weight < cfg.min_weight {
                     continue;
                 }
                 // cheap pre-gate on range before the 2x2 algebra
-                let range_gate = 10.0 * sensor.sigma_range + 3.0 * c.cov[(0, 0)].sqrt().max(c.cov[(1, 1)].sqrt()) + 5.0;
-                if outside_range_shell(&c.mean, &x, z.range, range_gate) {
+                let range_gate = range_gate(c);
+                if outside_range_annulus(&c.mean, &x, (z.range, z.range), range_gate) {
                     continue;
                 }
                 let (Some(hm), Some(hx)) = (sensor.jacobian(&c.mean, &x), sensor.pose_jacobian(&c.mean, &x)) else {
@@ -162,16 +200,22 @@ fn condition<const N: usize>(
     Some((mean, cov, associated))
 }
 
-/// Whether landmark `m` is surely outside the shell `|‖m − x‖ − range| ≤ gate` around the
-/// sensor at `x`: the range pre-gate of [`condition`] on the squared distance, without the
-/// `hypot` and `atan2` of a prediction (most of a map is far from any measurement). The shell
-/// is widened by a relative 1e-9 against the rounding of `sqrt(d²)` versus `hypot`, so a
-/// landmark this rejects would fail the exact pre-gate too, and the results do not change.
+/// How far the conditioned pose may move from the noiseless prediction before
+/// [`condition`] stops trusting its list of nearby components (metres; the control noise moves
+/// a pose by centimetres per step).
+const NEAR_SHIFT: f64 = 5.0;
+
+/// Whether landmark `m` is surely outside the annulus `lo − gate ≤ ‖m − x‖ ≤ hi + gate`
+/// around the sensor at `x`; with `lo = hi = z`, the range pre-gate `|z − ‖m − x‖| ≤ gate` of
+/// [`condition`], on the squared distance, without the `hypot` and `atan2` of a prediction
+/// (most of a map is far from any measurement). The annulus is widened by a relative 1e-9
+/// against the rounding of `sqrt(d²)` versus `hypot`, so a landmark this rejects would fail
+/// the exact pre-gate too, and the results do not change.
 #[must_use]
-fn outside_range_shell(m: &Vector2<f64>, x: &Pose, range: f64, gate: f64) -> bool {
+fn outside_range_annulus(m: &Vector2<f64>, x: &Pose, (lo, hi): (f64, f64), gate: f64) -> bool {
     let (dx, dy) = (m.x - x.x, m.y - x.y);
     let d2 = dx * dx + dy * dy;
-    let (outer, inner) = ((range + gate) * (1.0 + 1e-9), (range - gate) * (1.0 - 1e-9));
+    let (outer, inner) = ((hi + gate) * (1.0 + 1e-9), (lo - gate) * (1.0 - 1e-9));
     d2 > outer * outer || (inner > 0.0 && d2 < inner * inner)
 }
 

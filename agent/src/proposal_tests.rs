@@ -234,12 +234,41 @@ fn range_shell_pretest_rejects_only_what_the_exact_gate_rejects() {
             let m = Vector2::new(x.x + d * a.cos(), x.y + d * a.sin());
             let exact_keeps = (range - sensor.predict(&m, &x).range).abs() <= gate;
             if exact_keeps {
-                assert!(!outside_range_shell(&m, &x, range, gate), "d {d}, angle {a}");
+                assert!(!outside_range_annulus(&m, &x, (range, range), gate), "d {d}, angle {a}");
             }
         }
         // well inside and well outside the shell it does reject
         let far = Vector2::new(x.x + 80.0 * a.cos(), x.y + 80.0 * a.sin());
         let near = Vector2::new(x.x + 10.0 * a.cos(), x.y + 10.0 * a.sin());
-        assert!(outside_range_shell(&far, &x, range, gate) && outside_range_shell(&near, &x, range, gate));
+        assert!(
+            outside_range_annulus(&far, &x, (range, range), gate)
+                && outside_range_annulus(&near, &x, (range, range), gate)
+        );
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+    /// The list of nearby components changes nothing: conditioning with it (a 5 m pose shift
+    /// allowed, and a 0.05 m one that makes later measurements rescan the whole map) equals
+    /// scanning the whole map for every measurement, bit for bit.
+    #[test]
+    fn the_nearby_list_changes_no_association(
+        lms in proptest::collection::vec((-80.0..80.0f64, -80.0..80.0f64, 0.01..2.0f64, 0.05..4.0f64), 0..60),
+        zs in proptest::collection::vec((0.5..70.0f64, -1.5..1.5f64), 0..8),
+        shift in proptest::sample::select(vec![0.05, NEAR_SHIFT]),
+    ) {
+        let (motion, sensor) = models();
+        let map: Vec<Component> = lms
+            .iter()
+            .map(|&(x, y, w, v)| Component::new(w, Vector2::new(x, y), nalgebra::Matrix2::new(v, 0.1 * v, 0.1 * v, 0.5 * v)))
+            .collect();
+        let zs: Vec<Measurement> = zs.iter().map(|&(r, b)| Measurement::new(r, b)).collect();
+        let pose = Pose::new(1.0, -2.0, 0.3);
+        let u = Control { speed: 2.0, turn_rate: 0.1 };
+        let cfg = ProposalConfig { min_weight: 0.1, ..ProposalConfig::default() };
+        let b = noise_to_pose(&motion, &pose);
+        let run = |near| condition_within(&cfg, &prior_cov(&motion), &b, |w| apply(&motion, &pose, &u, w), &sensor, &map, &zs, near);
+        proptest::prop_assert_eq!(run(shift), run(f64::INFINITY));
     }
 }
