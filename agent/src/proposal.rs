@@ -97,30 +97,19 @@ pub fn noise_posterior(
     zs: &[Measurement],
 ) -> Option<(Vector2<f64>, Matrix2<f64>, usize)> {
     let b = noise_to_pose(motion, pose);
-    condition(cfg, &prior_cov(motion), &b, |w| apply(motion, pose, u, w), sensor, map, zs)
+    condition(cfg, &prior_cov(motion), &b, |w| apply(motion, pose, u, w), sensor, map, zs, NEAR_SHIFT)
 }
 
 /// The EKF of [`ProposalKind::Linearized`] on a noise `w ∈ R^N` with prior `N(0, q)` and a pose
 /// `pose_at(w)` whose Jacobian in `w` is `b` (exact for both motion models: (54) is linear in
 /// its control noise, the car (55) adds its noise to the pose). `None` when `q` is singular.
-fn condition<const N: usize>(
-    cfg: &ProposalConfig,
-    q: &SMatrix<f64, N, N>,
-    b: &SMatrix<f64, 3, N>,
-    pose_at: impl Fn(&SVector<f64, N>) -> Pose,
-    sensor: &RangeBearingModel,
-    map: &[Component],
-    zs: &[Measurement],
-) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>, usize)> {
-    condition_within(cfg, q, b, pose_at, sensor, map, zs, NEAR_SHIFT)
-}
-
-/// [`condition`] trusting its list of nearby components while the pose stays within
-/// `near_shift` of the noiseless prediction (`f64::INFINITY`: the list is the whole map, so
-/// every measurement scans everything; the tests compare the two).
-// `condition`'s seven inputs and the one tuning constant the tests vary
+///
+/// The measurements scan a list of nearby components while the pose stays within `near_shift`
+/// of the noiseless prediction ([`NEAR_SHIFT`]; `f64::INFINITY` makes the list the whole map,
+/// so every measurement scans everything, which the tests compare against).
+// the seven inputs of the EKF and the one tuning constant the tests vary
 #[allow(clippy::too_many_arguments)]
-fn condition_within<const N: usize>(
+fn condition<const N: usize>(
     cfg: &ProposalConfig,
     q: &SMatrix<f64, N, N>,
     b: &SMatrix<f64, 3, N>,
@@ -300,7 +289,8 @@ pub fn sample_car(
         return prior();
     }
     let q = car.noise_cov();
-    let Some((mean, cov, associated)) = condition(cfg, &q, &Matrix3::identity(), at, sensor, map, zs) else {
+    let Some((mean, cov, associated)) = condition(cfg, &q, &Matrix3::identity(), at, sensor, map, zs, NEAR_SHIFT)
+    else {
         return prior();
     };
     if associated == 0 {

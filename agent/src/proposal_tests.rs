@@ -179,9 +179,17 @@ fn car_noise_posterior_matches_the_hand_worked_kalman_update() {
     let map = [landmark(10.0, 0.0, 0.0)];
     let delta = 0.05;
     let at = |w: &Vector3<f64>| c.propagate(&pose, 0.0, 0.0, [w.x, w.y, w.z]);
-    let (mean, cov, n) =
-        condition(&cfg, &c.noise_cov(), &Matrix3::identity(), at, &s, &map, &[Measurement::new(10.0 + delta, 0.0)])
-            .unwrap();
+    let (mean, cov, n) = condition(
+        &cfg,
+        &c.noise_cov(),
+        &Matrix3::identity(),
+        at,
+        &s,
+        &map,
+        &[Measurement::new(10.0 + delta, 0.0)],
+        NEAR_SHIFT,
+    )
+    .unwrap();
     assert_eq!(n, 1);
     let (qx, qy, qt, rr, rb) = (0.01, 0.01, 1e-4, 0.09, 0.0004);
     // ν_r = δ and H_ξ = −1: μ_ξ = q_ξ (−1) δ / (q_ξ + r_d)
@@ -268,7 +276,7 @@ proptest::proptest! {
         let u = Control { speed: 2.0, turn_rate: 0.1 };
         let cfg = ProposalConfig { min_weight: 0.1, ..ProposalConfig::default() };
         let b = noise_to_pose(&motion, &pose);
-        let run = |near| condition_within(&cfg, &prior_cov(&motion), &b, |w| apply(&motion, &pose, &u, w), &sensor, &map, &zs, near);
+        let run = |near| condition(&cfg, &prior_cov(&motion), &b, |w| apply(&motion, &pose, &u, w), &sensor, &map, &zs, near);
         proptest::prop_assert_eq!(run(shift), run(f64::INFINITY));
     }
 }
