@@ -39,7 +39,7 @@ impl MapCodec for GmMap {
         Ok(WireMap {
             delta: self.delta,
             components: self.components.iter().map(wire::encode_component).collect(),
-            viewpoint: self.viewpoint.map(|p| [p.x, p.y, p.theta]),
+            viewpoint: self.viewpoint,
         })
     }
 
@@ -47,7 +47,7 @@ impl MapCodec for GmMap {
         GmMap {
             components: map.components.iter().map(wire::decode_component).collect(),
             delta: map.delta,
-            viewpoint: map.viewpoint.map(|[x, y, theta]| dmv_agent::Pose::new(x, y, theta)),
+            viewpoint: map.viewpoint,
         }
     }
 }

@@ -246,8 +246,8 @@ pub struct WireMap {
     /// Δ of (26); 0 in a feature map.
     pub delta: f64,
     pub components: Vec<WireComponent>,
-    /// The sender's pose estimate `[ξ η θ]`, if it sent one ([`FLAG_VIEWPOINT`]).
-    pub viewpoint: Option<[f64; 3]>,
+    /// The sender's pose estimate, if it sent one ([`FLAG_VIEWPOINT`]).
+    pub viewpoint: Option<Pose>,
 }
 
 impl WireMap {
@@ -323,8 +323,13 @@ pub fn header_for(
     iteration: u32,
     flags: u32,
 ) -> MapHeader {
-    let view = map.viewpoint.map(|p| [p.x, p.y, p.theta]);
-    map_header(map.components.len(), map.delta, view, algorithm, Round { run_id, agent, step, iteration, flags })
+    map_header(
+        map.components.len(),
+        map.delta,
+        map.viewpoint,
+        algorithm,
+        Round { run_id, agent, step, iteration, flags },
+    )
 }
 
 /// Who sends a map, and in which round.
@@ -338,8 +343,8 @@ struct Round {
 
 /// The header of a map of `count` components with uniform term `delta` and the sender's
 /// viewpoint ([`header_for`], [`WireMap::header`]).
-fn map_header(count: usize, delta: f64, view: Option<[f64; 3]>, algorithm: u32, r: Round) -> MapHeader {
-    let [view_x, view_y, view_theta] = view.unwrap_or_default();
+fn map_header(count: usize, delta: f64, view: Option<Pose>, algorithm: u32, r: Round) -> MapHeader {
+    let Pose { x: view_x, y: view_y, theta: view_theta } = view.unwrap_or_default();
     MapHeader {
         version: WIRE_VERSION,
         flags: if view.is_some() { r.flags | FLAG_VIEWPOINT } else { r.flags & !FLAG_VIEWPOINT },
@@ -359,8 +364,8 @@ fn map_header(count: usize, delta: f64, view: Option<[f64; 3]>, algorithm: u32, 
 
 /// The sender's viewpoint of a (validated) header, if it carries one.
 #[must_use]
-pub fn header_viewpoint(h: &MapHeader) -> Option<[f64; 3]> {
-    (h.flags & FLAG_VIEWPOINT != 0).then_some([h.view_x, h.view_y, h.view_theta])
+pub fn header_viewpoint(h: &MapHeader) -> Option<Pose> {
+    (h.flags & FLAG_VIEWPOINT != 0).then_some(Pose::new(h.view_x, h.view_y, h.view_theta))
 }
 
 /// Checks that `map` can be encoded exactly within `capacity` components.
@@ -414,7 +419,7 @@ pub fn decode_map(header: &MapHeader, comps: &[WireComponent]) -> GmMap {
     GmMap {
         components: comps.iter().map(decode_component).collect(),
         delta: header.delta,
-        viewpoint: header_viewpoint(header).map(|[x, y, theta]| Pose::new(x, y, theta)),
+        viewpoint: header_viewpoint(header),
     }
 }
 
@@ -560,7 +565,7 @@ mod tests {
         assert_eq!(validate(&h, &w, &exp(&[2])), Ok(()));
         let back = decode_map(&h, &w);
         assert_eq!(back, m, "bit-exact, the viewpoint included");
-        assert_eq!(WireMap::of_sample(&h, &w).viewpoint, Some([-0.1 - 0.2, 1e300, -std::f64::consts::PI]));
+        assert_eq!(WireMap::of_sample(&h, &w).viewpoint, Some(Pose::new(-0.1 - 0.2, 1e300, -std::f64::consts::PI)));
         // the digest is over Δ and the components only
         assert_eq!(map_digest(&back), map_digest(&map()));
         // a final map keeps both flags
