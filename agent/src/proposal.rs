@@ -142,12 +142,18 @@ fn condition<const N: usize>(
                     && !outside_range_annulus(&c.mean, &x0, (r_min, r_max), range_gate(c) + near_shift + 1e-6)
             })
             .collect();
-        let everything: Vec<usize> = (0..map.len()).collect();
         for z in zs {
             let x = pose_at(&mean);
             let mut best: Option<Candidate<N>> = None;
             let shift = (x.x - x0.x).hypot(x.y - x0.y);
-            let scan = if shift <= near_shift { &near } else { &everything };
+            // the whole map only in the rare step whose pose moved that far
+            let everything: Vec<usize>;
+            let scan = if shift <= near_shift {
+                &near
+            } else {
+                everything = (0..map.len()).collect();
+                &everything
+            };
             for &j in scan {
                 let c = &map[j];
                 if used[j] || c.weight < cfg.min_weight {
