@@ -311,20 +311,23 @@ pub fn run_trial_scripted<E>(
     Ok(TrialResult { scored, team })
 }
 
-/// Runs all trials (in parallel) and summarises them.
+/// Runs all trials (in parallel) and summarises them. Each trial's team is dropped as the
+/// trial ends and only its scores are kept, so the peak memory is that of the trials running
+/// at once (one per rayon thread), not of all of them.
 #[must_use]
-pub fn run(opts: &RunOptions) -> (Report, Vec<TrialResult>) {
+pub fn run(opts: &RunOptions) -> (Report, Vec<ScoredTrial>) {
     run_with_topology(opts, None)
 }
 
 /// [`run`] with a topology script applied on top of the distance rule in every trial.
 #[must_use]
-pub fn run_with_topology(opts: &RunOptions, topology: Option<&Topology>) -> (Report, Vec<TrialResult>) {
-    let trials: Vec<TrialResult> = (0..opts.trials as u64)
+pub fn run_with_topology(opts: &RunOptions, topology: Option<&Topology>) -> (Report, Vec<ScoredTrial>) {
+    let trials: Vec<ScoredTrial> = (0..opts.trials as u64)
         .into_par_iter()
-        .map(|t| run_trial_with_topology(&opts.scenario, t, opts.consensus_steps, topology, opts.progress))
+        .map(|t| run_trial_with_topology(&opts.scenario, t, opts.consensus_steps, topology, opts.progress).scored)
         .collect();
-    (summarise(&opts.scenario, opts.consensus_steps, "in-process", &trials), trials)
+    let scores: Vec<TrialScores<'_>> = trials.iter().map(ScoredTrial::scores).collect();
+    (summarise_scores(&opts.scenario, opts.consensus_steps, "in-process", &scores), trials)
 }
 
 fn mean(it: impl Iterator<Item = f64>) -> f64 {
