@@ -258,14 +258,21 @@ pub fn map_capacity(algorithm: Algorithm, s: &Scenario) -> Result<usize, Algorit
     })
 }
 
-/// The paper's V1 grid (b = 5 m, β = 1.8) over the scenario's area, at its Δ.
+/// The paper's V1 grid (b = 5 m, β = 1.8) over the scenario's area, at the map's density
+/// (landmark count / area) when the scenario lists its landmarks, else at its Δ. The flat
+/// grid is every landmark's prior, so it takes the map's density even where a scenario sets
+/// DMV-PHD-SLAM's Δ lower (paper-sim: Δ is the density of the landmarks not yet detected).
 ///
 /// # Errors
 /// [`AlgorithmError::Grid`] when the scenario's area or Δ gives no valid grid.
 pub fn v1_grid(s: &Scenario) -> Result<Grid, AlgorithmError> {
     let a = &s.area;
     let area = GridArea { min_x: a.min_x, max_x: a.max_x, min_y: a.min_y, max_y: a.max_y };
-    Grid::new(&area, &GridConfig::paper(&s.filter)).map_err(|source| AlgorithmError::Grid {
+    let mut cfg = GridConfig::paper(&s.filter);
+    if !s.landmarks.is_empty() && a.area() > 0.0 {
+        cfg.density = s.landmarks.len() as f64 / a.area();
+    }
+    Grid::new(&area, &cfg).map_err(|source| AlgorithmError::Grid {
         algorithm: Algorithm::DmvPhdSlamV1,
         scenario: s.name.clone(),
         source,

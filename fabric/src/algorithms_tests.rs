@@ -237,3 +237,17 @@ fn wire_codes_and_formats() {
     assert_eq!(map_capacity(Algorithm::DmvPhdSlamV1, &s).unwrap(), s.filter.reducer.max_components + grid);
     assert_eq!(map_capacity(Algorithm::DFastSlamKa, &s).unwrap(), s.filter.reducer.max_components);
 }
+
+/// V1's flat grid is every landmark's prior: on paper-sim it sits at the map's density
+/// 85 / 900² (component weight ρ b² with b = 5 m), not at the lower Δ the scenario sets for
+/// DMV-PHD-SLAM's births; without listed landmarks it falls back to Δ.
+#[test]
+fn v1_grid_takes_the_map_density() {
+    let mut s = dmv_scenarios::load("paper-sim").unwrap();
+    assert!(s.filter.delta < 1e-5, "paper-sim sets a Δ below the map's density");
+    let w = v1_grid(&s).unwrap().weight();
+    assert!((w - 85.0 / (900.0 * 900.0) * 25.0).abs() < 1e-15, "{w}");
+    s.landmarks.clear();
+    let w = v1_grid(&s).unwrap().weight();
+    assert!((w - s.filter.delta * 25.0).abs() < 1e-18, "{w}");
+}

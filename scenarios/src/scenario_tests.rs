@@ -92,7 +92,7 @@ fn filter_defaults_come_from_the_world_and_keys_override_one_by_one() {
 }
 
 #[test]
-fn paper_sim_filter_is_the_default_filter() {
+fn paper_sim_filter_is_the_default_filter_but_delta() {
     let s = load("paper-sim").unwrap();
     assert_eq!(s.origin, "embedded:paper-sim");
     assert_eq!(crate::embedded_names(), &["paper-sim", "mrclam", "victoria-park"]);
@@ -105,7 +105,10 @@ fn paper_sim_filter_is_the_default_filter() {
     assert!(
         (f.fov.min_bearing - d.fov.min_bearing).abs() < 1e-15 && (f.fov.max_bearing - d.fov.max_bearing).abs() < 1e-15
     );
-    assert!((f.delta - d.delta).abs() < 1e-18);
+    // the one setting of the file's [filter]: the density of undetected landmarks, 3.7 % of
+    // the map's 85 / 900² (the derivation is in the file)
+    assert!((d.delta - 85.0 / (900.0 * 900.0)).abs() < 1e-18);
+    assert_eq!(f.delta, 3.8e-6);
 }
 
 #[test]

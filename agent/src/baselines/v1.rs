@@ -362,6 +362,7 @@ impl V1Vehicle {
     pub fn broadcast_map(&self) -> GmMap {
         let mut m = self.map_estimate();
         m.components.retain(|c| c.weight >= self.inner.config().broadcast_threshold);
+        m.viewpoint = Some(self.inner.pose_estimate());
         m
     }
 

@@ -161,6 +161,33 @@ fn fusion_removes_the_grid_where_the_neighbour_has_explored() {
     assert!(best.iter().any(|c| c.mean == Vector2::new(-52.5, 2.5)), "unexplored area copied");
 }
 
+/// Remark 4 in V1's fusion (Section VII-A): the broadcast carries the sender's pose estimate,
+/// and an area the explorer emptied but neither vehicle sees now is outside their collective
+/// field of view, so the other vehicle's grid there is left untouched (the previous test,
+/// with the explorer still looking at it, removes it).
+#[test]
+fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
+    let (f, grid) = small();
+    let mut explorer = V1Vehicle::new(0, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, 0.0), 1);
+    for _ in 0..2 {
+        explorer.local_step(&Control::new(1.0, 0.0), &Scan::unlabelled(&[])).unwrap();
+    }
+    // turn round on the spot: the explored sector ahead (x > 0) is now behind the explorer
+    explorer.local_step(&Control::new(0.0, std::f64::consts::PI), &Scan::unlabelled(&[])).unwrap();
+    let msg = explorer.broadcast_map();
+    assert_eq!(msg.viewpoint, Some(explorer.vehicle().pose_estimate()));
+    assert!(msg.viewpoint.unwrap().theta.cos() < -0.99);
+    let mut other = V1Vehicle::new(1, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, std::f64::consts::PI), 2);
+    other.fuse(0.5, &[(0.5, &msg)]);
+    let best = &other.vehicle().particles()[other.vehicle().best_particle()].map;
+    let kept = Component { weight: grid.weight(), mean: Vector2::new(62.5, 2.5), cov: grid.cov() };
+    assert!(best.iter().any(|c| *c == kept), "the grid outside both fields of view is kept");
+    assert!(
+        best.iter().all(|c| (c.mean - Vector2::new(-60.0, 0.0)).norm() > 5.0),
+        "the area both see now, which the explorer emptied, is emptied"
+    );
+}
+
 /// V1 through `DistributedTeam`, two linked vehicles, L = 1, with a few landmarks: run A ==
 /// run B bit for bit (particles, weights, outcomes), and a different seed differs.
 #[test]
