@@ -107,9 +107,10 @@ pub struct FilterConfig {
     pub resample_fraction: f64,
     /// Components with weight above this are extracted as landmarks. Not Vo & Ma's 0.5: after
     /// one consensus step a landmark that only one vehicle holds keeps the mass
-    /// `w^π Δ^(1−π) κ(π, P)` (about 0.03 for Δ = 85/900², π = ½, P = 0.3 I), so a 0.5 threshold
-    /// would never report a landmark learnt through fusion; 0.02 sits below that mass and above
-    /// the clutter remnants (a birth of weight ~0.5 missed once keeps 0.5 (1 − P_D) = 0.01).
+    /// `w^π Δ^(1−π) κ(π, P)` (about 0.03 for Δ = 85/900², π = ½, P = 0.3 I; 0.005 for
+    /// paper-sim's Δ = 3.8e-6, from which the matched fusions of the next steps raise it), so a
+    /// 0.5 threshold would report a landmark learnt through fusion only late or never; 0.02 sits
+    /// above the clutter remnants (a birth of weight ~0.5 missed once keeps 0.5 (1 − P_D) = 0.01).
     pub extraction_threshold: f64,
 }
 

@@ -32,11 +32,13 @@
 //!   components overlap into a nearly flat sum. With b = 5 m, β = 1.8: P = 3.75 I m², and by
 //!   Poisson summation the sum of the grid, in the interior, is `ρ θ(x) θ(y)` with
 //!   `θ = 1 ± 2 e^(−2π² β/12) + …`: 1.218 ρ at bin centres, 0.804 ρ at bin corners (see the tests).
-//! - **The level ρ of the flat PHD** (the component weight `ρ b²`) is the same expected number of
-//!   landmarks per unit area as DMV-PHD-SLAM's Δ (`FilterConfig::delta`, 85 / 900² on paper-sim),
-//!   so the grid integrates to ρ × area = 85, the expected landmark count, and V1's flat prior is
-//!   Δ made explicit: births come from grid components updated by detections ((16) term b)
-//!   instead of the Δ term c) of (48). A reading in which β fixes the integral instead (1.8
+//! - **The level ρ of the flat PHD** (the component weight `ρ b²`) is the map's density, the
+//!   expected number of landmarks per unit area (85 / 900² on paper-sim; `dmv_fabric`'s
+//!   `v1_grid` takes landmark count / area), so the grid integrates to ρ × area = 85, the
+//!   expected landmark count: births come from grid components updated by detections ((16)
+//!   term b) instead of the Δ term c) of (48). It is not DMV-PHD-SLAM's Δ where a scenario sets
+//!   that lower (paper-sim's Δ is the density of landmarks not yet detected in the FoV, which
+//!   the grid models by itself: a bin in view loses `(1 − P_D)` of its weight at every scan). A reading in which β fixes the integral instead (1.8
 //!   landmarks in all) gives a flat level of 2.2·10⁻⁶ m⁻², whose births (`P_D ρ r ≪ κ`) could not
 //!   compete with the clutter; [`GridConfig`] keeps ρ and β separate so either can be set.
 //! - **Δ = 0** everywhere: in the correction the Δ birth of (48 c) has weight 0 (dropped by the
@@ -126,7 +128,8 @@ pub struct GridConfig {
 }
 
 impl GridConfig {
-    /// The paper's grid (b = 5 m, β = 1.8) at DMV-PHD-SLAM's Δ of `cfg`.
+    /// The paper's grid (b = 5 m, β = 1.8) at the level of `cfg`'s Δ (a caller that knows the map's
+/// density sets `density` to it).
     #[must_use]
     pub fn paper(cfg: &FilterConfig) -> Self {
         Self { bin: PAPER_BIN, beta: PAPER_BETA, density: cfg.delta }

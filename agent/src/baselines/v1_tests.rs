@@ -181,7 +181,7 @@ fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
     other.fuse(0.5, &[(0.5, &msg)]);
     let best = &other.vehicle().particles()[other.vehicle().best_particle()].map;
     let kept = Component { weight: grid.weight(), mean: Vector2::new(62.5, 2.5), cov: grid.cov() };
-    assert!(best.iter().any(|c| *c == kept), "the grid outside both fields of view is kept");
+    assert!(best.contains(&kept), "the grid outside both fields of view is kept");
     assert!(
         best.iter().all(|c| (c.mean - Vector2::new(-60.0, 0.0)).norm() > 5.0),
         "the area both see now, which the explorer emptied, is emptied"
