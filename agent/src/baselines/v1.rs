@@ -129,7 +129,7 @@ pub struct GridConfig {
 
 impl GridConfig {
     /// The paper's grid (b = 5 m, β = 1.8) at the level of `cfg`'s Δ (a caller that knows the map's
-/// density sets `density` to it).
+    /// density sets `density` to it).
     #[must_use]
     pub fn paper(cfg: &FilterConfig) -> Self {
         Self { bin: PAPER_BIN, beta: PAPER_BETA, density: cfg.delta }
