@@ -89,6 +89,15 @@
 //! landmarks against 4, 3, 3, 4 at 0.02 (79 true), OSPA 18.10 m against 18.18 m, localization
 //! 3.13 m both; so the landmark weights fall far below both thresholds, as the Δ = 0 zeroing of
 //! unmatched components predicts.
+//!
+//! Whole runs (2026-12-17, `dmvslam run --algorithm dmv-phd-slam-v1`, 720 steps, release, 2
+//! shared cores): L = 0, trials 0-1: localization 1.95 m, OSPA 16.01 m, local 39 ms per
+//! vehicle-step, 1.4 GB peak, 115 s wall. L = 1, trials 0-1, the broadcast without a viewpoint
+//! (whole-map fusion): 68.8 m, OSPA 19.3 m, fusion 74 ms. With the viewpoint, so that Remark 4's
+//! collective-FoV scope applies (the paper: V1 adopts Remark 4), trial 0: 37.3 m, OSPA 18.3 m;
+//! the same with `fusion_gate = 30`, which matches the pairs that pose errors carry beyond
+//! T_ω = 5 instead of zeroing both: 9.5 m, OSPA 17.4 m. V1 at L ≥ 1 is still far from the
+//! paper's 2.78 m.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
