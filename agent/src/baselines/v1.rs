@@ -38,9 +38,10 @@
 //!   expected landmark count: births come from grid components updated by detections ((16)
 //!   term b) instead of the Δ term c) of (48). It is not DMV-PHD-SLAM's Δ where a scenario sets
 //!   that lower (paper-sim's Δ is the density of landmarks not yet detected in the FoV, which
-//!   the grid models by itself: a bin in view loses `(1 − P_D)` of its weight at every scan). A reading in which β fixes the integral instead (1.8
-//!   landmarks in all) gives a flat level of 2.2·10⁻⁶ m⁻², whose births (`P_D ρ r ≪ κ`) could not
-//!   compete with the clutter; [`GridConfig`] keeps ρ and β separate so either can be set.
+//!   the grid models by itself: a bin in view loses `(1 − P_D)` of its weight at every scan).
+//!   A reading in which β fixes the integral instead (1.8 landmarks in all) gives a flat level
+//!   of 2.2·10⁻⁶ m⁻², whose births (`P_D ρ r ≪ κ`) could not compete with the clutter;
+//!   [`GridConfig`] keeps ρ and β separate so either can be set.
 //! - **Δ = 0** everywhere: in the correction the Δ birth of (48 c) has weight 0 (dropped by the
 //!   pruning), and in fusion (40)-(41) give unmatched components weight `· 0^(1−π) = 0`: plain GCI
 //!   of the two mixtures. Where one vehicle has explored and the other has not, the explorer's

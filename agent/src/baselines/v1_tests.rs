@@ -140,16 +140,23 @@ fn remark4_copies_untouched_grids_unchanged() {
     }
 }
 
+/// Vehicle 0 at the origin facing +x after two 1 m steps with empty scans: the sector ahead of
+/// it is explored and empty.
+fn explorer_of_two_empty_scans(f: &FilterConfig, grid: &Arc<Grid>) -> V1Vehicle {
+    let mut explorer = V1Vehicle::new(0, f, Arc::clone(grid), Pose::new(0.0, 0.0, 0.0), 1);
+    for _ in 0..2 {
+        explorer.local_step(&Control::new(1.0, 0.0), &Scan::unlabelled(&[])).unwrap();
+    }
+    explorer
+}
+
 /// After one vehicle has explored, fusion transfers the explored state: the other vehicle's
 /// grid components where only the explorer has looked are unmatched and vanish (Δ = 0 in
 /// (40)), while untouched grids elsewhere are copied.
 #[test]
 fn fusion_removes_the_grid_where_the_neighbour_has_explored() {
     let (f, grid) = small();
-    let mut explorer = V1Vehicle::new(0, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, 0.0), 1);
-    for _ in 0..2 {
-        explorer.local_step(&Control::new(1.0, 0.0), &Scan::unlabelled(&[])).unwrap();
-    }
+    let explorer = explorer_of_two_empty_scans(&f, &grid);
     let mut other = V1Vehicle::new(1, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, std::f64::consts::PI), 2);
     let before = other.untouched_grid();
     other.fuse(0.5, &[(0.5, &explorer.broadcast_map())]);
@@ -168,10 +175,7 @@ fn fusion_removes_the_grid_where_the_neighbour_has_explored() {
 #[test]
 fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
     let (f, grid) = small();
-    let mut explorer = V1Vehicle::new(0, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, 0.0), 1);
-    for _ in 0..2 {
-        explorer.local_step(&Control::new(1.0, 0.0), &Scan::unlabelled(&[])).unwrap();
-    }
+    let mut explorer = explorer_of_two_empty_scans(&f, &grid);
     // turn round on the spot: the explored sector ahead (x > 0) is now behind the explorer
     explorer.local_step(&Control::new(0.0, std::f64::consts::PI), &Scan::unlabelled(&[])).unwrap();
     let msg = explorer.broadcast_map();
