@@ -77,6 +77,9 @@ pub struct FilterConfig {
     /// T_P = 1e-5 keeps clutter remnants that consensus then shares and, being matched on both
     /// sides, preserves forever (fuse(a, a) = a); unsent, they decay as unmatched (40).
     pub broadcast_threshold: f64,
+    /// Frame alignment of each neighbour's map onto the own one before fusing it
+    /// ([`crate::fusion::align`]; not in the paper, off by default).
+    pub fusion_align: crate::fusion::AlignConfig,
     /// Fusion gate T_ω of (45), on the powered components.
     pub fusion_gate: f64,
     /// What fusion does to own components the neighbour does not match: see
@@ -129,6 +132,7 @@ impl Default for FilterConfig {
             measurement_gate: 25.0,
             reducer: ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 2000 },
             broadcast_threshold: 1e-3,
+            fusion_align: crate::fusion::AlignConfig::default(),
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
             fusion_scope: crate::fusion::FusionScope::CollectiveFov,

@@ -13,6 +13,7 @@ use crate::config::FilterConfig;
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, total_order_key, GmMap, ReducerConfig};
 use crate::models::Pose;
+pub use align::{AlignConfig, Rigid2};
 pub use scope::{CollectiveFov, FusionScope, Sight};
 
 /// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
@@ -589,6 +590,7 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
     GmMap { components: out, delta: d, viewpoint: None }
 }
 
+pub mod align;
 mod scope;
 mod shared;
 

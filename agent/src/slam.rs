@@ -233,12 +233,15 @@ impl Vehicle {
             return;
         }
         let delta = self.cfg.delta;
-        let nb = Neighbourhood::viewed_from(
-            Some(self.pose_estimate()),
-            own_weight,
-            neighbours,
-            FusionConfig::from(&self.cfg),
-        );
+        let own_view = self.pose_estimate();
+        let aligned: Vec<(f64, GmMap)>;
+        let neighbours = if self.cfg.fusion_align.enabled {
+            aligned = neighbours.iter().map(|&(w, m)| (w, self.aligned(&own_view, m))).collect();
+            aligned.iter().map(|(w, m)| (*w, m)).collect()
+        } else {
+            neighbours.to_vec()
+        };
+        let nb = Neighbourhood::viewed_from(Some(own_view), own_weight, &neighbours, FusionConfig::from(&self.cfg));
         if self.cfg.remark3 {
             let own = GmMap { components: self.map_estimate().components, delta, viewpoint: None };
             let fused = Arc::new(nb.fuse(&own).components);
@@ -269,6 +272,30 @@ impl Vehicle {
             for (p, g) in self.particles.iter_mut().zip(group) {
                 p.map = Arc::clone(&fused[g]);
             }
+        }
+    }
+
+    /// A neighbour's map moved into this vehicle's frame ([`crate::fusion::align`]): matched
+    /// on the confirmed landmarks both hold inside the two vehicles' collective field of view
+    /// (the whole maps without a scope or a viewpoint), against the MAP particle's map; as it
+    /// came when too few match.
+    fn aligned(&self, own_view: &Pose, m: &GmMap) -> GmMap {
+        let own = &self.particles[self.best].map;
+        let sight = FusionConfig::from(&self.cfg).scope;
+        let (mine, theirs) = match (sight, m.viewpoint) {
+            (Some(sight), Some(other)) => {
+                let scope = crate::fusion::CollectiveFov { sight, own: *own_view, other };
+                (scope.inside(own), scope.inside(&m.components))
+            }
+            _ => (own.to_vec(), m.components.clone()),
+        };
+        match crate::fusion::align::estimate(&mine, &theirs, &self.cfg.fusion_align) {
+            Some(r) => GmMap {
+                components: m.components.iter().map(|c| r.apply(c)).collect(),
+                delta: m.delta,
+                viewpoint: m.viewpoint.map(|p| r.pose(&p)),
+            },
+            None => m.clone(),
         }
     }
 
@@ -510,6 +537,41 @@ mod tests {
             .filter(|z| cfg.fov.contains(z))
             .map(|z| Measurement::new(z.range + nr.sample(rng), wrap_angle(z.bearing + nb.sample(rng))))
             .collect()
+    }
+
+    /// A neighbour whose map is this vehicle's own, shifted by 3 m (its frame is off): with
+    /// frame alignment the fusion leaves the landmarks where they were (within 0.3 m); without,
+    /// they are pulled towards the shifted copy or doubled.
+    #[test]
+    fn alignment_fuses_a_shifted_copy_in_the_own_frame() {
+        let mut cfg = small_cfg();
+        let (v, _, _, _) = drive(&cfg, 1, 30);
+        let before = v.landmarks();
+        assert!(before.len() >= 4, "{before:?}");
+        let shift = crate::fusion::Rigid2 { theta: 0.0, t: Vector2::new(3.0, -1.0) };
+        let sent = v.broadcast_map();
+        let shifted = GmMap {
+            components: sent.components.iter().map(|c| shift.apply(c)).collect(),
+            delta: sent.delta,
+            viewpoint: sent.viewpoint.map(|p| shift.pose(&p)),
+        };
+        let mut moved = |aligned: bool| {
+            cfg.fusion_align.enabled = aligned;
+            let mut f = v.clone();
+            f.cfg = cfg.clone();
+            f.fuse(0.5, &[(0.5, &shifted)]);
+            let after = f.landmarks();
+            let worst = before
+                .iter()
+                .map(|b| after.iter().map(|a| (a - b).norm()).fold(f64::INFINITY, f64::min))
+                .fold(0.0, f64::max);
+            (after.len(), worst)
+        };
+        let (n, worst) = moved(true);
+        assert_eq!(n, before.len(), "aligned: worst {worst} m, {before:?}");
+        assert!(worst < 0.3, "aligned: a landmark moved {worst} m");
+        let (n, worst) = moved(false);
+        assert!(n != before.len() || worst > 1.0, "unaligned: {n} landmarks, worst {worst} m");
     }
 
     fn small_cfg() -> FilterConfig {

@@ -32,6 +32,8 @@ pub const WIRE_HEADER_BYTES: usize = std::mem::size_of::<crate::wire::MapHeader>
 pub struct RunOptions {
     pub scenario: Scenario,
     pub consensus_steps: usize,
+    /// The trials run are `first_trial..first_trial + trials`.
+    pub first_trial: u64,
     pub trials: usize,
     /// Called once per completed step of any trial (progress reporting).
     pub progress: Option<fn()>,
@@ -322,7 +324,7 @@ pub fn run(opts: &RunOptions) -> (Report, Vec<ScoredTrial>) {
 /// [`run`] with a topology script applied on top of the distance rule in every trial.
 #[must_use]
 pub fn run_with_topology(opts: &RunOptions, topology: Option<&Topology>) -> (Report, Vec<ScoredTrial>) {
-    let trials: Vec<ScoredTrial> = (0..opts.trials as u64)
+    let trials: Vec<ScoredTrial> = (opts.first_trial..opts.first_trial + opts.trials as u64)
         .into_par_iter()
         .map(|t| run_trial_with_topology(&opts.scenario, t, opts.consensus_steps, topology, opts.progress).scored)
         .collect();
@@ -445,6 +447,7 @@ pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials
         seed: s.seed,
         consensus_steps,
         trials: trials.len(),
+        first_trial: first.map_or(0, |t| t.trial),
         steps: s.steps,
         summary,
         ospa: ospa_params(s),

@@ -265,6 +265,7 @@ impl Report {
             seed: self.seed,
             consensus_steps: self.consensus_steps,
             trials: self.trials,
+            first_trial: self.per_trial.as_ref().and_then(|p| p.first()).map_or(0, |t| t.trial),
             steps: self.steps,
             summary: self.summary.clone()?,
             ospa: self.ospa?,

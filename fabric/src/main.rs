@@ -73,6 +73,10 @@ struct RunArgs {
     /// Monte Carlo trials (trial k uses seed streams (seed, k)).
     #[arg(long, default_value_t = 1)]
     trials: usize,
+    /// The first trial: the run is trials k, k + 1, ..., each exactly as in a run from 0 (so one
+    /// trial of a long Monte Carlo run can be rerun alone, with its series in the report).
+    #[arg(long, default_value_t = 0)]
+    first_trial: u64,
     /// Overrides the scenario's number of steps (at most the scenario's own).
     #[arg(long)]
     steps: Option<usize>,
@@ -141,6 +145,11 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         a.trials
     );
     anyhow::ensure!(
+        a.record.is_none() || a.first_trial == 0,
+        "--record records trial 0 (the run log's inputs are those of trial 0): drop --first-trial {}",
+        a.first_trial
+    );
+    anyhow::ensure!(
         a.record.is_none() || a.algorithm == Algorithm::DmvPhdSlam,
         "--record records DMV-PHD-SLAM runs (the run log holds GM maps); {} cannot be recorded: drop --record",
         a.algorithm
@@ -150,7 +159,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             a.algorithm,
             &scenario,
             a.consensus_steps,
-            a.trials,
+            a.first_trial..a.first_trial + a.trials as u64,
             topology.as_ref().map(|(t, _)| t),
             &tick,
         )?;
@@ -165,7 +174,13 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             .with_context(|| format!("recording {}", path.display()))?;
         (summarise(&scenario, a.consensus_steps, "in-process", &[trial]), Some(summary))
     } else {
-        let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials: a.trials, progress: Some(tick) };
+        let opts = RunOptions {
+            scenario,
+            consensus_steps: a.consensus_steps,
+            first_trial: a.first_trial,
+            trials: a.trials,
+            progress: Some(tick),
+        };
         (run_with_topology(&opts, topology.as_ref().map(|(t, _)| t)).0, None)
     };
     if let Some(p) = PROGRESS.get() {

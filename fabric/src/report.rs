@@ -104,6 +104,10 @@ pub struct Report {
     pub seed: u64,
     pub consensus_steps: usize,
     pub trials: usize,
+    /// The first trial's index (`run --first-trial`); `vehicles`, `truth` and `series` are
+    /// that trial's.
+    #[serde(default)]
+    pub first_trial: u64,
     pub steps: usize,
     pub summary: Summary,
     pub ospa: OspaParams,
@@ -176,6 +180,17 @@ pub fn paper_column(algorithm: &str, scenario: &str, l: usize) -> Option<PaperCo
 }
 
 impl Report {
+    /// "N trial(s) from seed S", naming the trials when they do not start at 0.
+    #[must_use]
+    pub fn trial_span(&self) -> String {
+        let (n, k) = (self.trials, self.first_trial);
+        match (k, n) {
+            (0, _) => format!("{n} trial(s) from seed {}", self.seed),
+            (_, 1) => format!("1 trial (trial {k}) from seed {}", self.seed),
+            _ => format!("{n} trials ({k}-{}) from seed {}", k + n as u64 - 1, self.seed),
+        }
+    }
+
     /// The summary as a text table shaped like the paper's Table I, with the paper's column
     /// for the same algorithm and L beside ours when the paper has one ([`paper_column`]).
     #[must_use]
@@ -191,8 +206,12 @@ impl Report {
         let fmt2 = |x: f64| if x.is_finite() { format!("{x:.2}") } else { "—".to_string() };
         let mut out = String::new();
         out.push_str(&format!(
-            "{algorithm}, scenario {}, {} mode, L = {}, {} trial(s) from seed {}, {} steps\n",
-            self.scenario, self.mode, self.consensus_steps, self.trials, self.seed, self.steps
+            "{algorithm}, scenario {}, {} mode, L = {}, {}, {} steps\n",
+            self.scenario,
+            self.mode,
+            self.consensus_steps,
+            self.trial_span(),
+            self.steps
         ));
         out.push_str(&format!("{:<38} {:>12} {:>12}\n", "(per recursion, per vehicle)", "ours", "paper"));
         let rows: [(&str, String, String); 6] = [

@@ -147,11 +147,11 @@ pub fn run_algorithm(
     algorithm: Algorithm,
     s: &Scenario,
     consensus_steps: usize,
-    trials: usize,
+    trials: std::ops::Range<u64>,
     topology: Option<&Topology>,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Report> {
-    let scored = (0..trials as u64)
+    let scored = trials
         .into_par_iter()
         .map(|t| {
             let sim = scripted_inputs(s, t, topology);

@@ -70,6 +70,49 @@ fn run_is_deterministic_across_processes() {
     assert_ne!(a.0, c.0);
 }
 
+/// `--first-trial k` reruns trial k alone exactly as the Monte Carlo run had it, and its report
+/// (vehicles, series) is that trial's; the other estimators take it too, and `--record` (which
+/// records trial 0) refuses it.
+#[test]
+fn first_trial_reruns_one_trial_of_a_monte_carlo_run() {
+    let go = |extra: &[&str], name: &str| {
+        let path = tmp(name);
+        let p = path.display().to_string();
+        let mut a = vec!["run", "--quiet", "--steps", "15", "--seed", "5", "--report", &p];
+        a.extend_from_slice(extra);
+        let out = run(&args(&a));
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let r = report(&path);
+        let _ = std::fs::remove_file(&path);
+        (r, String::from_utf8_lossy(&out.stdout).into_owned())
+    };
+    let (both, _) = go(&["--trials", "2"], "mc.json");
+    let (second, table) = go(&["--first-trial", "1"], "one.json");
+    assert_eq!(second["per_trial"][0], both["per_trial"][1]);
+    assert_eq!(second["first_trial"], 1);
+    assert_eq!(both["first_trial"], 0);
+    assert!(table.contains("1 trial (trial 1) from seed 5"), "{table}");
+    // the final maps and poses are the first trial's (the per-vehicle means are over all trials)
+    let finals = |r: &Value| {
+        let v = r["vehicles"].as_array().unwrap();
+        v.iter().map(|v| (v["final_map"].clone(), v["final_pose"].clone())).collect::<Vec<_>>()
+    };
+    let (first, _) = go(&["--first-trial", "0"], "zero.json");
+    assert_eq!(finals(&first), finals(&both));
+    assert_ne!(finals(&second), finals(&both));
+    assert_eq!(second["series"]["links"].as_array().unwrap().len(), 15);
+    let (fast, table) = go(&["--algorithm", "d-fastslam", "--first-trial", "3", "--trials", "2"], "fast.json");
+    let trials: Vec<u64> = fast["per_trial"].as_array().unwrap().iter().map(|t| t["trial"].as_u64().unwrap()).collect();
+    assert_eq!(trials, [3, 4]);
+    assert!(table.contains("2 trials (3-4) from seed 5"), "{table}");
+    let log = tmp("first.mcap");
+    let out =
+        run(&args(&["run", "--quiet", "--steps", "3", "--first-trial", "2", "--record", &log.display().to_string()]));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--first-trial"));
+    assert!(!log.exists(), "nothing recorded");
+}
+
 #[test]
 fn run_names_the_file_line_and_field_of_a_bad_scenario() {
     let path = tmp("bad.toml");
