@@ -21,11 +21,12 @@
 //! | paper-sim, localization [m] | 0-29 | 4.45 | 3.85 (−0.61 ± 0.37, paired; 17 of 30 better) | 2.91 |
 //! | paper-sim, OSPA [m] | 0-29 | 14.26 | 14.32 | 16.15 |
 //! | MRCLAM Dataset6, localization [m] (`radius = 1.5`, `cluster_radius = 0.3`) | 1 | 0.58 | 1.65 | |
+//! | Victoria Park, localization [m] (`radius = 3`, `cluster_radius = 1`) | 0-3 | 4.44 | 4.85 | 4.72 |
 //!
 //! On paper-sim it takes away the vehicles' wrong turns at the patch borders (trial 28's
 //! vehicle 3 stays under 2.5 m), but another vehicle of the same trial still drifts off after
 //! the meeting, and L = 1 stays worse than L = 0; on MRCLAM, whose maps are a few landmarks
-//! metres apart, it is worse than fusing the maps as they arrive.
+//! metres apart, and on Victoria Park it is worse than fusing the maps as they arrive.
 
 use crate::gaussian::Component;
 use crate::models::Pose;
