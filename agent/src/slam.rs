@@ -234,14 +234,17 @@ impl Vehicle {
         }
         let delta = self.cfg.delta;
         let own_view = self.pose_estimate();
+        let fusion = FusionConfig::from(&self.cfg);
         let aligned: Vec<(f64, GmMap)>;
+        let moved: Vec<(f64, &GmMap)>;
         let neighbours = if self.cfg.fusion_align.enabled {
-            aligned = neighbours.iter().map(|&(w, m)| (w, self.aligned(&own_view, m))).collect();
-            aligned.iter().map(|(w, m)| (*w, m)).collect()
+            aligned = neighbours.iter().map(|&(w, m)| (w, self.aligned(fusion.scope, &own_view, m))).collect();
+            moved = aligned.iter().map(|(w, m)| (*w, m)).collect();
+            &moved[..]
         } else {
-            neighbours.to_vec()
+            neighbours
         };
-        let nb = Neighbourhood::viewed_from(Some(own_view), own_weight, &neighbours, FusionConfig::from(&self.cfg));
+        let nb = Neighbourhood::viewed_from(Some(own_view), own_weight, neighbours, fusion);
         if self.cfg.remark3 {
             let own = GmMap { components: self.map_estimate().components, delta, viewpoint: None };
             let fused = Arc::new(nb.fuse(&own).components);
@@ -279,17 +282,17 @@ impl Vehicle {
     /// on the confirmed landmarks both hold inside the two vehicles' collective field of view
     /// (the whole maps without a scope or a viewpoint), against the MAP particle's map; as it
     /// came when too few match.
-    fn aligned(&self, own_view: &Pose, m: &GmMap) -> GmMap {
-        let own = &self.particles[self.best].map;
-        let sight = FusionConfig::from(&self.cfg).scope;
-        let (mine, theirs) = match (sight, m.viewpoint) {
+    fn aligned(&self, sight: Option<crate::fusion::Sight>, own_view: &Pose, m: &GmMap) -> GmMap {
+        let own = &self.particles[self.best].map[..];
+        let cfg = &self.cfg.fusion_align;
+        let r = match (sight, m.viewpoint) {
             (Some(sight), Some(other)) => {
                 let scope = crate::fusion::CollectiveFov { sight, own: *own_view, other };
-                (scope.inside(own), scope.inside(&m.components))
+                crate::fusion::align::estimate(&scope.inside(own), &scope.inside(&m.components), cfg)
             }
-            _ => (own.to_vec(), m.components.clone()),
+            _ => crate::fusion::align::estimate(own, &m.components, cfg),
         };
-        match crate::fusion::align::estimate(&mine, &theirs, &self.cfg.fusion_align) {
+        match r {
             Some(r) => GmMap {
                 components: m.components.iter().map(|c| r.apply(c)).collect(),
                 delta: m.delta,

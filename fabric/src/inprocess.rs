@@ -32,9 +32,8 @@ pub const WIRE_HEADER_BYTES: usize = std::mem::size_of::<crate::wire::MapHeader>
 pub struct RunOptions {
     pub scenario: Scenario,
     pub consensus_steps: usize,
-    /// The trials run are `first_trial..first_trial + trials`.
-    pub first_trial: u64,
-    pub trials: usize,
+    /// The trials to run (trial k uses seed streams (seed, k)).
+    pub trials: std::ops::Range<u64>,
     /// Called once per completed step of any trial (progress reporting).
     pub progress: Option<fn()>,
 }
@@ -324,7 +323,9 @@ pub fn run(opts: &RunOptions) -> (Report, Vec<ScoredTrial>) {
 /// [`run`] with a topology script applied on top of the distance rule in every trial.
 #[must_use]
 pub fn run_with_topology(opts: &RunOptions, topology: Option<&Topology>) -> (Report, Vec<ScoredTrial>) {
-    let trials: Vec<ScoredTrial> = (opts.first_trial..opts.first_trial + opts.trials as u64)
+    let trials: Vec<ScoredTrial> = opts
+        .trials
+        .clone()
         .into_par_iter()
         .map(|t| run_trial_with_topology(&opts.scenario, t, opts.consensus_steps, topology, opts.progress).scored)
         .collect();

@@ -154,12 +154,13 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         "--record records DMV-PHD-SLAM runs (the run log holds GM maps); {} cannot be recorded: drop --record",
         a.algorithm
     );
+    let trials = a.first_trial..a.first_trial + a.trials as u64;
     let (report, recorded) = if a.algorithm != Algorithm::DmvPhdSlam {
         let report = tables_cli::run_algorithm(
             a.algorithm,
             &scenario,
             a.consensus_steps,
-            a.first_trial..a.first_trial + a.trials as u64,
+            trials,
             topology.as_ref().map(|(t, _)| t),
             &tick,
         )?;
@@ -174,13 +175,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
             .with_context(|| format!("recording {}", path.display()))?;
         (summarise(&scenario, a.consensus_steps, "in-process", &[trial]), Some(summary))
     } else {
-        let opts = RunOptions {
-            scenario,
-            consensus_steps: a.consensus_steps,
-            first_trial: a.first_trial,
-            trials: a.trials,
-            progress: Some(tick),
-        };
+        let opts = RunOptions { scenario, consensus_steps: a.consensus_steps, trials, progress: Some(tick) };
         (run_with_topology(&opts, topology.as_ref().map(|(t, _)| t)).0, None)
     };
     if let Some(p) = PROGRESS.get() {

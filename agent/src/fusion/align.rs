@@ -28,7 +28,7 @@
 //! the meeting, and L = 1 stays worse than L = 0; on MRCLAM, whose maps are a few landmarks
 //! metres apart, and on Victoria Park it is worse than fusing the maps as they arrive.
 
-use crate::gaussian::Component;
+use crate::gaussian::{symmetrize, Component};
 use crate::models::Pose;
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
@@ -86,9 +86,7 @@ impl Rigid2 {
     #[must_use]
     pub fn apply(&self, c: &Component) -> Component {
         let r = self.rotation();
-        let p = r * c.cov * r.transpose();
-        let off = 0.5 * (p[(0, 1)] + p[(1, 0)]);
-        Component::new(c.weight, self.point(&c.mean), Matrix2::new(p[(0, 0)], off, off, p[(1, 1)]))
+        Component::new(c.weight, self.point(&c.mean), symmetrize(&(r * c.cov * r.transpose())))
     }
 
     /// The image of a pose (position moved, heading turned by θ).
