@@ -9,7 +9,8 @@
 //! its components bit for bit (`shared_components_100_particles`: `fuse_many` against `fuse`).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use dmv_agent::fusion::{fuse_pair, fuse_pair_reference, FusionConfig, Neighbourhood};
+use dmv_agent::fusion::{fuse_pair, fuse_pair_reference, FusionConfig, Neighbourhood, Sight, View};
+use dmv_agent::models::Pose;
 use dmv_agent::{Component, FilterConfig, GmMap};
 use nalgebra::{Matrix2, Vector2};
 use rand::{Rng, SeedableRng};
@@ -135,5 +136,34 @@ fn bench_shared(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_pair, bench_neighbourhood, bench_shared);
+/// The collective-field-of-view test of a scoped fusion (Remark 4) on one 400-component map of
+/// the paper's area, two vehicles 100 m apart facing each other with paper-sim's half disc of
+/// 150 m: the prepared [`View`] against [`Sight::sees`] (`atan2` and `hypot` for every point in
+/// range), on the same points in the same run. Both give the same answers (asserted).
+fn bench_scope(c: &mut Criterion) {
+    let f = FilterConfig::default();
+    let sight = Sight { sensor: f.sensor, fov: f.fov };
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (a, b) = (Pose::new(400.0, 450.0, 0.0), Pose::new(500.0, 450.0, std::f64::consts::PI));
+    // half the points within 200 m of the pair, as a vehicle's map is around where it has been
+    let points: Vec<Vector2<f64>> = (0..400)
+        .map(|i| {
+            if i % 2 == 0 {
+                Vector2::new(rng.random_range(250.0..650.0), rng.random_range(250.0..650.0))
+            } else {
+                Vector2::new(rng.random_range(0.0..900.0), rng.random_range(0.0..900.0))
+            }
+        })
+        .collect();
+    let (va, vb) = (View::new(sight, a), View::new(sight, b));
+    let full = |m: &Vector2<f64>| sight.sees(&a, m) || sight.sees(&b, m);
+    let fast = |m: &Vector2<f64>| va.sees(m) || vb.sees(m);
+    assert!(points.iter().all(|m| full(m) == fast(m)));
+    let mut group = c.benchmark_group("collective_fov_400_points");
+    group.bench_function("view", |bch| bch.iter(|| black_box(&points).iter().filter(|m| fast(m)).count()));
+    group.bench_function("full_test", |bch| bch.iter(|| black_box(&points).iter().filter(|m| full(m)).count()));
+    group.finish();
+}
+
+criterion_group!(benches, bench_pair, bench_neighbourhood, bench_shared, bench_scope);
 criterion_main!(benches);

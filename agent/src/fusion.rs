@@ -14,7 +14,7 @@ use crate::gaussian::Component;
 use crate::gm::{reduce_components, total_order_key, GmMap, ReducerConfig};
 use crate::models::Pose;
 pub use align::{AlignConfig, Rigid2};
-pub use scope::{CollectiveFov, FusionScope, Sight};
+pub use scope::{CollectiveFov, FusionScope, Sight, View};
 
 /// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
 /// of the gate (see [`PoweredMap`]); the slack only guards against the rounding of the bounds
@@ -471,7 +471,7 @@ impl Neighbourhood {
             }
             let next = c + w;
             let scope = match (cfg.scope, own_view, map.viewpoint) {
-                (Some(sight), Some(own), Some(other)) => Some(CollectiveFov { sight, own, other }),
+                (Some(sight), Some(own), Some(other)) => Some(CollectiveFov::new(sight, own, other)),
                 _ => None,
             };
             let other = match &scope {
@@ -521,10 +521,19 @@ impl Neighbourhood {
         mut fuse_step: impl FnMut(&ChainStep, &[Component]) -> Vec<Component>,
     ) -> Vec<Component> {
         let scopes: Option<Vec<&CollectiveFov>> = self.steps.iter().map(|s| s.scope.as_ref()).collect();
-        let (mut aside, mut acc) = match scopes {
+        let (mut aside, mut acc) = match &scopes {
             Some(scopes) if !scopes.is_empty() => own.iter().partition(|c| !scopes.iter().any(|s| s.covers(&c.mean))),
             _ => (Vec::new(), own.to_vec()),
         };
+        // With one scoped step, what is left is exactly what that step's split would keep
+        // inside (and nothing outside), so the split is skipped: the same parts, one test less.
+        if let (Some(scopes), [step]) = (&scopes, &self.steps[..]) {
+            if scopes.len() == 1 {
+                acc = fuse_step(step, &acc);
+                aside.append(&mut acc);
+                return aside;
+            }
+        }
         for step in &self.steps {
             acc = step.apply(&acc, |inside| fuse_step(step, inside));
         }

@@ -287,7 +287,7 @@ impl Vehicle {
         let cfg = &self.cfg.fusion_align;
         let r = match (sight, m.viewpoint) {
             (Some(sight), Some(other)) => {
-                let scope = crate::fusion::CollectiveFov { sight, own: *own_view, other };
+                let scope = crate::fusion::CollectiveFov::new(sight, *own_view, other);
                 crate::fusion::align::estimate(&scope.inside(own), &scope.inside(&m.components), cfg)
             }
             _ => crate::fusion::align::estimate(own, &m.components, cfg),

@@ -4,7 +4,7 @@
 //! (Node::list) that the supervisor, and in a round the neighbours still awaited, are alive.
 //!
 //! The estimator calls are exactly those of [`crate::estimator::run_reference`], in its order:
-//! Round ⇒ `publish`, then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`;
+//! Round ⇒ `publish` (`publish_unheard` with no neighbour), then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`;
 //! Finish ⇒ `estimate` (sent to the supervisor for the report).
 //!
 //! With a centralised algorithm (C-EKF-SLAM(-KA)) the vehicle has no estimator of its own
@@ -338,12 +338,14 @@ impl<'a> Agent<'a> {
     /// One consensus round; returns the number of neighbour maps that did not arrive.
     fn round(&mut self, cmd: &Command) -> Result<u32, AgentError> {
         // Computing the broadcast estimate (Algorithm 2, steps 2 and 9) counts as fusion time,
-        // as in the in-process team.
+        // as in the in-process team; a vehicle nobody hears this round publishes the empty
+        // `unheard` map, as there.
+        let nw = cmd.neighbour_weights().unwrap_or_default();
         let start = Instant::now();
-        let map = self.est.publish().map_err(|source| AgentError::Encode { id: self.id, source })?;
+        let map = if nw.is_empty() { self.est.publish_unheard() } else { self.est.publish() }
+            .map_err(|source| AgentError::Encode { id: self.id, source })?;
         self.this_step.fusion += start.elapsed();
         self.publish(&map, cmd.step, cmd.iteration, 0)?;
-        let nw = cmd.neighbour_weights().unwrap_or_default();
         if !nw.is_empty() {
             self.components_sent += map.components.len() as u64;
             self.this_step.components_sent += map.components.len() as u64;

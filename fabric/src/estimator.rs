@@ -38,6 +38,15 @@ pub trait AgentEstimator {
     /// # Errors
     /// [`EncodeError`] when the message has no exact wire form.
     fn publish(&self) -> Result<WireMap, EncodeError>;
+    /// The message to broadcast in a round in which no vehicle hears this one (no neighbour in
+    /// the round's command): for the distributed estimators the empty map of
+    /// `DistributedEstimator::unheard`, as in the in-process team; by default the full message.
+    ///
+    /// # Errors
+    /// As [`AgentEstimator::publish`].
+    fn publish_unheard(&self) -> Result<WireMap, EncodeError> {
+        self.publish()
+    }
     /// The map the final landmarks come from (DMV-PHD-SLAM, V1: the MAP particle's map; the
     /// FastSLAM baselines: the MAP particle's feature map), sent once for the report.
     ///
@@ -254,6 +263,10 @@ where
 {
     fn publish(&self) -> Result<WireMap, EncodeError> {
         self.est.broadcast().encode()
+    }
+
+    fn publish_unheard(&self) -> Result<WireMap, EncodeError> {
+        self.est.unheard().encode()
     }
 
     fn estimate(&self) -> Result<WireMap, EncodeError> {
@@ -482,7 +495,11 @@ pub fn run_reference(plan: &Plan) -> Result<Vec<FinalState>, EstimatorError> {
         let edges = restrict(&plan.topology.edges(t, n), &alive);
         let w = metropolis_weights(n, &edges);
         for _ in 0..plan.consensus_steps {
-            let maps: Vec<WireMap> = est.iter().map(|e| e.publish()).collect::<Result<_, _>>()?;
+            let maps: Vec<WireMap> = est
+                .iter()
+                .zip(&w)
+                .map(|(e, (_, nb))| if nb.is_empty() { e.publish_unheard() } else { e.publish() })
+                .collect::<Result<_, _>>()?;
             for (i, e) in est.iter_mut().enumerate() {
                 let nb: Vec<(f64, &WireMap)> = w[i].1.iter().map(|&(j, wij)| (wij, &maps[j])).collect();
                 e.fuse(w[i].0, &nb);

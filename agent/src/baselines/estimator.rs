@@ -31,6 +31,12 @@ pub trait DistributedEstimator: Send + Sync {
     /// The message of the current consensus iteration.
     fn broadcast(&self) -> Self::Message;
 
+    /// The message of a consensus iteration in which no vehicle hears this one (it has no
+    /// neighbour in the current adjacency): an empty map. Nobody fuses it, so the broadcast
+    /// estimate (for DMV-PHD-SLAM the EAP mixture (9), a fifth of a step's work) is not
+    /// computed; the vehicle's state is the same either way, since `broadcast` only reads it.
+    fn unheard(&self) -> Self::Message;
+
     /// Number of map elements (Gaussian components or landmarks) in a message, for the
     /// communication burden.
     fn message_len(message: &Self::Message) -> usize;
@@ -89,6 +95,10 @@ impl DistributedEstimator for Vehicle {
         self.broadcast_map()
     }
 
+    fn unheard(&self) -> GmMap {
+        GmMap { components: Vec::new(), delta: self.config().delta, viewpoint: None }
+    }
+
     fn message_len(message: &GmMap) -> usize {
         message.len()
     }
@@ -119,6 +129,10 @@ impl DistributedEstimator for FastSlam {
 
     fn broadcast(&self) -> Vec<LandmarkEstimate> {
         self.broadcast_map()
+    }
+
+    fn unheard(&self) -> Vec<LandmarkEstimate> {
+        Vec::new()
     }
 
     fn message_len(message: &Vec<LandmarkEstimate>) -> usize {

@@ -64,13 +64,16 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
         let mut sent = vec![0usize; n];
         for round in 0..self.consensus_steps {
             // Computing the broadcast estimate (Algorithm 2, steps 2 and 9) is part of the
-            // consensus iteration's cost, so it is timed as fusion.
+            // consensus iteration's cost, so it is timed as fusion. A vehicle that nobody hears
+            // this iteration (no neighbour; links are undirected) publishes the empty
+            // `unheard` message instead: nothing fuses it.
             let (published, broadcast_seconds): (Vec<E::Message>, Vec<f64>) = self
                 .members
                 .par_iter()
-                .map(|v| {
+                .zip(&weights.neighbours)
+                .map(|(v, heard_by)| {
                     let start = Instant::now();
-                    let m = v.broadcast();
+                    let m = if heard_by.is_empty() { v.unheard() } else { v.broadcast() };
                     (m, start.elapsed().as_secs_f64())
                 })
                 .unzip();
@@ -144,6 +147,7 @@ impl<E: DistributedEstimator> TeamEstimator for DistributedTeam<E> {
 mod tests {
     use super::*;
     use crate::config::FilterConfig;
+    use crate::gm::GmMap;
     use crate::models::{wrap_angle, Measurement};
     use crate::slam::Vehicle;
     use crate::team::{Team, TeamInputs};
@@ -201,6 +205,35 @@ mod tests {
             assert_eq!(x.weights(), y.weights());
         }
         assert_eq!(generic.landmarks(0), team.vehicles()[0].landmarks());
+    }
+
+    /// A vehicle nobody hears in a round publishes the empty `unheard` map; the vehicles of a
+    /// link publish their broadcast map. Nothing else changes: the isolated vehicle's step is
+    /// that of a team where it is alone.
+    #[test]
+    fn an_unheard_vehicle_publishes_an_empty_map() {
+        let mut cfg = FilterConfig { particles: 10, ..FilterConfig::default() };
+        cfg.fov.max_range = 60.0;
+        let starts = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 20.0, 0.0), Pose::new(0.0, -20.0, 0.0)];
+        let mk = |i: usize| Vehicle::new(i, cfg.clone(), starts[i], 7 + i as u64);
+        let mut team = DistributedTeam::new((0..3).map(mk).collect(), 1);
+        let mut alone = DistributedTeam::new(vec![mk(2)], 1);
+        let z = [Measurement::new(20.0, 0.1), Measurement::new(35.0, -0.4)];
+        let u = Control::new(2.0, 0.0);
+        for k in 0..3 {
+            let expected: Vec<GmMap> = team.members()[..2].iter().map(Vehicle::broadcast_map).collect();
+            assert!(k == 0 || expected.iter().all(|m| !m.is_empty()), "maps after the first correction");
+            let mut published: Vec<Vec<GmMap>> = Vec::new();
+            let scans = [Scan::unlabelled(&z), Scan::unlabelled(&z), Scan::unlabelled(&z)];
+            let out = team.step_observed(&[u, u, u], &scans, &[(0, 1)], |_, m| published.push(m.to_vec())).unwrap();
+            assert_eq!(published.len(), 1);
+            assert_eq!(published[0][..2], expected[..]);
+            assert!(published[0][2].is_empty());
+            assert_eq!((out[2].components_sent, out[2].neighbours), (0, 0));
+            let solo = alone.step(&[u], &[Scan::unlabelled(&z)], &[]).unwrap();
+            assert_eq!(out[2].report, solo[0].report);
+        }
+        assert_eq!(team.members()[2].particles(), alone.members()[0].particles());
     }
 
     #[test]

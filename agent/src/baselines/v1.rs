@@ -399,6 +399,10 @@ impl DistributedEstimator for V1Vehicle {
         self.broadcast_map()
     }
 
+    fn unheard(&self) -> GmMap {
+        GmMap { components: Vec::new(), delta: self.inner.config().delta, viewpoint: None }
+    }
+
     fn message_len(message: &GmMap) -> usize {
         message.len()
     }
