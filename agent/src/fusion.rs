@@ -522,7 +522,19 @@ impl Neighbourhood {
     ) -> Vec<Component> {
         let scopes: Option<Vec<&CollectiveFov>> = self.steps.iter().map(|s| s.scope.as_ref()).collect();
         let (mut aside, mut acc) = match &scopes {
-            Some(scopes) if !scopes.is_empty() => own.iter().partition(|c| !scopes.iter().any(|s| s.covers(&c.mean))),
+            Some(scopes) if !scopes.is_empty() => {
+                // Sized once: most of a map is set aside, and growing it by doubling was an
+                // eighth of the fusion's time.
+                let (mut aside, mut acc) = (Vec::with_capacity(own.len()), Vec::new());
+                for c in own {
+                    if scopes.iter().any(|s| s.covers(&c.mean)) {
+                        acc.push(*c);
+                    } else {
+                        aside.push(*c);
+                    }
+                }
+                (aside, acc)
+            }
             _ => (Vec::new(), own.to_vec()),
         };
         // With one scoped step, what is left is exactly what that step's split would keep

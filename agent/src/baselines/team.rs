@@ -217,7 +217,8 @@ mod tests {
         let starts = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 20.0, 0.0), Pose::new(0.0, -20.0, 0.0)];
         let mk = |i: usize| Vehicle::new(i, cfg.clone(), starts[i], 7 + i as u64);
         let mut team = DistributedTeam::new((0..3).map(mk).collect(), 1);
-        let mut alone = DistributedTeam::new(vec![mk(2)], 1);
+        // vehicle 2 on its own: the same seed and start, id 0 of a team of one
+        let mut alone = DistributedTeam::new(vec![Vehicle::new(0, cfg.clone(), starts[2], 9)], 1);
         let z = [Measurement::new(20.0, 0.1), Measurement::new(35.0, -0.4)];
         let u = Control::new(2.0, 0.0);
         for k in 0..3 {

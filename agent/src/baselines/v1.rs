@@ -66,9 +66,9 @@
 //! until their first correction. The EAP estimate (9) sums the untouched grid components of all
 //! particles cell by cell before pruning and merging (a sum of identical Gaussians is that
 //! Gaussian with the summed weight: exact), instead of handing M × 32 400 components to the
-//! reducer. [`super::team::DistributedTeam`] has every vehicle broadcast in every consensus
-//! iteration, linked or not, so at L ≥ 1 this estimate (a few hundred ms for 100 particles) is
-//! paid at every step; it is outside both the local and the fusion timers.
+//! reducer. [`super::team::DistributedTeam`] has every vehicle with a neighbour broadcast in
+//! every consensus iteration (one nobody hears sends the empty `unheard` map), so at L ≥ 1 this
+//! estimate (a few hundred ms for 100 particles) is paid at every linked step, timed as fusion.
 //!
 //! # Measured (paper-sim, trial 0, `examples/baselines.rs`, release, 2 shared cores)
 //! `--only dmv-phd-slam,v1 --l 0`: local time per vehicle and step 246 ms against 3.5 ms for
