@@ -529,9 +529,13 @@ mod tests {
     }
 
     fn recorded(name: &str, l: usize) -> (std::path::PathBuf, TrialResult) {
+        recorded_from(&small_scenario(), name, l)
+    }
+
+    fn recorded_from(s: &Scenario, name: &str, l: usize) -> (std::path::PathBuf, TrialResult) {
         let path = std::env::temp_dir().join(format!("dmv-recording-{}-{name}.mcap", std::process::id()));
         let opts = RecordOptions { compression: LogCompression::None, fsync: false };
-        let (result, summary) = record_trial(&small_scenario(), l, &path, opts, None).unwrap();
+        let (result, summary) = record_trial(s, l, &path, opts, None).unwrap();
         assert_eq!(summary.steps, 6);
         (path, result)
     }
@@ -555,14 +559,25 @@ mod tests {
 
     #[test]
     fn a_changed_recorded_map_is_named_by_step_vehicle_round_and_field() {
-        let (path, _) = recorded("tamper", 1);
+        // every vehicle linked to every other: paper-sim has no link in its first steps, and a
+        // vehicle nobody hears publishes an empty map
+        let linked = Scenario { comm_range: 1e5, ..small_scenario() };
+        let (path, _) = recorded_from(&linked, "tamper", 1);
         let mut log = read_log(&path).unwrap();
         let replayed = replay(&log, "log", 1).unwrap();
-        let msg = log.steps[3].maps.iter_mut().find(|m| !m.components.is_empty()).unwrap();
-        let vehicle = msg.vehicle;
+        let (t, msg) = log
+            .steps
+            .iter_mut()
+            .enumerate()
+            .find_map(|(t, s)| s.maps.iter_mut().find(|m| !m.components.is_empty()).map(|m| (t, m)))
+            .expect("a map with components");
+        let (vehicle, round) = (msg.vehicle, msg.round);
         msg.components[0].mx = f64::from_bits(msg.components[0].mx.to_bits() ^ 1);
         let first = log.steps.iter().zip(&replayed).find_map(|(a, b)| compare_steps(a, b)).unwrap();
-        assert_eq!((first.t, first.stream, first.vehicle, first.round), (3, "/maps", Some(vehicle), Some(0)));
+        assert_eq!(
+            (first.t, first.stream, first.vehicle, first.round),
+            (t as u64, "/maps", Some(vehicle), Some(round))
+        );
         assert_eq!(first.field, "components[0].mx");
         let _ = std::fs::remove_file(&path);
     }
