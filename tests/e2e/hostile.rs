@@ -196,6 +196,10 @@ fn hostile_buffers_where_the_recorder_listens_are_rejected_counted_and_never_rec
         ..Default::default()
     };
     let plan = plan_of(&opts).unwrap();
+    // paper-sim has no link in its first steps, and a vehicle nobody hears publishes an empty
+    // map (which the hostile leaves alone): vehicle 1 is linked from the start
+    let script = std::env::temp_dir().join(format!("dmvslam-e2e-hostile-{}.toml", std::process::id()));
+    std::fs::write(&script, "vehicles = 4\n\n[[event]]\nat = 0\nup = [[0, 1], [1, 2]]\n").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let hostile = start_hostile(&plan, l, stop.clone());
     let args: Vec<String> = [
@@ -208,6 +212,8 @@ fn hostile_buffers_where_the_recorder_listens_are_rejected_counted_and_never_rec
         &l.to_string(),
         "--run-id",
         &format!("{id:x}"),
+        "--topology",
+        &script.display().to_string(),
         "--record",
         &log.display().to_string(),
     ]
@@ -251,4 +257,5 @@ fn hostile_buffers_where_the_recorder_listens_are_rejected_counted_and_never_rec
     dmv_fabric::preflight::remove_run_leftovers(id);
     assert_clean(id);
     let _ = std::fs::remove_file(&log);
+    let _ = std::fs::remove_file(&script);
 }
