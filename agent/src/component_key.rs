@@ -69,3 +69,26 @@ impl Hasher for WordHasher {
 
 /// A lookup table keyed by component bits.
 pub(crate) type KeyMap<V> = HashMap<ComponentKey, V, BuildHasherDefault<WordHasher>>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2};
+
+    /// Equal exactly when every bit of every field is: each of the seven words alone makes two
+    /// keys differ, and `-0.0` differs from `0.0`.
+    #[test]
+    fn keys_are_equal_exactly_when_the_bits_are() {
+        let c = Component::new(0.5, Vector2::new(1.0, -2.0), Matrix2::new(3.0, 0.25, 0.25, 4.0));
+        assert!(key(&c) == key(&c.clone()));
+        for w in 0..7 {
+            let mut k = key(&c);
+            k.0[w] ^= 1 << 17;
+            assert!(k != key(&c), "word {w}");
+        }
+        let zero = Component { mean: Vector2::new(0.0, 1.0), ..c };
+        let minus_zero = Component { mean: Vector2::new(-0.0, 1.0), ..c };
+        assert!(key(&zero) != key(&minus_zero));
+        assert!(shape_key(&c) == shape_key(&Component { weight: 0.9, ..c }));
+    }
+}
