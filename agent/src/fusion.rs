@@ -539,12 +539,9 @@ impl Neighbourhood {
         };
         // With one scoped step, what is left is exactly what that step's split would keep
         // inside (and nothing outside), so the split is skipped: the same parts, one test less.
-        if let (Some(scopes), [step]) = (&scopes, &self.steps[..]) {
-            if scopes.len() == 1 {
-                acc = fuse_step(step, &acc);
-                aside.append(&mut acc);
-                return aside;
-            }
+        if let (Some(_), [step]) = (&scopes, &self.steps[..]) {
+            aside.append(&mut fuse_step(step, &acc));
+            return aside;
         }
         for step in &self.steps {
             acc = step.apply(&acc, |inside| fuse_step(step, inside));

@@ -4,8 +4,9 @@
 //! (Node::list) that the supervisor, and in a round the neighbours still awaited, are alive.
 //!
 //! The estimator calls are exactly those of [`crate::estimator::run_reference`], in its order:
-//! Round ⇒ `publish` (`publish_unheard` with no neighbour), then `fuse(w_ii, neighbours sorted by id)`; Correct ⇒ `local_step(t)`;
-//! Finish ⇒ `estimate` (sent to the supervisor for the report).
+//! Round ⇒ `publish` (`publish_unheard` with no neighbour), then `fuse(w_ii, neighbours sorted
+//! by id)`; Correct ⇒ `local_step(t)`; Finish ⇒ `estimate` (sent to the supervisor for the
+//! report).
 //!
 //! With a centralised algorithm (C-EKF-SLAM(-KA)) the vehicle has no estimator of its own
 //! ([`crate::estimator::ScanSource`]): Correct ⇒ it sends the step's odometry and scan to the

@@ -565,19 +565,11 @@ mod tests {
         let (path, _) = recorded_from(&linked, "tamper", 1);
         let mut log = read_log(&path).unwrap();
         let replayed = replay(&log, "log", 1).unwrap();
-        let (t, msg) = log
-            .steps
-            .iter_mut()
-            .enumerate()
-            .find_map(|(t, s)| s.maps.iter_mut().find(|m| !m.components.is_empty()).map(|m| (t, m)))
-            .expect("a map with components");
-        let (vehicle, round) = (msg.vehicle, msg.round);
+        let msg = log.steps[3].maps.iter_mut().find(|m| !m.components.is_empty()).unwrap();
+        let vehicle = msg.vehicle;
         msg.components[0].mx = f64::from_bits(msg.components[0].mx.to_bits() ^ 1);
         let first = log.steps.iter().zip(&replayed).find_map(|(a, b)| compare_steps(a, b)).unwrap();
-        assert_eq!(
-            (first.t, first.stream, first.vehicle, first.round),
-            (t as u64, "/maps", Some(vehicle), Some(round))
-        );
+        assert_eq!((first.t, first.stream, first.vehicle, first.round), (3, "/maps", Some(vehicle), Some(0)));
         assert_eq!(first.field, "components[0].mx");
         let _ = std::fs::remove_file(&path);
     }

@@ -96,7 +96,7 @@ impl DistributedEstimator for Vehicle {
     }
 
     fn unheard(&self) -> GmMap {
-        GmMap { components: Vec::new(), delta: self.config().delta, viewpoint: None }
+        GmMap::new(self.config().delta)
     }
 
     fn message_len(message: &GmMap) -> usize {

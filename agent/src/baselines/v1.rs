@@ -400,7 +400,7 @@ impl DistributedEstimator for V1Vehicle {
     }
 
     fn unheard(&self) -> GmMap {
-        GmMap { components: Vec::new(), delta: self.inner.config().delta, viewpoint: None }
+        GmMap::new(self.inner.config().delta)
     }
 
     fn message_len(message: &GmMap) -> usize {

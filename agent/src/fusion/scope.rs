@@ -56,10 +56,18 @@ impl Sight {
     #[must_use]
     pub fn sees(&self, pose: &Pose, m: &Vector2<f64>) -> bool {
         let (dx, dy) = (m.x - pose.x, m.y - pose.y);
+        !self.beyond_reach(dx * dx + dy * dy) && self.full_test(pose, m)
+    }
+
+    /// The squared-distance pre-test of [`Sight::sees`]: `q` (the squared distance) is beyond
+    /// the range, slack included, so the point is certainly not seen.
+    fn beyond_reach(&self, q: f64) -> bool {
         let reach = self.fov.max_range * (1.0 + 1e-9);
-        if dx * dx + dy * dy > reach * reach {
-            return false;
-        }
+        q > reach * reach
+    }
+
+    /// The test itself: the predicted measurement lies in the field of view.
+    fn full_test(&self, pose: &Pose, m: &Vector2<f64>) -> bool {
         self.fov.contains(&self.sensor.predict(m, pose))
     }
 }
@@ -111,8 +119,7 @@ impl View {
         let (dx, dy) = (m.x - self.pose.x, m.y - self.pose.y);
         let fov = &self.sight.fov;
         let q = dx * dx + dy * dy;
-        let reach = fov.max_range * (1.0 + 1e-9);
-        if q > reach * reach {
+        if self.sight.beyond_reach(q) {
             return false;
         }
         if let Some((c, s, cos_half)) = self.centre {
@@ -130,7 +137,7 @@ impl View {
                 return true;
             }
         }
-        self.sight.fov.contains(&self.sight.sensor.predict(m, &self.pose))
+        self.sight.full_test(&self.pose, m)
     }
 }
 
