@@ -1,7 +1,7 @@
 //! Version-3 additions: `/run_end` (how the run ended, what the recorder rejected) and scores
 //! that are not there (`null`, read back as NaN) in a dataset run without truth.
 
-mod common;
+use crate::common;
 
 use dmv_replay::*;
 

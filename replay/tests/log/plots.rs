@@ -1,7 +1,7 @@
 //! Every chart is rendered (PNG and SVG) and its axis ranges hold all the data without being
 //! much wider than it.
 
-mod common;
+use crate::common;
 
 use dmv_replay::*;
 use std::collections::BTreeMap;

@@ -1,7 +1,7 @@
 //! The log is a standard MCAP file: the `mcap` crate's own readers see the channels, JSON
 //! schemas and message counts, and every payload is readable JSON.
 
-mod common;
+use crate::common;
 
 use dmv_replay::*;
 use std::collections::BTreeMap;

@@ -1,7 +1,7 @@
 //! Files that are sound MCAP but hold bad run-log records (written here with the `mcap` crate
 //! directly, as a buggy or foreign writer would): each is reported by kind, topic and step.
 
-mod common;
+use crate::common;
 
 use dmv_replay::*;
 use std::collections::BTreeMap;

@@ -1,7 +1,7 @@
 //! A writer killed at any byte leaves a file whose complete steps are all recovered, and the
 //! reader says up to which step the log is readable; damaged bytes are reported.
 
-mod common;
+use crate::common;
 
 use dmv_replay::*;
 use proptest::prelude::*;

@@ -1,7 +1,7 @@
 //! Writing a log and reading it back gives the same records, bit for bit; the writer refuses
 //! what the log cannot hold.
 
-mod common;
+use crate::common;
 
 use dmv_replay::*;
 use proptest::prelude::*;
