@@ -87,7 +87,11 @@ fn predict_measurements(cfg: &FilterConfig, map: &[Component], pose: &Pose) -> (
 pub fn correct(cfg: &FilterConfig, map: &[Component], pose: &Pose, zs: &[Measurement]) -> Correction {
     let pd = cfg.detection_probability;
     let (pred, in_view) = predict_measurements(cfg, map, pose);
-    let mut out: Vec<Component> = map.iter().zip(&in_view).filter(|(_, v)| !**v).map(|(c, _)| *c).collect();
+    // Sized once for everything pushed below (untouched, missed detections, at most one
+    // detection per predicted component and one birth per measurement): growing it copied the
+    // whole map again, per particle.
+    let mut out: Vec<Component> = Vec::with_capacity(map.len() + zs.len() * (pred.len() + 1));
+    out.extend(map.iter().zip(&in_view).filter(|(_, v)| !**v).map(|(c, _)| *c));
     let untouched = out.len();
     let predicted_mass: f64 = pred.iter().map(|p| pd * map[p.index].weight).sum();
     // Missed detections, a).
