@@ -198,7 +198,7 @@ fn hostile_buffers_where_the_recorder_listens_are_rejected_counted_and_never_rec
     let plan = plan_of(&opts).unwrap();
     // paper-sim has no link in its first steps, and a vehicle nobody hears publishes an empty
     // map (which the hostile leaves alone): vehicle 1 is linked from the start
-    let script = std::env::temp_dir().join(format!("dmvslam-e2e-hostile-{}.toml", std::process::id()));
+    let script = temp_path("hostile", "links.toml");
     std::fs::write(&script, "vehicles = 4\n\n[[event]]\nat = 0\nup = [[0, 1], [1, 2]]\n").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let hostile = start_hostile(&plan, l, stop.clone());

@@ -1,6 +1,5 @@
 //! A synthetic run log built by hand: plausible trajectories and maps, with a few extreme
 //! f64 values (subnormals, -0.0, huge magnitudes) planted where the estimator could put them.
-#![allow(dead_code)]
 
 use dmv_agent::{Control, Measurement, Pose};
 use dmv_replay::*;
