@@ -120,6 +120,73 @@ pub fn sum_identical(parts: impl IntoIterator<Item = Component>) -> Vec<Componen
     out
 }
 
+/// Whether `a` and `b` are the same Gaussian bit for bit (mean and covariance, whatever the
+/// weights): exactly when their [`shape_key`](crate::component_key::shape_key)s are equal.
+///
+/// Word by word, the likeliest difference (the mean) first: comparing two arrays of bits whole
+/// is a `memcmp` call, which perf showed costing more than the rest of [`sum_identical_maps`].
+#[inline]
+fn same_shape(a: &Component, b: &Component) -> bool {
+    let eq = |x: f64, y: f64| x.to_bits() == y.to_bits();
+    eq(a.mean.x, b.mean.x)
+        && eq(a.mean.y, b.mean.y)
+        && eq(a.cov[(0, 0)], b.cov[(0, 0)])
+        && eq(a.cov[(1, 0)], b.cov[(1, 0)])
+        && eq(a.cov[(0, 1)], b.cov[(0, 1)])
+        && eq(a.cov[(1, 1)], b.cov[(1, 1)])
+}
+
+/// [`sum_identical`] of the weighted maps of `held` (every component's weight scaled by its
+/// map's weight, maps in order), bit for bit, with less work on maps that share a run.
+///
+/// Consecutive particle maps of a vehicle begin with the same long run of components (the
+/// correction keeps the untouched ones first, in order: a vehicle's distinct maps share ~95 %
+/// of their components, most of them at the same positions as in the previous map). Where the
+/// map at hand agrees with the previous one position by position, the component's slot is the
+/// one the previous map's component found, which is what the table lookup would return (a slot
+/// is a function of the shape); only the rest go through the table. The sums are the same
+/// additions in the same order.
+#[must_use]
+pub fn sum_identical_maps(held: &[(f64, &[Component])]) -> Vec<Component> {
+    let first = held.first().map_or(0, |h| h.1.len());
+    let mut index: crate::component_key::KeyMap<usize> =
+        crate::component_key::KeyMap::with_capacity_and_hasher(2 * first, Default::default());
+    let mut out: Vec<Component> = Vec::with_capacity(2 * first);
+    let mut prev: &[Component] = &[];
+    let mut prev_slots: Vec<usize> = Vec::new();
+    let mut slots: Vec<usize> = Vec::new();
+    for &(w, map) in held {
+        slots.clear();
+        for (k, c) in map.iter().enumerate() {
+            let weighted = Component { weight: c.weight * w, ..*c };
+            let found = if k < prev.len() && same_shape(c, &prev[k]) {
+                Some(prev_slots[k])
+            } else {
+                match index.entry(crate::component_key::shape_key(c)) {
+                    std::collections::hash_map::Entry::Occupied(e) => Some(*e.get()),
+                    std::collections::hash_map::Entry::Vacant(e) => {
+                        e.insert(out.len());
+                        None
+                    }
+                }
+            };
+            match found {
+                Some(slot) => {
+                    out[slot].weight += weighted.weight;
+                    slots.push(slot);
+                }
+                None => {
+                    slots.push(out.len());
+                    out.push(weighted);
+                }
+            }
+        }
+        prev = map;
+        std::mem::swap(&mut prev_slots, &mut slots);
+    }
+    out
+}
+
 /// Every component of every map in `held`, its weight scaled by its map's weight, in order.
 fn weighted<'a>(held: &'a [(f64, &'a [Component])]) -> impl Iterator<Item = Component> + 'a {
     held.iter().flat_map(|&(w, map)| map.iter().map(move |c| Component { weight: c.weight * w, ..*c }))
@@ -131,7 +198,7 @@ fn weighted<'a>(held: &'a [(f64, &'a [Component])]) -> impl Iterator<Item = Comp
 /// reducer then sees each shared landmark once instead of once per map.
 #[must_use]
 pub fn eap_mixture(held: &[(f64, &[Component])], cfg: &ReducerConfig) -> Vec<Component> {
-    let mut all = sum_identical(weighted(held));
+    let mut all = sum_identical_maps(held);
     reduce_components(&mut all, cfg);
     all
 }
@@ -360,6 +427,19 @@ mod tests {
         assert!(sum_identical(std::iter::empty()).is_empty());
     }
 
+    #[test]
+    fn sum_identical_maps_hand_values() {
+        // Map 1 (weight 0.5) = [a, d], map 2 (weight 0.25) = [a, c, d]: `a` is found by the run
+        // both maps begin with, `d` by the table; c is new. a: 0.5·0.5 + 0.25·0.5.
+        let a = comp(0.5, 1.0, 2.0, 0.5);
+        let c = comp(1.0, 1.0, 2.0, 0.6);
+        let d = comp(1.0, -3.0, 0.0, 0.5);
+        let (m1, m2) = ([a, d], [a, c, d]);
+        let out = sum_identical_maps(&[(0.5, &m1[..]), (0.25, &m2[..])]);
+        assert_eq!(out, vec![comp(0.375, 1.0, 2.0, 0.5), comp(0.75, -3.0, 0.0, 0.5), comp(0.25, 1.0, 2.0, 0.6)]);
+        assert!(sum_identical_maps(&[]).is_empty());
+    }
+
     /// Maps that share components: each of `n` maps holds the `shared` components and one own.
     fn shared_maps(shared: &[Component], own: &[Component]) -> Vec<Vec<Component>> {
         own.iter().map(|o| shared.iter().copied().chain(std::iter::once(*o)).collect()).collect()
@@ -390,6 +470,34 @@ mod tests {
             for c in &fast { prop_assert!(crate::gaussian::is_valid_cov(&c.cov)); }
             let one = [(0.5, &own_c[..])];
             prop_assert_eq!(eap_mixture(&one, &cfg), eap_mixture_reference(&one, &cfg));
+        }
+    }
+
+    proptest! {
+        /// [`sum_identical_maps`] equals [`sum_identical`] of the weighted maps bit for bit, on
+        /// maps that share runs at the same and at shifted positions (each map is a base with
+        /// some components dropped and some own ones inserted), with repeated shapes inside one
+        /// map, and `-0.0` against `0.0` coordinates.
+        #[test]
+        fn sum_identical_maps_equals_the_table(
+            base in prop::collection::vec((0.0..1.0f64, -3i32..3, -2i32..2, 1u8..3), 0..20),
+            edits in prop::collection::vec((0.0..1.0f64, prop::collection::vec(any::<bool>(), 20), 0usize..20, -2i32..2), 0..8),
+        ) {
+            // Coarse coordinates repeat shapes; a negative y draws `-0.0`, which differs from `0.0`.
+            let c = |w: f64, x: i32, y: i32, s: u8| comp(w, f64::from(x) * 0.5, if y < 0 { -0.0 } else { f64::from(y) }, f64::from(s));
+            let base: Vec<Component> = base.iter().map(|&(w, x, y, s)| c(w, x, y, s)).collect();
+            let maps: Vec<Vec<Component>> = edits.iter().map(|(w, keep, at, x)| {
+                let mut m: Vec<Component> = base.iter().zip(keep).filter(|(_, k)| **k).map(|(b, _)| *b).collect();
+                m.insert((*at).min(m.len()), c(*w, *x, 1, 2));
+                m
+            }).collect();
+            let held: Vec<(f64, &[Component])> = maps.iter().zip(&edits).map(|(m, e)| (e.0, &m[..])).collect();
+            let fast = sum_identical_maps(&held);
+            let slow = sum_identical(weighted(&held));
+            prop_assert_eq!(fast.len(), slow.len());
+            for (f, s) in fast.iter().zip(&slow) {
+                prop_assert_eq!(crate::component_key::key(f) == crate::component_key::key(s), true, "{:?} vs {:?}", f, s);
+            }
         }
     }
 

@@ -6,7 +6,7 @@
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use dmv_agent::consensus::metropolis_weights;
 use dmv_agent::team::TeamInputs;
-use dmv_agent::GmMap;
+use dmv_agent::{Component, GmMap};
 use dmv_fabric::inprocess::build_team;
 
 fn bench(c: &mut Criterion) {
@@ -35,6 +35,16 @@ fn bench(c: &mut Criterion) {
     g.bench_function("map_estimate_vehicle0", |b| b.iter(|| dmv_agent::gm::eap_mixture(&held, &reducer)));
     g.bench_function("map_estimate_vehicle0_reference", |b| {
         b.iter(|| dmv_agent::gm::eap_mixture_reference(&held, &reducer))
+    });
+    // Its first part, the summing of the shared components: through the runs consecutive maps
+    // share position by position, against one table lookup per component.
+    g.bench_function("sum_shared_vehicle0_runs", |b| b.iter(|| dmv_agent::gm::sum_identical_maps(&held)));
+    g.bench_function("sum_shared_vehicle0_table", |b| {
+        b.iter(|| {
+            dmv_agent::gm::sum_identical(
+                held.iter().flat_map(|&(w, m)| m.iter().map(move |c| Component { weight: c.weight * w, ..*c })),
+            )
+        })
     });
     // Fusion with every other vehicle as a neighbour (full connection: the worst case), on the
     // maps they broadcast: scoped to the collective field of view of each pair (Remark 4, the
