@@ -502,7 +502,8 @@ impl Neighbourhood {
         if self.steps.is_empty() {
             return own.clone();
         }
-        let components = self.chain(&own.components, |step, inside| {
+        let covered = self.covered(&own.components, None);
+        let components = self.chain(&own.components, covered.as_deref(), |step, inside| {
             let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);
             f
@@ -510,24 +511,53 @@ impl Neighbourhood {
         GmMap { components, delta: own.delta, viewpoint: None }
     }
 
+    /// Whether each component of `own` lies in the collective field of view of some step (the
+    /// first split of [`Neighbourhood::chain`]); `None` unless every step is scoped.
+    ///
+    /// `prev` is a map processed before with its answers: where `own` holds a component of the
+    /// same mean at the same position (particle maps of one vehicle share long runs, see
+    /// [`crate::gm::sum_identical_maps`]), its answer is reused, since it depends on the mean
+    /// alone; two loads and compares instead of up to two field-of-view tests per step.
+    fn covered(&self, own: &[Component], prev: Option<(&[Component], &[bool])>) -> Option<Vec<bool>> {
+        let scopes: Vec<&CollectiveFov> = self.steps.iter().map(|s| s.scope.as_ref()).collect::<Option<_>>()?;
+        if scopes.is_empty() {
+            return None;
+        }
+        let (prev, prev_covered) = prev.unwrap_or((&[], &[]));
+        let same = |a: &Component, b: &Component| {
+            a.mean.x.to_bits() == b.mean.x.to_bits() && a.mean.y.to_bits() == b.mean.y.to_bits()
+        };
+        Some(
+            own.iter()
+                .enumerate()
+                .map(|(k, c)| match (prev.get(k), prev_covered.get(k)) {
+                    (Some(p), Some(&answer)) if same(c, p) => answer,
+                    _ => scopes.iter().any(|s| s.covers(&c.mean)),
+                })
+                .collect(),
+        )
+    }
+
     /// The chain of steps over `own`, `fuse_step` fusing (and reducing) the part a step
     /// touches. When every step is scoped, the components outside all their collective fields
     /// of view (most of a map) are set aside first and come first in the result, unchanged and
     /// in order: no step would touch them, and the parts the steps fuse are the same as in the
     /// step-by-step chain, in the same order.
+    ///
+    /// `covered` is [`Neighbourhood::covered`] of `own`: the first split.
     fn chain(
         &self,
         own: &[Component],
+        covered: Option<&[bool]>,
         mut fuse_step: impl FnMut(&ChainStep, &[Component]) -> Vec<Component>,
     ) -> Vec<Component> {
-        let scopes: Option<Vec<&CollectiveFov>> = self.steps.iter().map(|s| s.scope.as_ref()).collect();
-        let (mut aside, mut acc) = match &scopes {
-            Some(scopes) if !scopes.is_empty() => {
+        let (mut aside, mut acc) = match covered {
+            Some(covered) => {
                 // Sized once: most of a map is set aside, and growing it by doubling was an
                 // eighth of the fusion's time.
                 let (mut aside, mut acc) = (Vec::with_capacity(own.len()), Vec::new());
-                for c in own {
-                    if scopes.iter().any(|s| s.covers(&c.mean)) {
+                for (c, &inside) in own.iter().zip(covered) {
+                    if inside {
                         acc.push(*c);
                     } else {
                         aside.push(*c);
@@ -535,11 +565,11 @@ impl Neighbourhood {
                 }
                 (aside, acc)
             }
-            _ => (Vec::new(), own.to_vec()),
+            None => (Vec::new(), own.to_vec()),
         };
         // With one scoped step, what is left is exactly what that step's split would keep
         // inside (and nothing outside), so the split is skipped: the same parts, one test less.
-        if let (Some(_), [step]) = (&scopes, &self.steps[..]) {
+        if let (Some(_), [step]) = (covered, &self.steps[..]) {
             aside.append(&mut fuse_step(step, &acc));
             return aside;
         }

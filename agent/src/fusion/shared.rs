@@ -99,16 +99,25 @@ impl Neighbourhood {
             .par_chunks(run)
             .map(|chunk| {
                 let mut caches: Vec<StepCache> = self.steps.iter().map(|_| StepCache::default()).collect();
-                chunk.iter().map(|own| self.fuse_cached(own, delta, &mut caches)).collect()
+                let mut prev: Option<(&[Component], Vec<bool>)> = None;
+                chunk
+                    .iter()
+                    .map(|own| {
+                        let covered = self.covered(own, prev.as_ref().map(|(m, c)| (*m, &c[..])));
+                        let fused = self.fuse_cached(own, covered.as_deref(), delta, &mut caches);
+                        prev = covered.map(|c| (*own, c));
+                        fused
+                    })
+                    .collect()
             })
             .collect();
         fused.into_iter().flatten().collect()
     }
 
     /// The chain of [`Neighbourhood::fuse`] for one map, each step through its memo.
-    fn fuse_cached(&self, own: &[Component], delta: f64, caches: &mut [StepCache]) -> GmMap {
+    fn fuse_cached(&self, own: &[Component], covered: Option<&[bool]>, delta: f64, caches: &mut [StepCache]) -> GmMap {
         let mut caches = caches.iter_mut();
-        let components = self.chain(own, |step, inside| {
+        let components = self.chain(own, covered, |step, inside| {
             let cache = caches.next().expect("one memo per step");
             let mut f = cache.fuse(inside, delta, step, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);

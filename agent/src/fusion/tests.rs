@@ -424,20 +424,23 @@ fn kept_landmarks_survive_repeated_fusion_with_a_blind_neighbour() {
 
 /// Particle maps drawn from one pool of components (so most are shared bit for bit between
 /// maps, some repeated inside a map), each in its own order, plus a few components of its own.
+/// Particle maps drawn from one pool of components; some are the previous map cut short and
+/// extended, so that consecutive maps share a run at the same positions, as resampled and
+/// corrected particle maps do (the shortcut of `Neighbourhood::covered`).
 fn arb_particle_maps() -> impl Strategy<Value = Vec<GmMap>> {
-    (arb_map(24), prop::collection::vec((prop::collection::vec(0usize..24, 0..24), arb_map(4)), 1..6)).prop_map(
-        |(pool, picks)| {
-            picks
-                .into_iter()
-                .map(|(idx, extra)| {
-                    let mut comps: Vec<Component> =
-                        idx.iter().filter_map(|&i| pool.components.get(i).copied()).collect();
-                    comps.extend(extra.components);
-                    map(1e-4, comps)
-                })
-                .collect()
-        },
-    )
+    let pick = (prop::collection::vec(0usize..24, 0..24), arb_map(4), any::<bool>());
+    (arb_map(24), prop::collection::vec(pick, 1..6)).prop_map(|(pool, picks)| {
+        let mut maps: Vec<GmMap> = Vec::new();
+        for (idx, extra, derived) in picks {
+            let mut comps: Vec<Component> = match maps.last() {
+                Some(prev) if derived => prev.components[..idx.len().min(prev.len())].to_vec(),
+                _ => idx.iter().filter_map(|&i| pool.components.get(i).copied()).collect(),
+            };
+            comps.extend(extra.components);
+            maps.push(map(1e-4, comps));
+        }
+        maps
+    })
 }
 
 proptest! {
