@@ -152,13 +152,16 @@ pub fn sum_identical_maps(held: &[(f64, &[Component])]) -> Vec<Component> {
     let mut index: crate::component_key::KeyMap<usize> =
         crate::component_key::KeyMap::with_capacity_and_hasher(2 * first, Default::default());
     let mut out: Vec<Component> = Vec::with_capacity(2 * first);
+    // The sums apart from the components: 8 bytes a slot instead of 56, so the scattered
+    // additions stay in the first-level cache.
+    let mut weights: Vec<f64> = Vec::with_capacity(2 * first);
     let mut prev: &[Component] = &[];
     let mut prev_slots: Vec<usize> = Vec::new();
     let mut slots: Vec<usize> = Vec::new();
     for &(w, map) in held {
         slots.clear();
         for (k, c) in map.iter().enumerate() {
-            let weighted = Component { weight: c.weight * w, ..*c };
+            let weight = c.weight * w;
             let found = if k < prev.len() && same_shape(c, &prev[k]) {
                 Some(prev_slots[k])
             } else {
@@ -172,17 +175,21 @@ pub fn sum_identical_maps(held: &[(f64, &[Component])]) -> Vec<Component> {
             };
             match found {
                 Some(slot) => {
-                    out[slot].weight += weighted.weight;
+                    weights[slot] += weight;
                     slots.push(slot);
                 }
                 None => {
                     slots.push(out.len());
-                    out.push(weighted);
+                    out.push(*c);
+                    weights.push(weight);
                 }
             }
         }
         prev = map;
         std::mem::swap(&mut prev_slots, &mut slots);
+    }
+    for (c, w) in out.iter_mut().zip(weights) {
+        c.weight = w;
     }
     out
 }
