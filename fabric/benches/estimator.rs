@@ -1,6 +1,8 @@
 //! Criterion benches of the estimator on a realistic state: the paper-sim team after 300 steps
 //! with L = 1, then one vehicle's local step (all M particles), its broadcast EAP estimate (9)
-//! against the reference reduction, and one fusion iteration.
+//! against the reference reduction, the estimate's summing of shared components (through the
+//! runs consecutive particle maps share, against a table lookup per component), and one fusion
+//! iteration.
 //! Run with `cargo bench -p dmv-fabric --bench estimator`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};

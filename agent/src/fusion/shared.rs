@@ -16,6 +16,10 @@
 //!   end unmatched, the products (47) and the reduction. These are computed for every map by
 //!   the same [`assemble`] the single-map path uses, from the same pairs in the same order.
 //!
+//! The first split of the chain (which components lie in some collective field of view, a
+//! function of the mean alone) is also shared: a map's answer for a component at the same
+//! position and of the same mean as in the previous map of the run is reused.
+//!
 //! The result is therefore bit-identical to [`Neighbourhood::fuse`] map by map (tested).
 
 use super::{assemble, gated_partners, ChainStep, FusionConfig, GatedPair, Neighbourhood, UnmatchedRule};
