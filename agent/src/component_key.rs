@@ -42,6 +42,23 @@ pub(crate) fn shape_key(c: &Component) -> ComponentKey {
     k
 }
 
+/// Whether `a` and `b` are the same Gaussian bit for bit (mean and covariance, whatever the
+/// weights): exactly when their [`shape_key`]s are equal.
+///
+/// Word by word, the likeliest difference (the mean) first: comparing two keys whole is a
+/// `memcmp` call, which perf showed costing more than the rest of
+/// [`sum_identical_maps`](crate::gm::sum_identical_maps).
+#[inline]
+pub(crate) fn same_shape(a: &Component, b: &Component) -> bool {
+    let eq = |x: f64, y: f64| x.to_bits() == y.to_bits();
+    eq(a.mean.x, b.mean.x)
+        && eq(a.mean.y, b.mean.y)
+        && eq(a.cov[(0, 0)], b.cov[(0, 0)])
+        && eq(a.cov[(1, 0)], b.cov[(1, 0)])
+        && eq(a.cov[(0, 1)], b.cov[(0, 1)])
+        && eq(a.cov[(1, 1)], b.cov[(1, 1)])
+}
+
 /// A multiply-rotate hasher for [`ComponentKey`]s (the bits of floating-point values, already
 /// well mixed in the mantissa): much cheaper than SipHash, and the tables are private to one
 /// computation, so collision attacks are not a concern. Lookups only: nothing iterates the
@@ -90,5 +107,28 @@ mod tests {
         let minus_zero = Component { mean: Vector2::new(-0.0, 1.0), ..c };
         assert!(key(&zero) != key(&minus_zero));
         assert!(shape_key(&c) == shape_key(&Component { weight: 0.9, ..c }));
+    }
+
+    /// `same_shape` is the equality of `shape_key`s: the weight does not count, each of the six
+    /// other words does, and `-0.0` differs from `0.0`.
+    #[test]
+    fn same_shape_is_the_equality_of_shape_keys() {
+        let c = Component::new(0.5, Vector2::new(1.0, -2.0), Matrix2::new(3.0, 0.25, 0.25, 4.0));
+        let others = [
+            Component { weight: 0.9, ..c },
+            Component { mean: Vector2::new(1.0 + 1e-12, -2.0), ..c },
+            Component { mean: Vector2::new(1.0, -2.0 - 1e-12), ..c },
+            Component { cov: Matrix2::new(3.5, 0.25, 0.25, 4.0), ..c },
+            Component { cov: Matrix2::new(3.0, 0.5, 0.25, 4.0), ..c },
+            Component { cov: Matrix2::new(3.0, 0.25, 0.5, 4.0), ..c },
+            Component { cov: Matrix2::new(3.0, 0.25, 0.25, 4.5), ..c },
+            Component { mean: Vector2::new(0.0, 1.0), ..c },
+        ];
+        for o in &others {
+            assert_eq!(same_shape(&c, o), shape_key(&c) == shape_key(o), "{o:?}");
+        }
+        assert!(same_shape(&c, &others[0]));
+        let minus_zero = Component { mean: Vector2::new(-0.0, 1.0), ..c };
+        assert!(!same_shape(&others[7], &minus_zero));
     }
 }

@@ -120,22 +120,6 @@ pub fn sum_identical(parts: impl IntoIterator<Item = Component>) -> Vec<Componen
     out
 }
 
-/// Whether `a` and `b` are the same Gaussian bit for bit (mean and covariance, whatever the
-/// weights): exactly when their [`shape_key`](crate::component_key::shape_key)s are equal.
-///
-/// Word by word, the likeliest difference (the mean) first: comparing two arrays of bits whole
-/// is a `memcmp` call, which perf showed costing more than the rest of [`sum_identical_maps`].
-#[inline]
-fn same_shape(a: &Component, b: &Component) -> bool {
-    let eq = |x: f64, y: f64| x.to_bits() == y.to_bits();
-    eq(a.mean.x, b.mean.x)
-        && eq(a.mean.y, b.mean.y)
-        && eq(a.cov[(0, 0)], b.cov[(0, 0)])
-        && eq(a.cov[(1, 0)], b.cov[(1, 0)])
-        && eq(a.cov[(0, 1)], b.cov[(0, 1)])
-        && eq(a.cov[(1, 1)], b.cov[(1, 1)])
-}
-
 /// [`sum_identical`] of the weighted maps of `held` (every component's weight scaled by its
 /// map's weight, maps in order), bit for bit, with less work on maps that share a run.
 ///
@@ -162,7 +146,7 @@ pub fn sum_identical_maps(held: &[(f64, &[Component])]) -> Vec<Component> {
         slots.clear();
         for (k, c) in map.iter().enumerate() {
             let weight = c.weight * w;
-            let found = if k < prev.len() && same_shape(c, &prev[k]) {
+            let found = if k < prev.len() && crate::component_key::same_shape(c, &prev[k]) {
                 Some(prev_slots[k])
             } else {
                 match index.entry(crate::component_key::shape_key(c)) {
@@ -192,6 +176,13 @@ pub fn sum_identical_maps(held: &[(f64, &[Component])]) -> Vec<Component> {
         c.weight = w;
     }
     out
+}
+
+/// [`sum_identical_maps`] as written first, one table lookup per component: its reference in
+/// the tests and its baseline in the `sum_shared` benchmark.
+#[must_use]
+pub fn sum_identical_maps_reference(held: &[(f64, &[Component])]) -> Vec<Component> {
+    sum_identical(weighted(held))
 }
 
 /// Every component of every map in `held`, its weight scaled by its map's weight, in order.
@@ -481,7 +472,7 @@ mod tests {
     }
 
     proptest! {
-        /// [`sum_identical_maps`] equals [`sum_identical`] of the weighted maps bit for bit, on
+        /// [`sum_identical_maps`] equals its reference (the table alone) bit for bit, on
         /// maps that share runs at the same and at shifted positions (each map is a base with
         /// some components dropped and some own ones inserted), with repeated shapes inside one
         /// map, and `-0.0` against `0.0` coordinates.
@@ -500,7 +491,7 @@ mod tests {
             }).collect();
             let held: Vec<(f64, &[Component])> = maps.iter().zip(&edits).map(|(m, e)| (e.0, &m[..])).collect();
             let fast = sum_identical_maps(&held);
-            let slow = sum_identical(weighted(&held));
+            let slow = sum_identical_maps_reference(&held);
             prop_assert_eq!(fast.len(), slow.len());
             for (f, s) in fast.iter().zip(&slow) {
                 prop_assert_eq!(crate::component_key::key(f) == crate::component_key::key(s), true, "{:?} vs {:?}", f, s);

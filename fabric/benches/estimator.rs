@@ -8,7 +8,7 @@
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use dmv_agent::consensus::metropolis_weights;
 use dmv_agent::team::TeamInputs;
-use dmv_agent::{Component, GmMap};
+use dmv_agent::GmMap;
 use dmv_fabric::inprocess::build_team;
 
 fn bench(c: &mut Criterion) {
@@ -41,13 +41,7 @@ fn bench(c: &mut Criterion) {
     // Its first part, the summing of the shared components: through the runs consecutive maps
     // share position by position, against one table lookup per component.
     g.bench_function("sum_shared_vehicle0_runs", |b| b.iter(|| dmv_agent::gm::sum_identical_maps(&held)));
-    g.bench_function("sum_shared_vehicle0_table", |b| {
-        b.iter(|| {
-            dmv_agent::gm::sum_identical(
-                held.iter().flat_map(|&(w, m)| m.iter().map(move |c| Component { weight: c.weight * w, ..*c })),
-            )
-        })
-    });
+    g.bench_function("sum_shared_vehicle0_table", |b| b.iter(|| dmv_agent::gm::sum_identical_maps_reference(&held)));
     // Fusion with every other vehicle as a neighbour (full connection: the worst case), on the
     // maps they broadcast: scoped to the collective field of view of each pair (Remark 4, the
     // default), and the same maps without their viewpoints, which fuses the whole maps.

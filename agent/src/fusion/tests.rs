@@ -424,9 +424,9 @@ fn kept_landmarks_survive_repeated_fusion_with_a_blind_neighbour() {
 
 /// Particle maps drawn from one pool of components (so most are shared bit for bit between
 /// maps, some repeated inside a map), each in its own order, plus a few components of its own.
-/// Particle maps drawn from one pool of components; some are the previous map cut short and
-/// extended, so that consecutive maps share a run at the same positions, as resampled and
-/// corrected particle maps do (the shortcut of `Neighbourhood::covered`).
+/// Some are instead the previous map cut short and extended, so that consecutive maps share a
+/// run at the same positions, as resampled and corrected particle maps do (the shortcut of
+/// `Neighbourhood::covered`).
 fn arb_particle_maps() -> impl Strategy<Value = Vec<GmMap>> {
     let pick = (prop::collection::vec(0usize..24, 0..24), arb_map(4), any::<bool>());
     (arb_map(24), prop::collection::vec(pick, 1..6)).prop_map(|(pool, picks)| {
