@@ -80,6 +80,10 @@ pub struct FilterConfig {
     /// Frame alignment of each neighbour's map onto the own one before fusing it
     /// ([`crate::fusion::align`]; not in the paper, off by default).
     pub fusion_align: crate::fusion::AlignConfig,
+    /// Import of the neighbours' confirmed landmarks outside the collective field of view that
+    /// the vehicle does not hold ([`crate::fusion::ImportConfig`]; not in the paper, on by
+    /// default; only with `fusion_scope = "collective-fov"`).
+    pub fusion_import: crate::fusion::ImportConfig,
     /// Fusion gate T_ω of (45), on the powered components.
     pub fusion_gate: f64,
     /// What fusion does to own components the neighbour does not match: see
@@ -133,6 +137,7 @@ impl Default for FilterConfig {
             reducer: ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 2000 },
             broadcast_threshold: 1e-3,
             fusion_align: crate::fusion::AlignConfig::default(),
+            fusion_import: crate::fusion::ImportConfig::default(),
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
             fusion_scope: crate::fusion::FusionScope::CollectiveFov,
@@ -251,6 +256,9 @@ impl FilterConfig {
         if !(self.fusion_keep_min_weight >= 0.0) {
             return bad("fusion_keep_min_weight", self.fusion_keep_min_weight, "must be non-negative");
         }
+        if !(self.fusion_import.min_weight >= 0.0) {
+            return bad("fusion_import.min_weight", self.fusion_import.min_weight, "must be non-negative");
+        }
         if !pos(self.fusion_gate) {
             return bad("fusion_gate", self.fusion_gate, "must be positive");
         }
@@ -301,5 +309,20 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert_eq!(e.field, "detection_probability");
         assert!(e.to_string().contains("1.5"));
+        let mut c = FilterConfig::default();
+        c.fusion_import.min_weight = f64::NAN;
+        assert_eq!(c.validate().unwrap_err().field, "fusion_import.min_weight");
+    }
+
+    /// `[filter.fusion_import]` is on by default and read key by key from TOML.
+    #[test]
+    fn fusion_import_table_reads_from_toml() {
+        let c = FilterConfig::default();
+        assert!(c.fusion_import.enabled);
+        assert_eq!(c.fusion_import.min_weight, 0.9);
+        let off: FilterConfig = toml::from_str("[fusion_import]\nenabled = false").unwrap();
+        assert_eq!(off.fusion_import, crate::fusion::ImportConfig { enabled: false, min_weight: 0.9 });
+        let e = toml::from_str::<FilterConfig>("[fusion_import]\nmin_wieght = 0.5").unwrap_err();
+        assert!(e.to_string().contains("min_wieght"), "{e}");
     }
 }

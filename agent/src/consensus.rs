@@ -174,6 +174,7 @@ mod tests {
             own_unmatched: crate::fusion::OwnUnmatched::Scaled,
             keep_min_weight: 0.0,
             scope: None,
+            import_min_weight: None,
         };
         let delta = 1e-4;
         let start = [

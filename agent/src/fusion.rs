@@ -14,6 +14,8 @@ use crate::gaussian::Component;
 use crate::gm::{reduce_components, total_order_key, GmMap, ReducerConfig};
 use crate::models::Pose;
 pub use align::{AlignConfig, Rigid2};
+use import::ImportCandidates;
+pub use import::ImportConfig;
 pub use scope::{CollectiveFov, FusionScope, Sight, View};
 
 /// Relative slack on the x-window half-width and on the per-axis pre-tests. Both are supersets
@@ -44,6 +46,10 @@ pub struct FusionConfig {
     /// two vehicles seen through this geometry (Remark 4, [`FusionScope::CollectiveFov`]);
     /// `None` fuses the whole map.
     pub scope: Option<Sight>,
+    /// With `Some(w)` and a scope, the neighbour's components outside the collective field of
+    /// view at least `w` heavy that the vehicle does not hold are imported
+    /// ([`Neighbourhood::imports`], [`ImportConfig`]).
+    pub import_min_weight: Option<f64>,
 }
 
 impl FusionConfig {
@@ -117,6 +123,7 @@ impl From<&FilterConfig> for FusionConfig {
                 FusionScope::WholeMap => None,
                 FusionScope::CollectiveFov => Some(Sight { sensor: c.sensor, fov: c.fov }),
             },
+            import_min_weight: c.fusion_import.enabled.then_some(c.fusion_import.min_weight),
         }
     }
 }
@@ -406,6 +413,9 @@ struct ChainStep {
     other: PoweredMap,
     /// The collective field of view of the step (Remark 4), or `None` for the whole map.
     scope: Option<CollectiveFov>,
+    /// With a scope and the import on, the neighbour's components outside it that may be
+    /// imported ([`Neighbourhood::imports`]).
+    import: Option<ImportCandidates>,
 }
 
 impl ChainStep {
@@ -478,7 +488,19 @@ impl Neighbourhood {
                 None => PoweredMap::new(map, w / next),
                 Some(s) => PoweredMap::new(&GmMap { components: s.inside(&map.components), ..*map }, w / next),
             };
-            steps.push(ChainStep { own_exponent: c / next, other, scope });
+            let import = match (&scope, cfg.import_min_weight) {
+                (Some(s), Some(min_weight)) => Some(ImportCandidates {
+                    exponent: w / next,
+                    components: map
+                        .components
+                        .iter()
+                        .filter(|c| c.weight >= min_weight && !s.covers(&c.mean))
+                        .copied()
+                        .collect(),
+                }),
+                _ => None,
+            };
+            steps.push(ChainStep { own_exponent: c / next, other, scope, import });
             c = next;
         }
         Self { cfg, steps }
@@ -639,6 +661,7 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
 }
 
 pub mod align;
+mod import;
 mod scope;
 mod shared;
 

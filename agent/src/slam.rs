@@ -245,9 +245,16 @@ impl Vehicle {
             neighbours
         };
         let nb = Neighbourhood::viewed_from(Some(own_view), own_weight, neighbours, fusion);
+        // Decided on the maps before this iteration's fusion, like the fusion itself, and
+        // appended to every fused map.
+        let imports = nb.imports(&self.particles[self.best].map, delta);
+        let with_imports = |mut m: GmMap| {
+            m.components.extend_from_slice(&imports);
+            Arc::new(m.components)
+        };
         if self.cfg.remark3 {
             let own = GmMap { components: self.map_estimate().components, delta, viewpoint: None };
-            let fused = Arc::new(nb.fuse(&own).components);
+            let fused = with_imports(nb.fuse(&own));
             for p in &mut self.particles {
                 p.map = Arc::clone(&fused);
             }
@@ -270,8 +277,7 @@ impl Vehicle {
             // per-component work once (and in parallel over the maps), with the results of
             // `fuse` map by map.
             let maps: Vec<&[Component]> = distinct.iter().map(|&d| &self.particles[d].map[..]).collect();
-            let fused: Vec<Arc<Vec<Component>>> =
-                nb.fuse_many(&maps, delta).into_iter().map(|m| Arc::new(m.components)).collect();
+            let fused: Vec<Arc<Vec<Component>>> = nb.fuse_many(&maps, delta).into_iter().map(with_imports).collect();
             for (p, g) in self.particles.iter_mut().zip(group) {
                 p.map = Arc::clone(&fused[g]);
             }
@@ -692,6 +698,27 @@ mod tests {
             let expect = nb.fuse(&GmMap { components: p.map.to_vec(), delta: cfg.delta, viewpoint: None }).components;
             assert_eq!(*f.map, expect);
         }
+    }
+
+    /// `[filter.fusion_import]`: a confirmed landmark of the neighbour far outside both fields
+    /// of view ends every particle map, unchanged, and is extracted; a light one is not taken.
+    #[test]
+    fn fusion_imports_the_neighbours_confirmed_landmarks_into_every_particle() {
+        let cfg = small_cfg();
+        let (v, _, _, _) = drive(&cfg, 3, 20);
+        let far = Component::new(1.0, Vector2::new(-500.0, 400.0), nalgebra::Matrix2::identity());
+        let faint = Component::new(0.3, Vector2::new(-500.0, -400.0), nalgebra::Matrix2::identity());
+        let sent =
+            GmMap { components: vec![far, faint], delta: cfg.delta, viewpoint: Some(Pose::new(-500.0, 0.0, 0.0)) };
+        let mut fused = v.clone();
+        fused.fuse(0.5, &[(0.5, &sent)]);
+        assert!(fused.particles().iter().all(|p| p.map.last() == Some(&far)));
+        assert!(fused.particles().iter().all(|p| !p.map.contains(&faint)));
+        assert!(fused.landmarks().contains(&far.mean));
+        let mut off = v.clone();
+        off.cfg.fusion_import.enabled = false;
+        off.fuse(0.5, &[(0.5, &sent)]);
+        assert!(off.particles().iter().all(|p| !p.map.contains(&far)));
     }
 
     #[test]

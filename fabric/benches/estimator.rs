@@ -1,8 +1,8 @@
 //! Criterion benches of the estimator on a realistic state: the paper-sim team after 300 steps
 //! with L = 1, then one vehicle's local step (all M particles), its broadcast EAP estimate (9)
 //! against the reference reduction, the estimate's summing of shared components (through the
-//! runs consecutive particle maps share, against a table lookup per component), and one fusion
-//! iteration.
+//! runs consecutive particle maps share, against a table lookup per component), one fusion
+//! iteration, and the choice of its imports (`[filter.fusion_import]`) alone.
 //! Run with `cargo bench -p dmv-fabric --bench estimator`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
@@ -58,6 +58,17 @@ fn bench(c: &mut Criterion) {
             b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
         });
     }
+    // The part of the scoped fusion that decides the imports (`[filter.fusion_import]`): the
+    // neighbours' confirmed landmarks outside each collective field of view gated against the
+    // MAP map, on the same neighbourhood `Vehicle::fuse` builds.
+    let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
+    let cfg = dmv_agent::fusion::FusionConfig::from(v0.config());
+    g.bench_function("fusion_imports_vehicle0_all_neighbours", |b| {
+        b.iter(|| {
+            let nb = dmv_agent::fusion::Neighbourhood::viewed_from(Some(v0.pose_estimate()), w.own[0], &nbs, cfg);
+            nb.imports(&v0.landmark_map().components, v0.config().delta)
+        })
+    });
     g.finish();
 }
 

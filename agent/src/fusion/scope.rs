@@ -6,8 +6,10 @@
 //!
 //! - own components outside both fields of view are copied unchanged (exponent 1): they are not
 //!   powered, not gated, not scaled by (40) and not reduced;
-//! - neighbour components outside both fields of view are not imported: whatever s holds there
-//!   was either fused when one of them last saw it, or is news r will get when it is in view;
+//! - neighbour components outside both fields of view are not fused: whatever s holds there
+//!   was either fused when one of them last saw it, or is news to r, which the paper leaves
+//!   for r to get when it is in view; our default imports s's confirmed landmarks there that r
+//!   does not hold ([`super::import`], not in the paper);
 //! - inside, the step is the whole-map fusion (39)-(47) of the two restricted maps.
 //!
 //! Why it matters: under (40) the geometric mean with the neighbour's uniform Δ scales a

@@ -15,6 +15,7 @@ const CFG: FusionConfig = FusionConfig {
     own_unmatched: OwnUnmatched::Scaled,
     keep_min_weight: 0.0,
     scope: None,
+    import_min_weight: None,
 };
 /// Remark 4 off, to exercise the products themselves.
 const NO_R4: FusionConfig = FusionConfig { consensus_epsilon: -1.0, ..CFG };
@@ -564,4 +565,57 @@ fn scoped_fusion_falls_back_to_the_whole_map() {
     let whole_with_view = Neighbourhood::new(0.5, &[(0.5, &other)], CFG).fuse(&own);
     assert_eq!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], CFG).fuse(&own), whole_with_view);
     assert_eq!(whole_with_view, whole);
+}
+
+/// The import of [`Neighbourhood::imports`], hand-built on the geometry of
+/// `scoped_fusion_leaves_the_outside_alone` (own at the origin sees x ∈ [0, 10], the neighbour at
+/// (30, 0) sees x ∈ [20, 30]); all covariances I, exponents ½, so a pair is gated when its
+/// squared distance is at most 5 · (2 + 2) = 20 m².
+#[test]
+fn imports_are_the_confirmed_neighbour_landmarks_outside_that_the_vehicle_lacks() {
+    let i = Matrix2::identity();
+    let own = vec![comp(1.0, 5.0, 0.0, i), comp(1.0, 15.0, 0.0, i)];
+    let inside = comp(0.8, 5.1, 0.0, i); // in the own FoV: fused, not imported
+    let new = comp(1.0, -15.0, 0.0, i); // outside both, nobody near: imported
+    let held = comp(1.0, 15.3, 0.0, i); // outside both, own (15, 0) within the gate
+    let light = comp(0.5, -40.0, 0.0, i); // below min_weight
+    let twin = comp(0.95, -15.5, 0.0, i); // within the gate of `new`, which stands for both
+    let just_in = comp(1.0, 15.0, 4.43, i); // T = 4.43² / 4 = 4.91 to own (15, 0): held
+    let just_out = comp(1.0, 15.0, -4.52, i); // T = 5.11: imported
+    let seen_by_other = comp(0.9, 29.0, 0.0, i);
+    let mut other = map(1e-4, vec![inside, new, held, light, twin, just_in, just_out, seen_by_other]);
+    other.viewpoint = Some(Pose::new(30.0, 0.0, PI));
+    let cfg = FusionConfig { scope: Some(sight(10.0)), import_min_weight: Some(0.9), ..CFG };
+    let view = Some(Pose::new(0.0, 0.0, 0.0));
+    let nb = Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg);
+    assert_eq!(nb.imports(&own, 1e-4), vec![new, just_out]);
+    // the import does not change the fusion itself
+    let without =
+        Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], FusionConfig { import_min_weight: None, ..cfg });
+    let own_map = map(1e-4, own.clone());
+    assert_eq!(nb.fuse(&own_map), without.fuse(&own_map));
+    // off, unscoped, or without the sender's viewpoint: nothing is imported
+    assert!(without.imports(&own, 1e-4).is_empty());
+    let unscoped = FusionConfig { scope: None, ..cfg };
+    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], unscoped).imports(&own, 1e-4).is_empty());
+    other.viewpoint = None;
+    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg).imports(&own, 1e-4).is_empty());
+}
+
+/// Two neighbours holding the same landmark outside: the first step of the chain imports it,
+/// and the second finds it held (gated with the chain's exponents, ½ | ½ then ⅔ | ⅓).
+#[test]
+fn a_landmark_two_neighbours_hold_is_imported_once() {
+    let i = Matrix2::identity();
+    let own = vec![comp(1.0, 5.0, 0.0, i)];
+    let landmark = comp(1.0, -15.0, 0.0, i);
+    let mut first = map(1e-4, vec![landmark]);
+    first.viewpoint = Some(Pose::new(30.0, 0.0, PI));
+    let mut second = map(1e-4, vec![comp(1.0, -15.2, 0.1, i), comp(1.0, -15.0, 30.0, i)]);
+    second.viewpoint = Some(Pose::new(0.0, 30.0, PI / 2.0));
+    let cfg = FusionConfig { scope: Some(sight(10.0)), import_min_weight: Some(0.9), ..CFG };
+    let third = 1.0 / 3.0;
+    let nb =
+        Neighbourhood::viewed_from(Some(Pose::new(0.0, 0.0, 0.0)), third, &[(third, &first), (third, &second)], cfg);
+    assert_eq!(nb.imports(&own, 1e-4), vec![landmark, second.components[1]]);
 }

@@ -1,0 +1,119 @@
+//! The neighbour's confirmed landmarks outside the collective field of view that the vehicle does
+//! not hold: copied into every particle map (`[filter.fusion_import]`, not in the paper).
+//!
+//! # Why
+//! With Remark 4's scope ([`super::FusionScope::CollectiveFov`]) a pairwise fusion touches only
+//! what one of the two vehicles sees now, and neighbour components outside are not imported
+//! ([`super::scope`]). A vehicle then learns from its neighbours only the part of their maps in
+//! view at the steps they are linked, while the OSPA of Section VII scores every vehicle against
+//! every landmark any vehicle has seen. Fusing the whole map does not fill the gap: (41) scales a
+//! neighbour component that the own map does not match by `Δ^π` (about 0.002 for paper-sim's
+//! Δ = 3.8e-6, π = ½), because it reads the own density there, Δ, as "looked and saw nothing".
+//! Outside the collective field of view the vehicle has mostly not looked at all, so its map is
+//! no evidence either way: the geometric mean with an uninformative density is the neighbour's
+//! density itself. This is the counterpart, for the neighbour's side, of
+//! [`super::OwnUnmatched::Kept`] for the own side.
+//!
+//! # The rule
+//! At each consensus iteration, for each pairwise step of the chain ([`super::Neighbourhood`])
+//! whose scope is the collective field of view: a component of the neighbour's broadcast
+//! estimate `D̂^s` that lies outside that field of view, weighs at least `min_weight`, and has
+//! no partner within the fusion gate T_ω of (45) among the vehicle's MAP map (and the imports of
+//! the earlier steps), each side raised to its exponent of the step as Algorithm 3 raises it,
+//! is appended unchanged to every particle map. Next time it is matched, so it is imported once;
+//! inside a later collective field of view it is fused like any other landmark. Light
+//! components (clutter remnants, fresh births, landmarks only some particles hold) stay with
+//! their owner: on paper-sim a threshold of 0.2 raised the OSPA instead of lowering it.
+//!
+//! # Measured (paper-sim, `dmvslam run -L N --trials T`, seed 1; localization m / OSPA m)
+//! | `min_weight` | L = 1, trials 0-9 | L = 1, trials 10-19 | L = 1, trials 0-29 | L = 2, trials 0-9 |
+//! |---|---|---|---|---|
+//! | off (the paper's rule) | 2.49 / 13.82 | 5.24 / 14.39 | 4.45 / 14.26 | 3.34 / 14.07 |
+//! | 0.9 (the default) | 2.41 / 11.11 | 4.44 / 12.00 | 4.30 / 11.93 | 2.85 / 11.10 |
+//!
+//! Over the 30 trials, paired: the OSPA is lower by 2.33 ± 0.16 m (mean ± standard error) and
+//! lower in 30 of 30 trials; the localization error changes by −0.15 ± 0.33 m (lower in 16 of
+//! 30), which is no measurable change. L = 0 (2.91 / 16.15 over the 30 trials) does not fuse:
+//! against it, L = 1 now lowers the OSPA by 4.22 ± 0.19 m (30 of 30), and its localization error
+//! is still higher, by 1.39 ± 0.37 m (lower in 9 of 30). Victoria Park (`-L 1 --trials 4`, also
+//! scoped) gave 4.49 m against 4.44 m without the import, inside its ±1 m trial spread. MRCLAM
+//! fuses the whole map, where nothing is imported; scoped with the import, its first 10 000
+//! steps (`--steps 10000 --trials 2`) gave 0.49 m / 0.69 m against 0.25 m / 0.65 m for the
+//! whole map. DMV-PHD-SLAM-V1 (`--algorithm dmv-phd-slam-v1 -L 1 --trials 1`) gave 42.5 m /
+//! 18.1 m against 37.3 m / 18.3 m: it does not help V1's collapse at L ≥ 1 either.
+//!
+//! Trials 0-9 with the gate on unpowered components (not the rule above): thresholds 0.2, 0.5,
+//! 0.65, 0.8, 0.9, 0.95 gave OSPA 14.29 (4 trials), 12.44, 11.78, 11.73, 11.44, 11.24 m and
+//! localization 2.28, 2.44, 2.67, 2.55, 2.21, 2.65 m; 0.9 was chosen on those trials and then
+//! run on trials 10-19. L = 0 does not fuse and is unchanged (2.42 / 16.07).
+
+use super::{gated_partners, Neighbourhood, PoweredMap};
+use crate::gaussian::Component;
+use crate::gm::GmMap;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the import (`[filter.fusion_import]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImportConfig {
+    /// On by default (not in the paper: see the module doc). Only scoped steps import.
+    pub enabled: bool,
+    /// The lightest neighbour component that is imported.
+    pub min_weight: f64,
+}
+
+impl Default for ImportConfig {
+    fn default() -> Self {
+        Self { enabled: true, min_weight: 0.9 }
+    }
+}
+
+/// The neighbour components of one scoped step that may be imported: outside the step's
+/// collective field of view and at least `min_weight` heavy, in the neighbour map's order.
+#[derive(Clone, Debug)]
+pub(super) struct ImportCandidates {
+    /// The exponent the step raises the neighbour's map to (π^rs / c_k).
+    pub(super) exponent: f64,
+    pub(super) components: Vec<Component>,
+}
+
+impl Neighbourhood {
+    /// The components [`ImportConfig`] copies into every particle map at this iteration, given
+    /// the vehicle's MAP map `own` and its Δ (in the chain's order of neighbours, each
+    /// neighbour's in its map's order). Empty when the import is off or no step is scoped.
+    #[must_use]
+    pub fn imports(&self, own: &[Component], delta: f64) -> Vec<Component> {
+        if self.steps.iter().all(|s| s.import.as_ref().is_none_or(|c| c.components.is_empty())) {
+            return Vec::new();
+        }
+        let mut held = own.to_vec();
+        let first_import = held.len();
+        let mut partners = Vec::new();
+        for step in &self.steps {
+            let Some(cand) = &step.import else { continue };
+            if cand.components.is_empty() {
+                continue;
+            }
+            let held_powered =
+                PoweredMap::new(&GmMap { components: held.clone(), delta, viewpoint: None }, step.own_exponent);
+            let mut taken = Vec::new();
+            for c in &cand.components {
+                partners.clear();
+                gated_partners(c, cand.exponent, &held_powered, self.cfg.gate, &mut partners);
+                // What this step has taken is held from then on, so it is gated like the rest
+                // of the own side (two neighbour components within the gate of each other: the
+                // first stands for both).
+                let near_taken = taken.iter().any(|t: &Component| {
+                    Component { cov: t.cov / step.own_exponent, ..*t }
+                        .gate_distance(&Component { cov: c.cov / cand.exponent, ..*c })
+                        <= self.cfg.gate
+                });
+                if partners.is_empty() && !near_taken {
+                    taken.push(*c);
+                }
+            }
+            held.extend(taken);
+        }
+        held.split_off(first_import)
+    }
+}
