@@ -247,7 +247,7 @@ impl Vehicle {
         let nb = Neighbourhood::viewed_from(Some(own_view), own_weight, neighbours, fusion);
         // Decided on the maps before this iteration's fusion, like the fusion itself, and
         // appended to every fused map.
-        let imports = nb.imports(&self.particles[self.best].map, delta);
+        let imports = nb.imports(&self.particles[self.best].map);
         let with_imports = |mut m: GmMap| {
             m.components.extend_from_slice(&imports);
             Arc::new(m.components)

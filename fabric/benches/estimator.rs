@@ -66,7 +66,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("fusion_imports_vehicle0_all_neighbours", |b| {
         b.iter(|| {
             let nb = dmv_agent::fusion::Neighbourhood::viewed_from(Some(v0.pose_estimate()), w.own[0], &nbs, cfg);
-            nb.imports(&v0.landmark_map().components, v0.config().delta)
+            nb.imports(&v0.landmark_map().components)
         })
     });
     g.finish();

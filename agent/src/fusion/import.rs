@@ -47,9 +47,8 @@
 //! localization 2.28, 2.44, 2.67, 2.55, 2.21, 2.65 m; 0.9 was chosen on those trials and then
 //! run on trials 10-19. L = 0 does not fuse and is unchanged (2.42 / 16.07).
 
-use super::{gated_partners, Neighbourhood, PoweredMap};
+use super::{Neighbourhood, WINDOW_SLACK};
 use crate::gaussian::Component;
-use crate::gm::GmMap;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of the import (`[filter.fusion_import]`).
@@ -79,41 +78,66 @@ pub(super) struct ImportCandidates {
 
 impl Neighbourhood {
     /// The components [`ImportConfig`] copies into every particle map at this iteration, given
-    /// the vehicle's MAP map `own` and its Δ (in the chain's order of neighbours, each
-    /// neighbour's in its map's order). Empty when the import is off or no step is scoped.
+    /// the vehicle's MAP map `own` (in the chain's order of neighbours, each neighbour's in its
+    /// map's order). Empty when the import is off or no step is scoped.
     #[must_use]
-    pub fn imports(&self, own: &[Component], delta: f64) -> Vec<Component> {
+    pub fn imports(&self, own: &[Component]) -> Vec<Component> {
         if self.steps.iter().all(|s| s.import.as_ref().is_none_or(|c| c.components.is_empty())) {
             return Vec::new();
         }
-        let mut held = own.to_vec();
-        let first_import = held.len();
-        let mut partners = Vec::new();
+        let own = OwnIndex::new(own);
+        let mut taken: Vec<Component> = Vec::new();
         for step in &self.steps {
             let Some(cand) = &step.import else { continue };
-            if cand.components.is_empty() {
-                continue;
-            }
-            let held_powered =
-                PoweredMap::new(&GmMap { components: held.clone(), delta, viewpoint: None }, step.own_exponent);
-            let mut taken = Vec::new();
             for c in &cand.components {
-                partners.clear();
-                gated_partners(c, cand.exponent, &held_powered, self.cfg.gate, &mut partners);
-                // What this step has taken is held from then on, so it is gated like the rest
-                // of the own side (two neighbour components within the gate of each other: the
-                // first stands for both).
-                let near_taken = taken.iter().any(|t: &Component| {
-                    Component { cov: t.cov / step.own_exponent, ..*t }
-                        .gate_distance(&Component { cov: c.cov / cand.exponent, ..*c })
-                        <= self.cfg.gate
-                });
-                if partners.is_empty() && !near_taken {
+                let c_pow = Component { cov: c.cov / cand.exponent, ..*c };
+                // What the earlier candidates took is held from then on and gated like the own
+                // map (two neighbour components within the gate of each other: the first
+                // stands for both).
+                let held = |h: &Component| gated(&c_pow, h, step.own_exponent, self.cfg.gate);
+                if !own.any_gated(&c_pow, step.own_exponent, self.cfg.gate) && !taken.iter().any(held) {
                     taken.push(*c);
                 }
             }
-            held.extend(taken);
         }
-        held.split_off(first_import)
+        taken
+    }
+}
+
+/// Whether the candidate `c_pow` (already raised to its exponent) and the held `h` raised to
+/// `own_exponent` are within the gate (45): the test [`super::fuse_pair`] matches with.
+fn gated(c_pow: &Component, h: &Component, own_exponent: f64, gate: f64) -> bool {
+    c_pow.gate_distance(&Component { cov: h.cov / own_exponent, ..*h }) <= gate
+}
+
+/// The vehicle's map with an index sorted by mean x, for the window of [`super::PoweredMap`]
+/// (the same bound, see there), built once for every step of the chain: a step only changes the
+/// exponent, which scales the covariances and so the window, not the order.
+struct OwnIndex<'a> {
+    comps: &'a [Component],
+    order: Vec<usize>,
+    xs: Vec<f64>,
+    max_pxx: f64,
+}
+
+impl<'a> OwnIndex<'a> {
+    fn new(comps: &'a [Component]) -> Self {
+        let mut order: Vec<usize> = (0..comps.len()).collect();
+        order.sort_by(|&a, &b| comps[a].mean.x.total_cmp(&comps[b].mean.x));
+        let xs = order.iter().map(|&k| comps[k].mean.x).collect();
+        let max_pxx = comps.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
+        Self { comps, order, xs, max_pxx }
+    }
+
+    /// Whether some component, raised to `own_exponent`, is within the gate of `c_pow`.
+    fn any_gated(&self, c_pow: &Component, own_exponent: f64, gate: f64) -> bool {
+        let reach = (gate * (c_pow.cov[(0, 0)] + self.max_pxx / own_exponent)).sqrt() * WINDOW_SLACK;
+        let lo = self.xs.partition_point(|&x| x < c_pow.mean.x - reach);
+        let end = c_pow.mean.x + reach;
+        self.xs[lo..]
+            .iter()
+            .zip(&self.order[lo..])
+            .take_while(|(&x, _)| x <= end)
+            .any(|(_, &k)| gated(c_pow, &self.comps[k], own_exponent, gate))
     }
 }

@@ -588,18 +588,18 @@ fn imports_are_the_confirmed_neighbour_landmarks_outside_that_the_vehicle_lacks(
     let cfg = FusionConfig { scope: Some(sight(10.0)), import_min_weight: Some(0.9), ..CFG };
     let view = Some(Pose::new(0.0, 0.0, 0.0));
     let nb = Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg);
-    assert_eq!(nb.imports(&own, 1e-4), vec![new, just_out]);
+    assert_eq!(nb.imports(&own), vec![new, just_out]);
     // the import does not change the fusion itself
     let without =
         Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], FusionConfig { import_min_weight: None, ..cfg });
     let own_map = map(1e-4, own.clone());
     assert_eq!(nb.fuse(&own_map), without.fuse(&own_map));
     // off, unscoped, or without the sender's viewpoint: nothing is imported
-    assert!(without.imports(&own, 1e-4).is_empty());
+    assert!(without.imports(&own).is_empty());
     let unscoped = FusionConfig { scope: None, ..cfg };
-    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], unscoped).imports(&own, 1e-4).is_empty());
+    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], unscoped).imports(&own).is_empty());
     other.viewpoint = None;
-    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg).imports(&own, 1e-4).is_empty());
+    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg).imports(&own).is_empty());
 }
 
 /// Two neighbours holding the same landmark outside: the first step of the chain imports it,
@@ -617,5 +617,55 @@ fn a_landmark_two_neighbours_hold_is_imported_once() {
     let third = 1.0 / 3.0;
     let nb =
         Neighbourhood::viewed_from(Some(Pose::new(0.0, 0.0, 0.0)), third, &[(third, &first), (third, &second)], cfg);
-    assert_eq!(nb.imports(&own, 1e-4), vec![landmark, second.components[1]]);
+    assert_eq!(nb.imports(&own), vec![landmark, second.components[1]]);
+}
+
+/// [`Neighbourhood::imports`] written as its doc states it, without the x-window: every
+/// candidate against every held component.
+fn imports_reference(
+    own: &[Component],
+    view: Pose,
+    own_weight: f64,
+    nbs: &[(f64, &GmMap)],
+    cfg: &FusionConfig,
+) -> Vec<Component> {
+    let (mut held, mut out, mut acc) = (own.to_vec(), Vec::new(), own_weight);
+    for &(w, m) in nbs {
+        let next = acc + w;
+        let (own_exp, nb_exp) = (acc / next, w / next);
+        acc = next;
+        let scope = CollectiveFov::new(cfg.scope.unwrap(), view, m.viewpoint.unwrap());
+        for x in m.components.iter().filter(|x| x.weight >= cfg.import_min_weight.unwrap() && !scope.covers(&x.mean)) {
+            let x_pow = Component { cov: x.cov / nb_exp, ..*x };
+            if !held.iter().any(|h| x_pow.gate_distance(&Component { cov: h.cov / own_exp, ..*h }) <= cfg.gate) {
+                held.push(*x);
+                out.push(*x);
+            }
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    /// The windowed import equals the all-pairs reference, bit for bit, for one to three
+    /// neighbours whose fields of view cover parts of the grid maps.
+    #[test]
+    fn imports_equal_the_all_pairs_reference(
+        own in arb_map(30),
+        nbs in prop::collection::vec((0.05..1.0f64, arb_map(20), -9.0..9.0f64, 0.0..6.3f64), 1..4),
+        own_weight in 0.05..1.0f64,
+        gate in 0.5..20.0f64,
+    ) {
+        let view = Pose::new(-3.0, 0.0, 0.0);
+        let maps: Vec<GmMap> = nbs
+            .iter()
+            .map(|(_, m, x, th)| GmMap { viewpoint: Some(Pose::new(*x, 4.0, *th)), ..m.clone() })
+            .collect();
+        let list: Vec<(f64, &GmMap)> = nbs.iter().zip(&maps).map(|((w, ..), m)| (*w, m)).collect();
+        let cfg = FusionConfig { gate, scope: Some(small_sight()), import_min_weight: Some(0.5), ..CFG };
+        let got = Neighbourhood::viewed_from(Some(view), own_weight, &list, cfg).imports(&own.components);
+        prop_assert_eq!(got, imports_reference(&own.components, view, own_weight, &list, &cfg));
+    }
 }
