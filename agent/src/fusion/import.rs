@@ -42,6 +42,17 @@
 //! whole map. DMV-PHD-SLAM-V1 (`--algorithm dmv-phd-slam-v1 -L 1 --trials 1`) gave 42.5 m /
 //! 18.1 m against 37.3 m / 18.3 m: it does not help V1's collapse at L ≥ 1 either.
 //!
+//! Importing with the powered covariance `P/π` of (41) instead of `P` (looser, so that an
+//! import misplaced by the neighbour's pose error pulls the particles less) gave 2.34 / 10.84
+//! (trials 0-9) and 5.39 / 12.19 (trials 10-29) against 2.41 / 11.11 and 5.25 / 12.34: no
+//! difference beyond the trial spread, so the import keeps the neighbour's component as it is.
+//! What it does not fix: on trial 0 (`cargo run --release -p dmv-fabric --example map_offsets
+//! -- 0 1 20`) vehicle 0 takes, at its link of step 360, landmarks that vehicles 1 and 3 hold
+//! more than 5 m from the truth (its count of such landmarks goes from 15 to 33), and its
+//! heading error grows from 0.015 to 0.17 rad by step 600 (25 m at the end, against 8.6 m
+//! without the import); on trial 11 vehicles 0 and 2 diverge (to 54 m and 29 m) with or without
+//! the import, after the fully linked steps 140-200.
+//!
 //! Trials 0-9 with the gate on unpowered components (not the rule above): thresholds 0.2, 0.5,
 //! 0.65, 0.8, 0.9, 0.95 gave OSPA 14.29 (4 trials), 12.44, 11.78, 11.73, 11.44, 11.24 m and
 //! localization 2.28, 2.44, 2.67, 2.55, 2.21, 2.65 m; 0.9 was chosen on those trials and then
