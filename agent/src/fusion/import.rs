@@ -18,9 +18,9 @@
 //! At each consensus iteration, for each pairwise step of the chain ([`super::Neighbourhood`])
 //! whose scope is the collective field of view: a component of the neighbour's broadcast
 //! estimate `D̂^s` that lies outside that field of view, weighs at least `min_weight`, and has
-//! no partner within the fusion gate T_ω of (45) among the vehicle's MAP map (and the imports of
-//! the earlier steps), each side raised to its exponent of the step as Algorithm 3 raises it,
-//! is appended unchanged to every particle map. Next time it is matched, so it is imported once;
+//! no partner within the fusion gate T_ω of (45) among the vehicle's MAP map and what earlier
+//! candidates took (in this step or an earlier one), each side raised to its exponent of the
+//! step as Algorithm 3 raises it, is appended unchanged to every particle map. Next time it is matched, so it is imported once;
 //! inside a later collective field of view it is fused like any other landmark. Light
 //! components (clutter remnants, fresh births, landmarks only some particles hold) stay with
 //! their owner: on paper-sim a threshold of 0.2 raised the OSPA instead of lowering it.
@@ -56,7 +56,7 @@
 //! Trials 0-9 with the gate on unpowered components (not the rule above): thresholds 0.2, 0.5,
 //! 0.65, 0.8, 0.9, 0.95 gave OSPA 14.29 (4 trials), 12.44, 11.78, 11.73, 11.44, 11.24 m and
 //! localization 2.28, 2.44, 2.67, 2.55, 2.21, 2.65 m; 0.9 was chosen on those trials and then
-//! run on trials 10-19. L = 0 does not fuse and is unchanged (2.42 / 16.07).
+//! run on trials 10-29. L = 0 does not fuse and is unchanged (2.42 / 16.07).
 
 use super::{Neighbourhood, WINDOW_SLACK};
 use crate::gaussian::Component;
