@@ -142,24 +142,47 @@ struct PoweredMap {
     powered: Vec<Component>,
     /// The unmatched form of each component, (41) or its low-density limit: see [`unmatched`].
     unmatched: Vec<Component>,
-    /// Indices into `powered`, sorted by mean x (stable: ties keep the original order).
-    order: Vec<usize>,
-    /// `powered[order[p]].mean.x`, increasing.
-    xs: Vec<f64>,
-    /// Largest powered `P_xx`.
-    max_pxx: f64,
+    /// `powered` by mean x, for the gating window.
+    index: XIndex,
 }
 
 impl PoweredMap {
     fn new(map: &GmMap, exponent: f64) -> Self {
         let powered: Vec<Component> = map.components.iter().map(|c| c.power(exponent)).collect();
-        let mut order: Vec<usize> = (0..powered.len()).collect();
-        order.sort_by(|&a, &b| powered[a].mean.x.total_cmp(&powered[b].mean.x));
-        let xs = order.iter().map(|&n| powered[n].mean.x).collect();
-        let max_pxx = powered.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
+        let index = XIndex::new(&powered);
         let rule = UnmatchedRule::new(exponent, map.delta);
         let unmatched = map.components.iter().zip(&powered).map(|(c, p)| rule.apply(c, p)).collect();
-        Self { powered, unmatched, order, xs, max_pxx }
+        Self { powered, unmatched, index }
+    }
+}
+
+/// An index of a component list sorted by mean x, for the gating window of [`PoweredMap`] (whose
+/// doc says why the window is exact) and of the fusion's imports.
+#[derive(Clone, Debug)]
+struct XIndex {
+    /// Indices into the list, sorted by mean x (stable: ties keep the original order).
+    order: Vec<usize>,
+    /// The means' x in that order, increasing.
+    xs: Vec<f64>,
+    /// Largest `P_xx` of the list.
+    max_pxx: f64,
+}
+
+impl XIndex {
+    fn new(comps: &[Component]) -> Self {
+        let mut order: Vec<usize> = (0..comps.len()).collect();
+        order.sort_by(|&a, &b| comps[a].mean.x.total_cmp(&comps[b].mean.x));
+        let xs = order.iter().map(|&n| comps[n].mean.x).collect();
+        let max_pxx = comps.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
+        Self { order, xs, max_pxx }
+    }
+
+    /// The indices of the components whose mean x lies in `[x − reach, x + reach]`, by x.
+    fn window(&self, x: f64, reach: f64) -> impl Iterator<Item = usize> + '_ {
+        // One binary search for the window start; the end is found by the scan itself.
+        let lo = self.xs.partition_point(|&v| v < x - reach);
+        let end = x + reach;
+        self.xs[lo..].iter().zip(&self.order[lo..]).take_while(move |(&v, _)| v <= end).map(|(_, &n)| n)
     }
 }
 
@@ -290,14 +313,8 @@ fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, 
 fn gated_partners(c: &Component, pi_own: f64, other: &PoweredMap, gate: f64, out: &mut Vec<(usize, f64)>) {
     let first = out.len();
     let a = Component { cov: c.cov / pi_own, ..*c };
-    let reach = (gate * (a.cov[(0, 0)] + other.max_pxx)).sqrt() * WINDOW_SLACK;
-    // One binary search for the window start; the end is found by the scan itself.
-    let lo = other.xs.partition_point(|&x| x < a.mean.x - reach);
-    let end = a.mean.x + reach;
-    for (&x, &n) in other.xs[lo..].iter().zip(&other.order[lo..]) {
-        if x > end {
-            break;
-        }
+    let reach = (gate * (a.cov[(0, 0)] + other.index.max_pxx)).sqrt() * WINDOW_SLACK;
+    for n in other.index.window(a.mean.x, reach) {
         let b = &other.powered[n];
         // Cheap exact pre-test: T ≥ d_y² / S_yy (and d_x² / S_xx), so a pair failing it
         // cannot be gated; the slack keeps borderline pairs for the full test (45).
@@ -484,21 +501,18 @@ impl Neighbourhood {
                 (Some(sight), Some(own), Some(other)) => Some(CollectiveFov::new(sight, own, other)),
                 _ => None,
             };
-            let other = match &scope {
-                None => PoweredMap::new(map, w / next),
-                Some(s) => PoweredMap::new(&GmMap { components: s.inside(&map.components), ..*map }, w / next),
-            };
-            let import = match (&scope, cfg.import_min_weight) {
-                (Some(s), Some(min_weight)) => Some(ImportCandidates {
-                    exponent: w / next,
-                    components: map
-                        .components
-                        .iter()
-                        .filter(|c| c.weight >= min_weight && !s.covers(&c.mean))
-                        .copied()
-                        .collect(),
-                }),
-                _ => None,
+            // One field-of-view test per neighbour component: the inside is fused, the outside
+            // is where the imports come from.
+            let (other, import) = match &scope {
+                None => (PoweredMap::new(map, w / next), None),
+                Some(s) => {
+                    let (outside, inside) = s.split(&map.components);
+                    let import = cfg.import_min_weight.map(|min_weight| ImportCandidates {
+                        exponent: w / next,
+                        components: outside.into_iter().filter(|c| c.weight >= min_weight).collect(),
+                    });
+                    (PoweredMap::new(&GmMap { components: inside, ..*map }, w / next), import)
+                }
             };
             steps.push(ChainStep { own_exponent: c / next, other, scope, import });
             c = next;

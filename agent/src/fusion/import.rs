@@ -20,10 +20,11 @@
 //! estimate `D̂^s` that lies outside that field of view, weighs at least `min_weight`, and has
 //! no partner within the fusion gate T_ω of (45) among the vehicle's MAP map and what earlier
 //! candidates took (in this step or an earlier one), each side raised to its exponent of the
-//! step as Algorithm 3 raises it, is appended unchanged to every particle map. Next time it is matched, so it is imported once;
-//! inside a later collective field of view it is fused like any other landmark. Light
-//! components (clutter remnants, fresh births, landmarks only some particles hold) stay with
-//! their owner: on paper-sim a threshold of 0.2 raised the OSPA instead of lowering it.
+//! step as Algorithm 3 raises it, is appended unchanged to every particle map. Next time it is
+//! matched, so it is imported once; inside a later collective field of view it is fused like
+//! any other landmark. Light components (clutter remnants, fresh births, landmarks only some
+//! particles hold) stay with their owner: on paper-sim a threshold of 0.2 raised the OSPA
+//! instead of lowering it.
 //!
 //! # Measured (paper-sim, `dmvslam run -L N --trials T`, seed 1; localization m / OSPA m)
 //! | `min_weight` | L = 1, trials 0-9 | L = 1, trials 10-19 | L = 1, trials 0-29 | L = 2, trials 0-9 |
@@ -58,7 +59,7 @@
 //! localization 2.28, 2.44, 2.67, 2.55, 2.21, 2.65 m; 0.9 was chosen on those trials and then
 //! run on trials 10-29. L = 0 does not fuse and is unchanged (2.42 / 16.07).
 
-use super::{Neighbourhood, WINDOW_SLACK};
+use super::{Neighbourhood, XIndex, WINDOW_SLACK};
 use crate::gaussian::Component;
 use serde::{Deserialize, Serialize};
 
@@ -121,34 +122,21 @@ fn gated(c_pow: &Component, h: &Component, own_exponent: f64, gate: f64) -> bool
     c_pow.gate_distance(&Component { cov: h.cov / own_exponent, ..*h }) <= gate
 }
 
-/// The vehicle's map with an index sorted by mean x, for the window of [`super::PoweredMap`]
-/// (the same bound, see there), built once for every step of the chain: a step only changes the
-/// exponent, which scales the covariances and so the window, not the order.
+/// The vehicle's map with its [`XIndex`], built once for every step of the chain: a step only
+/// changes the exponent, which scales the covariances and so the window, not the order.
 struct OwnIndex<'a> {
     comps: &'a [Component],
-    order: Vec<usize>,
-    xs: Vec<f64>,
-    max_pxx: f64,
+    index: XIndex,
 }
 
 impl<'a> OwnIndex<'a> {
     fn new(comps: &'a [Component]) -> Self {
-        let mut order: Vec<usize> = (0..comps.len()).collect();
-        order.sort_by(|&a, &b| comps[a].mean.x.total_cmp(&comps[b].mean.x));
-        let xs = order.iter().map(|&k| comps[k].mean.x).collect();
-        let max_pxx = comps.iter().map(|c| c.cov[(0, 0)]).fold(0.0, f64::max);
-        Self { comps, order, xs, max_pxx }
+        Self { comps, index: XIndex::new(comps) }
     }
 
     /// Whether some component, raised to `own_exponent`, is within the gate of `c_pow`.
     fn any_gated(&self, c_pow: &Component, own_exponent: f64, gate: f64) -> bool {
-        let reach = (gate * (c_pow.cov[(0, 0)] + self.max_pxx / own_exponent)).sqrt() * WINDOW_SLACK;
-        let lo = self.xs.partition_point(|&x| x < c_pow.mean.x - reach);
-        let end = c_pow.mean.x + reach;
-        self.xs[lo..]
-            .iter()
-            .zip(&self.order[lo..])
-            .take_while(|(&x, _)| x <= end)
-            .any(|(_, &k)| gated(c_pow, &self.comps[k], own_exponent, gate))
+        let reach = (gate * (c_pow.cov[(0, 0)] + self.index.max_pxx / own_exponent)).sqrt() * WINDOW_SLACK;
+        self.index.window(c_pow.mean.x, reach).any(|k| gated(c_pow, &self.comps[k], own_exponent, gate))
     }
 }
