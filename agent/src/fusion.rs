@@ -297,6 +297,7 @@ fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, 
         &mut pairs,
         other,
         cfg,
+        &mut AssembleScratch::default(),
         |k| own[k].power(pi_own),
         |k, a| cfg.own_unmatched_component(&own[k], a, &rule),
     );
@@ -342,12 +343,14 @@ fn assemble(
     pairs: &mut [GatedPair],
     other: &PoweredMap,
     cfg: &FusionConfig,
+    scratch: &mut AssembleScratch,
     power: impl Fn(usize) -> Component,
     own_unmatched: impl Fn(usize, &Component) -> Component,
 ) -> Vec<Component> {
+    let AssembleScratch { own_copied, other_copied, own_pow, own_fused, other_fused, selection } = scratch;
+    reset(own_copied, own.len());
+    reset(other_copied, other.powered.len());
     // Step 3: Remark 4 consensus pairs, greedily in (k, n) order.
-    let mut own_copied = vec![false; own.len()];
-    let mut other_copied = vec![false; other.powered.len()];
     for p in pairs.iter_mut() {
         if p.t <= cfg.consensus_epsilon && !own_copied[p.k] && !other_copied[p.n] {
             own_copied[p.k] = true;
@@ -357,15 +360,16 @@ fn assemble(
     }
 
     // Step 1 (43), for the components that are not copies.
-    let own_pow: Vec<Component> =
-        own.iter().zip(&own_copied).enumerate().map(|(k, (c, &copied))| if copied { *c } else { power(k) }).collect();
+    own_pow.clear();
+    own_pow
+        .extend(own.iter().zip(&*own_copied).enumerate().map(|(k, (c, &copied))| if copied { *c } else { power(k) }));
 
     // Step 4: copies and products, in (k, n) order.
-    let selected = select_pairs(pairs, &own_copied, &other_copied, cfg.pairing);
-    let mut own_fused = vec![false; own_pow.len()];
-    let mut other_fused = vec![false; other.powered.len()];
+    let selected = select_pairs(pairs, own_copied, other_copied, cfg.pairing, selection);
+    reset(own_fused, own_pow.len());
+    reset(other_fused, other.powered.len());
     let mut out = Vec::with_capacity(pairs.len() + own_pow.len() + other.powered.len());
-    for (p, &sel) in pairs.iter().zip(&selected) {
+    for (p, &sel) in pairs.iter().zip(selected) {
         if p.consensus {
             out.push(own[p.k]);
         } else if sel {
@@ -394,31 +398,65 @@ fn assemble(
 
 /// Which of the gated `pairs` (in (k, n) order) are multiplied: every pair whose components are
 /// not Remark 4 copies, or with [`Pairing::OneToOne`] a greedy nearest-first one-to-one subset.
-fn select_pairs(pairs: &[GatedPair], own_copied: &[bool], other_copied: &[bool], pairing: Pairing) -> Vec<bool> {
+/// One flag per pair, in `s.selected`.
+fn select_pairs<'s>(
+    pairs: &[GatedPair],
+    own_copied: &[bool],
+    other_copied: &[bool],
+    pairing: Pairing,
+    s: &'s mut Selection,
+) -> &'s [bool] {
     let free = |p: &GatedPair| !p.consensus && !own_copied[p.k] && !other_copied[p.n];
+    s.selected.clear();
     match pairing {
-        Pairing::AllGated => pairs.iter().map(free).collect(),
+        Pairing::AllGated => s.selected.extend(pairs.iter().map(free)),
         Pairing::OneToOne => {
             // (k, n) order is the index order, so sorting (distance, index) breaks ties by (k, n)
             // (the order of a stable sort by distance).
-            let mut keyed: Vec<(i64, usize)> =
-                (0..pairs.len()).filter(|&i| free(&pairs[i])).map(|i| (total_order_key(pairs[i].t), i)).collect();
-            keyed.sort_unstable();
-            let idx = keyed.into_iter().map(|(_, i)| i);
-            let mut own_taken = vec![false; own_copied.len()];
-            let mut other_taken = vec![false; other_copied.len()];
-            let mut selected = vec![false; pairs.len()];
-            for i in idx {
+            s.keyed.clear();
+            s.keyed.extend((0..pairs.len()).filter(|&i| free(&pairs[i])).map(|i| (total_order_key(pairs[i].t), i)));
+            s.keyed.sort_unstable();
+            reset(&mut s.own_taken, own_copied.len());
+            reset(&mut s.other_taken, other_copied.len());
+            s.selected.resize(pairs.len(), false);
+            for &(_, i) in &s.keyed {
                 let p = &pairs[i];
-                if !own_taken[p.k] && !other_taken[p.n] {
-                    own_taken[p.k] = true;
-                    other_taken[p.n] = true;
-                    selected[i] = true;
+                if !s.own_taken[p.k] && !s.other_taken[p.n] {
+                    s.own_taken[p.k] = true;
+                    s.other_taken[p.n] = true;
+                    s.selected[i] = true;
                 }
             }
-            selected
         }
     }
+    &s.selected
+}
+
+/// The working buffers of [`assemble`], reused from one fusion to the next by the caller (a
+/// fusion on a few dozen components allocated a dozen of them).
+#[derive(Default)]
+struct AssembleScratch {
+    own_copied: Vec<bool>,
+    other_copied: Vec<bool>,
+    own_pow: Vec<Component>,
+    own_fused: Vec<bool>,
+    other_fused: Vec<bool>,
+    selection: Selection,
+}
+
+/// The working buffers of [`select_pairs`].
+#[derive(Default)]
+struct Selection {
+    keyed: Vec<(i64, usize)>,
+    own_taken: Vec<bool>,
+    other_taken: Vec<bool>,
+    selected: Vec<bool>,
+}
+
+/// `v` as `len` times `false`, in its own allocation.
+fn reset(v: &mut Vec<bool>, len: usize) {
+    v.clear();
+    v.resize(len, false);
 }
 
 /// One link of the chain: fuse the running product, raised to `own_exponent`, with a neighbour
@@ -443,7 +481,18 @@ impl ChainStep {
         match &self.scope {
             None => fuse_inside(acc),
             Some(scope) => {
-                let (mut outside, inside) = scope.split(acc);
+                // Sized up front (the fused inside is at most the own inside and the
+                // neighbour's, one to one): growing these by doubling was a fifth of the
+                // fusion's time.
+                let mut outside = Vec::with_capacity(acc.len() + self.other.powered.len());
+                let mut inside = Vec::with_capacity(acc.len());
+                for c in acc {
+                    if scope.covers(&c.mean) {
+                        inside.push(*c);
+                    } else {
+                        outside.push(*c);
+                    }
+                }
                 outside.extend(fuse_inside(&inside));
                 outside
             }
@@ -539,7 +588,7 @@ impl Neighbourhood {
             return own.clone();
         }
         let covered = self.covered(&own.components, None);
-        let components = self.chain(&own.components, covered.as_deref(), |step, inside| {
+        let components = self.chain(&own.components, covered.as_deref(), &[], |step, inside| {
             let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);
             f
@@ -580,24 +629,30 @@ impl Neighbourhood {
     /// in order: no step would touch them, and the parts the steps fuse are the same as in the
     /// step-by-step chain, in the same order.
     ///
-    /// `covered` is [`Neighbourhood::covered`] of `own`: the first split.
+    /// `covered` is [`Neighbourhood::covered`] of `own`: the first split. `tail` is appended
+    /// to the result (the imports).
     fn chain(
         &self,
         own: &[Component],
         covered: Option<&[bool]>,
+        tail: &[Component],
         mut fuse_step: impl FnMut(&ChainStep, &[Component]) -> Vec<Component>,
     ) -> Vec<Component> {
+        // The result is sized once for everything it may hold (what is set aside, what each
+        // step fuses in, at most the neighbour's inside more one to one, and the tail):
+        // growing it by doubling, then by the tail, copied the whole map twice.
+        let capacity = own.len() + self.steps.iter().map(|s| s.other.powered.len()).sum::<usize>() + tail.len();
         let (mut aside, mut acc) = match covered {
             Some(covered) => {
-                // Sized once: most of a map is set aside, and growing it by doubling was an
-                // eighth of the fusion's time.
-                let (mut aside, mut acc) = (Vec::with_capacity(own.len()), Vec::new());
-                for (c, &inside) in own.iter().zip(covered) {
-                    if inside {
-                        acc.push(*c);
-                    } else {
-                        aside.push(*c);
-                    }
+                let (mut aside, mut acc) = (Vec::with_capacity(capacity), Vec::with_capacity(own.len()));
+                // By runs of equal answers (most of a map is one long run outside): one copy
+                // per run instead of a branch and a push per component; the same order.
+                let mut start = 0;
+                while start < own.len() {
+                    let inside = covered[start];
+                    let end = start + covered[start..].iter().take_while(|&&c| c == inside).count();
+                    if inside { &mut acc } else { &mut aside }.extend_from_slice(&own[start..end]);
+                    start = end;
                 }
                 (aside, acc)
             }
@@ -607,12 +662,19 @@ impl Neighbourhood {
         // inside (and nothing outside), so the split is skipped: the same parts, one test less.
         if let (Some(_), [step]) = (covered, &self.steps[..]) {
             aside.append(&mut fuse_step(step, &acc));
+            aside.extend_from_slice(tail);
             return aside;
         }
         for step in &self.steps {
             acc = step.apply(&acc, |inside| fuse_step(step, inside));
         }
+        if aside.is_empty() {
+            // Nothing set aside (the whole map was fused): the last step's list is the result.
+            acc.extend_from_slice(tail);
+            return acc;
+        }
         aside.append(&mut acc);
+        aside.extend_from_slice(tail);
         aside
     }
 }
@@ -647,11 +709,12 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
             }
         }
     }
-    let selected = select_pairs(&pairs, &consumed_a, &consumed_b, cfg.pairing);
+    let mut selection = Selection::default();
+    let selected = select_pairs(&pairs, &consumed_a, &consumed_b, cfg.pairing, &mut selection);
     let mut out = Vec::new();
     let mut used_a = vec![false; a.len()];
     let mut used_b = vec![false; b.len()];
-    for (p, &sel) in pairs.iter().zip(&selected) {
+    for (p, &sel) in pairs.iter().zip(selected) {
         let (k, n) = (p.k, p.n);
         if p.consensus {
             out.push(own.components[k]);

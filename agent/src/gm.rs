@@ -2,7 +2,7 @@
 //! reducer of Vo & Ma 2006, Table II: pruning (T_P), merging (T_M, on the squared Mahalanobis
 //! distance) and a J_max cap. Landmark extraction takes the significant peaks.
 
-use crate::gaussian::{spd_inverse, symmetrize, Component};
+use crate::gaussian::{symmetrize, Component};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -211,12 +211,6 @@ pub fn eap_mixture_reference(held: &[(f64, &[Component])], cfg: &ReducerConfig) 
     all
 }
 
-/// Relative slack on the merging pre-test of [`reduce_components`]: it only guards against the
-/// rounding of `d_x² / P_xx` against that of the full quadratic form (relative error
-/// ≲ cond(P)·ε_mach, covered up to cond(P) ~ 10⁶), so the pre-test never rejects a pair the
-/// full test would merge.
-const MERGE_SLACK: f64 = 1.0 + 1e-9;
-
 /// The integer whose order is `f64::total_cmp`'s (the transform `total_cmp` itself applies):
 /// negative values have their magnitude bits flipped so that they sort below the positives.
 #[must_use]
@@ -225,86 +219,7 @@ pub fn total_order_key(x: f64) -> i64 {
     bits ^ ((((bits >> 63) as u64) >> 1) as i64)
 }
 
-/// The reducer on a bare component list; see [`GmMap::reduce`].
-///
-/// Candidates for a cluster are searched in a window of the x-sorted means: for positive-definite
-/// `P`, `dᵀ P⁻¹ d ≥ d_x² / P_xx`, so a component farther than `√(T_M · max P_xx)` in x cannot
-/// merge. The result is identical to the quadratic scan of Table II.
-pub fn reduce_components(comps: &mut Vec<Component>, cfg: &ReducerConfig) {
-    comps.retain(|c| c.weight >= cfg.prune_threshold);
-    if comps.len() <= 1 {
-        return;
-    }
-    // Sort by x (ties by index) to window the candidate search. Sorting (key, index) pairs
-    // with distinct indices gives exactly the stable `total_cmp` order, without chasing the
-    // components through an index in every comparison.
-    let mut keyed: Vec<(i64, u32)> =
-        comps.iter().enumerate().map(|(i, c)| (total_order_key(c.mean.x), i as u32)).collect();
-    keyed.sort_unstable();
-    let order: Vec<usize> = keyed.iter().map(|&(_, i)| i as usize).collect();
-    let sorted: Vec<Component> = order.iter().map(|&i| comps[i]).collect();
-    let xs: Vec<f64> = sorted.iter().map(|c| c.mean.x).collect();
-    let max_pxx = sorted.iter().map(|c| c.cov[(0, 0)]).fold(0.0f64, f64::max);
-    let reach = (cfg.merge_threshold * max_pxx).sqrt();
-    let inverses: Vec<Option<Matrix2<f64>>> = sorted.iter().map(|c| spd_inverse(&c.cov)).collect();
-    // Seeds in order of decreasing weight; ties by original index (determinism).
-    // `!key` reverses the order (decreasing weight); the original index breaks ties, and
-    // `position[i]` takes original index i back to its place in `sorted`.
-    let mut position = vec![0usize; sorted.len()];
-    for (p, &i) in order.iter().enumerate() {
-        position[i] = p;
-    }
-    let mut keyed: Vec<(i64, u32)> =
-        comps.iter().enumerate().map(|(i, c)| (!total_order_key(c.weight), i as u32)).collect();
-    keyed.sort_unstable();
-    let by_weight: Vec<usize> = keyed.iter().map(|&(_, i)| position[i as usize]).collect();
-    let mut taken = vec![false; sorted.len()];
-    let mut out = Vec::with_capacity(sorted.len());
-    let mut cluster: Vec<usize> = Vec::new();
-    for &j in &by_weight {
-        if taken[j] {
-            continue;
-        }
-        let seed = sorted[j].mean;
-        let lo = xs.partition_point(|&x| x < seed.x - reach);
-        let end = seed.x + reach;
-        cluster.clear();
-        // The window ends at the first x beyond `end` (what a second binary search would find).
-        for (i, &x) in xs.iter().enumerate().skip(lo) {
-            if !(x <= end) {
-                break;
-            }
-            if taken[i] {
-                continue;
-            }
-            let d = sorted[i].mean - seed;
-            // Cheap exact pre-test, as in the fusion gate: `dᵀ P⁻¹ d ≥ d_x² / P_xx` (and
-            // `d_y² / P_yy`), so a candidate failing it cannot merge; the slack keeps borderline
-            // ones for the full test.
-            let (pxx, pyy) = (sorted[i].cov[(0, 0)], sorted[i].cov[(1, 1)]);
-            let bound = cfg.merge_threshold * MERGE_SLACK;
-            let far = d.x * d.x > bound * pxx || d.y * d.y > bound * pyy;
-            let close = i == j
-                || (!far && inverses[i].is_some_and(|pi| (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold));
-            if close {
-                cluster.push(i);
-            }
-        }
-        // Merge in original-index order so the floating-point sums do not depend on the window.
-        cluster.sort_by_key(|&i| order[i]);
-        for &i in &cluster {
-            taken[i] = true;
-        }
-        if let Some(m) = merge_moments(cluster.iter().map(|&i| &sorted[i])) {
-            out.push(m);
-        }
-    }
-    if out.len() > cfg.max_components {
-        out.sort_by(|a, b| b.weight.total_cmp(&a.weight));
-        out.truncate(cfg.max_components);
-    }
-    *comps = out;
-}
+pub use crate::reducer::reduce_components;
 
 #[cfg(test)]
 mod tests {
@@ -340,37 +255,6 @@ mod tests {
     }
 
     #[test]
-    fn pruning_drops_light_components() {
-        let mut v = vec![comp(1e-6, 0.0, 0.0, 1.0), comp(0.5, 100.0, 0.0, 1.0)];
-        reduce_components(&mut v, &CFG);
-        assert_eq!(v.len(), 1);
-        assert_eq!(v[0].mean.x, 100.0);
-    }
-
-    #[test]
-    fn merging_uses_the_threshold() {
-        // distance² from the heavy seed under the light one's P = I: 1.5² = 2.25 ≤ 2.5 → merged
-        let mut v = vec![comp(0.2, 1.5, 0.0, 1.0), comp(0.9, 0.0, 0.0, 1.0)];
-        reduce_components(&mut v, &CFG);
-        assert_eq!(v.len(), 1);
-        assert!((v[0].weight - 1.1).abs() < 1e-15);
-        // 1.6² = 2.56 > 2.5 → kept apart, heaviest first
-        let mut v = vec![comp(0.2, 1.6, 0.0, 1.0), comp(0.9, 0.0, 0.0, 1.0)];
-        reduce_components(&mut v, &CFG);
-        assert_eq!(v.len(), 2);
-        assert_eq!(v[0].weight, 0.9);
-    }
-
-    #[test]
-    fn cap_keeps_the_heaviest() {
-        let mut v: Vec<Component> = (0..10).map(|i| comp(0.1 * (i + 1) as f64, 10.0 * i as f64, 0.0, 1.0)).collect();
-        reduce_components(&mut v, &ReducerConfig { max_components: 3, ..CFG });
-        let w: Vec<f64> = v.iter().map(|c| c.weight).collect();
-        assert_eq!(w.len(), 3);
-        assert!((w[0] - 1.0).abs() < 1e-12 && (w[2] - 0.8).abs() < 1e-12);
-    }
-
-    #[test]
     fn extraction_repeats_heavy_peaks() {
         let m = GmMap {
             components: vec![comp(0.4, 0.0, 0.0, 1.0), comp(0.7, 1.0, 0.0, 1.0), comp(2.2, 2.0, 0.0, 1.0)],
@@ -381,35 +265,6 @@ mod tests {
         assert_eq!(e.len(), 3);
         assert_eq!(e[0].x, 1.0);
         assert_eq!(e[1].x, 2.0);
-    }
-
-    /// The quadratic scan of Table II, as the reference for the windowed one.
-    fn reduce_naive(comps: &[Component], cfg: &ReducerConfig) -> Vec<Component> {
-        let mut rest: Vec<(usize, Component)> =
-            comps.iter().copied().enumerate().filter(|(_, c)| c.weight >= cfg.prune_threshold).collect();
-        let mut out = Vec::new();
-        while !rest.is_empty() {
-            let (jpos, _) = rest.iter().enumerate().fold((0, f64::NEG_INFINITY), |best, (p, (_, c))| {
-                if c.weight > best.1 {
-                    (p, c.weight)
-                } else {
-                    best
-                }
-            });
-            let seed = rest[jpos].1.mean;
-            let (close, far): (Vec<_>, Vec<_>) = rest.iter().enumerate().partition(|(p, (_, c))| {
-                *p == jpos
-                    || spd_inverse(&c.cov).is_some_and(|pi| {
-                        let d = c.mean - seed;
-                        (d.transpose() * pi * d)[(0, 0)] <= cfg.merge_threshold
-                    })
-            });
-            let mut close: Vec<(usize, Component)> = close.into_iter().map(|(_, x)| *x).collect();
-            close.sort_by_key(|(i, _)| *i);
-            out.push(merge_moments(close.iter().map(|(_, c)| c)).unwrap());
-            rest = far.into_iter().map(|(_, x)| *x).collect();
-        }
-        out
     }
 
     #[test]
@@ -496,23 +351,6 @@ mod tests {
             for (f, s) in fast.iter().zip(&slow) {
                 prop_assert_eq!(crate::component_key::key(f) == crate::component_key::key(s), true, "{:?} vs {:?}", f, s);
             }
-        }
-    }
-
-    proptest! {
-        /// The windowed reducer equals the quadratic scan bit for bit; total weight is preserved
-        /// by merging (1e-12 rel) and every output covariance is valid.
-        #[test]
-        fn windowed_equals_naive(raw in prop::collection::vec((0.0..1.0f64, -20.0..20.0f64, -5.0..5.0f64, 0.1..3.0f64), 0..40)) {
-            let comps: Vec<Component> = raw.iter().map(|&(w, x, y, s)| comp(w, x, y, s)).collect();
-            let mut fast = comps.clone();
-            reduce_components(&mut fast, &CFG);
-            let slow = reduce_naive(&comps, &CFG);
-            prop_assert_eq!(&fast, &slow);
-            let kept: f64 = comps.iter().filter(|c| c.weight >= CFG.prune_threshold).map(|c| c.weight).sum();
-            let after: f64 = fast.iter().map(|c| c.weight).sum();
-            prop_assert!((kept - after).abs() <= 1e-12 * kept.max(1.0));
-            for c in &fast { prop_assert!(crate::gaussian::is_valid_cov(&c.cov)); }
         }
     }
 }

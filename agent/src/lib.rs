@@ -17,6 +17,7 @@ pub mod gm;
 pub mod metrics;
 pub mod models;
 pub mod proposal;
+pub mod reducer;
 pub mod resample;
 pub mod slam;
 pub mod team;

@@ -248,13 +248,11 @@ impl Vehicle {
         // Decided on the maps before this iteration's fusion, like the fusion itself, and
         // appended to every fused map.
         let imports = nb.imports(&self.particles[self.best].map);
-        let with_imports = |mut m: GmMap| {
-            m.components.extend_from_slice(&imports);
-            Arc::new(m.components)
-        };
         if self.cfg.remark3 {
             let own = GmMap { components: self.map_estimate().components, delta, viewpoint: None };
-            let fused = with_imports(nb.fuse(&own));
+            let mut fused = nb.fuse(&own).components;
+            fused.extend_from_slice(&imports);
+            let fused = Arc::new(fused);
             for p in &mut self.particles {
                 p.map = Arc::clone(&fused);
             }
@@ -277,7 +275,8 @@ impl Vehicle {
             // per-component work once (and in parallel over the maps), with the results of
             // `fuse` map by map.
             let maps: Vec<&[Component]> = distinct.iter().map(|&d| &self.particles[d].map[..]).collect();
-            let fused: Vec<Arc<Vec<Component>>> = nb.fuse_many(&maps, delta).into_iter().map(with_imports).collect();
+            let fused: Vec<Arc<Vec<Component>>> =
+                nb.fuse_many_then(&maps, delta, &imports).into_iter().map(|m| Arc::new(m.components)).collect();
             for (p, g) in self.particles.iter_mut().zip(group) {
                 p.map = Arc::clone(&fused[g]);
             }

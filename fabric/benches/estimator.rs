@@ -6,6 +6,10 @@
 //! Run with `cargo bench -p dmv-fabric --bench estimator`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+
+/// The allocator of the `dmvslam` binary, so that the benches time what it runs.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use dmv_agent::consensus::metropolis_weights;
 use dmv_agent::team::TeamInputs;
 use dmv_agent::GmMap;

@@ -14,6 +14,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
+/// mimalloc: the filter allocates and frees thousands of small component lists per step, and
+/// glibc's malloc (with its trimming and page faults) was a quarter of the fusion's time.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser, Debug)]
 #[command(name = "dmvslam", version, about = "Distributed multi-vehicle PHD-SLAM")]
 struct Cli {

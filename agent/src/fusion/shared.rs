@@ -22,7 +22,9 @@
 //!
 //! The result is therefore bit-identical to [`Neighbourhood::fuse`] map by map (tested).
 
-use super::{assemble, gated_partners, ChainStep, FusionConfig, GatedPair, Neighbourhood, UnmatchedRule};
+use super::{
+    assemble, gated_partners, AssembleScratch, ChainStep, FusionConfig, GatedPair, Neighbourhood, UnmatchedRule,
+};
 use crate::component_key::{key, KeyMap};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
@@ -47,6 +49,10 @@ struct StepCache {
     index: KeyMap<usize>,
     entries: Vec<Entry>,
     partners: Vec<(usize, f64)>,
+    /// Buffers reused from one map to the next (not part of the memo).
+    ids: Vec<usize>,
+    pairs: Vec<GatedPair>,
+    scratch: AssembleScratch,
 }
 
 impl StepCache {
@@ -58,8 +64,9 @@ impl StepCache {
             return GmMap { components: step.other.powered.clone(), delta, viewpoint: None };
         }
         let rule = UnmatchedRule::new(pi, delta);
-        let mut ids = Vec::with_capacity(own.len());
-        let mut pairs: Vec<GatedPair> = Vec::new();
+        let (ids, pairs) = (&mut self.ids, &mut self.pairs);
+        ids.clear();
+        pairs.clear();
         for (k, c) in own.iter().enumerate() {
             let key = key(c);
             let id = match self.index.get(&key) {
@@ -79,8 +86,15 @@ impl StepCache {
             ids.push(id);
         }
         let entries = &self.entries;
-        let components =
-            assemble(own, &mut pairs, &step.other, cfg, |k| entries[ids[k]].power, |k, _| entries[ids[k]].unmatched);
+        let components = assemble(
+            own,
+            pairs,
+            &step.other,
+            cfg,
+            &mut self.scratch,
+            |k| entries[ids[k]].power,
+            |k, _| entries[ids[k]].unmatched,
+        );
         GmMap { components, delta, viewpoint: None }
     }
 }
@@ -95,8 +109,17 @@ impl Neighbourhood {
     /// on the split (a component shared across runs is merely computed once per run).
     #[must_use]
     pub fn fuse_many(&self, maps: &[&[Component]], delta: f64) -> Vec<GmMap> {
+        self.fuse_many_then(maps, delta, &[])
+    }
+
+    /// [`Neighbourhood::fuse_many`] with `tail` appended to every fused map (the imports,
+    /// [`Neighbourhood::imports`]): the same lists as appending afterwards, without growing
+    /// every map once more for it.
+    #[must_use]
+    pub fn fuse_many_then(&self, maps: &[&[Component]], delta: f64, tail: &[Component]) -> Vec<GmMap> {
         if self.steps.is_empty() {
-            return maps.iter().map(|m| GmMap { components: m.to_vec(), delta, viewpoint: None }).collect();
+            let joined = |m: &[Component]| [m, tail].concat();
+            return maps.iter().map(|m| GmMap { components: joined(m), delta, viewpoint: None }).collect();
         }
         let run = maps.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
         let fused: Vec<Vec<GmMap>> = maps
@@ -108,7 +131,7 @@ impl Neighbourhood {
                     .iter()
                     .map(|own| {
                         let covered = self.covered(own, prev.as_ref().map(|(m, c)| (*m, &c[..])));
-                        let fused = self.fuse_cached(own, covered.as_deref(), delta, &mut caches);
+                        let fused = self.fuse_cached(own, covered.as_deref(), delta, tail, &mut caches);
                         prev = covered.map(|c| (*own, c));
                         fused
                     })
@@ -119,9 +142,16 @@ impl Neighbourhood {
     }
 
     /// The chain of [`Neighbourhood::fuse`] for one map, each step through its memo.
-    fn fuse_cached(&self, own: &[Component], covered: Option<&[bool]>, delta: f64, caches: &mut [StepCache]) -> GmMap {
+    fn fuse_cached(
+        &self,
+        own: &[Component],
+        covered: Option<&[bool]>,
+        delta: f64,
+        tail: &[Component],
+        caches: &mut [StepCache],
+    ) -> GmMap {
         let mut caches = caches.iter_mut();
-        let components = self.chain(own, covered, |step, inside| {
+        let components = self.chain(own, covered, tail, |step, inside| {
             let cache = caches.next().expect("one memo per step");
             let mut f = cache.fuse(inside, delta, step, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);
