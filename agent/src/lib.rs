@@ -19,6 +19,7 @@ pub mod models;
 pub mod proposal;
 pub mod reducer;
 pub mod resample;
+pub mod sight;
 pub mod slam;
 pub mod team;
 pub mod update;

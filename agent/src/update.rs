@@ -14,6 +14,7 @@
 use crate::config::{FilterConfig, LikelihoodKind};
 use crate::gaussian::{symmetrize, Component};
 use crate::models::{wrap_angle, Measurement, Pose};
+use crate::sight::{Sight, View};
 use nalgebra::{Cholesky, Matrix2, Vector2};
 use std::f64::consts::PI;
 
@@ -52,20 +53,20 @@ pub fn birth_component(cfg: &FilterConfig, z: &Measurement, pose: &Pose) -> Comp
 }
 
 /// Linearises every component whose predicted measurement falls in the field of view.
+///
+/// "In the field of view" is [`View::sees`], which is `fov.contains(sensor.predict(m))` bit for
+/// bit (tested in [`crate::sight`]) but decides the points off to the side of the sector
+/// without `atan2` and `hypot` (measured: 1-4 % of the local step on paper-sim).
 fn predict_measurements(cfg: &FilterConfig, map: &[Component], pose: &Pose) -> (Vec<Predicted>, Vec<bool>) {
     let r = cfg.sensor.noise_cov();
-    let reach2 = (cfg.fov.max_range + 1.0).powi(2);
+    let view = View::new(Sight { sensor: cfg.sensor, fov: cfg.fov }, *pose);
     let mut out = Vec::new();
     let mut in_view = vec![false; map.len()];
     for (index, c) in map.iter().enumerate() {
-        let d = c.mean - pose.position();
-        if d.norm_squared() > reach2 {
+        if !view.sees(&c.mean) {
             continue;
         }
         let zh = cfg.sensor.predict(&c.mean, pose);
-        if !cfg.fov.contains(&zh) {
-            continue;
-        }
         let Some(h) = cfg.sensor.jacobian(&c.mean, pose) else { continue };
         let s = symmetrize(&(h * c.cov * h.transpose() + r));
         let Some(chol) = Cholesky::new(s) else { continue };
