@@ -486,7 +486,12 @@ proptest! {
         let slices: Vec<&[Component]> = maps.iter().map(|m| &m.components[..]).collect();
         let many = n.fuse_many(&slices, 1e-4);
         let each: Vec<GmMap> = maps.iter().map(|m| n.fuse(m)).collect();
-        prop_assert_eq!(many, each);
+        prop_assert_eq!(&many, &each);
+        // With a tail (the imports): each fused map with the tail appended, in place.
+        let tail = &extra.components[..extra.len().min(3)];
+        let then = n.fuse_many_then(&slices, 1e-4, tail);
+        let appended: Vec<GmMap> = each.into_iter().map(|mut m| { m.components.extend_from_slice(tail); m }).collect();
+        prop_assert_eq!(then, appended);
     }
 }
 
@@ -505,6 +510,21 @@ fn fuse_many_of_repeated_maps_with_remark4_copies() {
         let slices: Vec<&[Component]> = (0..40).map(|_| &own.components[..]).collect();
         assert!(n.fuse_many(&slices, 1e-4).iter().all(|m| *m == expect));
     }
+}
+
+/// Without a neighbour that takes part (weight 0), `fuse_many_then` returns each map as it
+/// came with the tail appended.
+#[test]
+fn fuse_many_then_without_steps_appends_the_tail() {
+    let i = Matrix2::identity();
+    let own = map(1e-4, vec![comp(0.9, 0.0, 0.0, i), comp(0.4, 10.0, 5.0, i)]);
+    let other = map(1e-4, vec![comp(0.8, 0.1, 0.0, i)]);
+    let n = Neighbourhood::new(1.0, &[(0.0, &other)], CFG);
+    assert!(n.is_empty());
+    let tail = [comp(0.95, 50.0, 50.0, i)];
+    let out = n.fuse_many_then(&[&own.components[..], &own.components[..1]], 1e-4, &tail);
+    assert_eq!(out[0].components, [own.components[0], own.components[1], tail[0]]);
+    assert_eq!(out[1].components, [own.components[0], tail[0]]);
 }
 
 /// A sensor that sees the half disc of radius `r` ahead.
