@@ -311,7 +311,7 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<TeamR
     };
     let mut children = Children(Vec::new());
     for id in 0..plan.vehicles {
-        let child = Command::new(&exe)
+        let child = agent_command(&exe)
             .arg("agent")
             .arg("--plan")
             .arg(plan_path)
@@ -329,7 +329,7 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<TeamR
         children.0.push((id, child));
     }
     if plan.is_centralised() {
-        let child = Command::new(&exe)
+        let child = agent_command(&exe)
             .arg("agent")
             .arg("--plan")
             .arg(plan_path)
@@ -391,4 +391,38 @@ fn run_team(opts: &LaunchOptions, plan: &Plan, plan_path: &Path) -> Result<TeamR
     // after the supervisor is gone: a recorder still waiting for a step sees that and stops
     let recorded = recorder.map(Recorder::finish);
     Ok((result?, recorded))
+}
+
+/// The command of an agent (or centre) process. The binary allocates through mimalloc, whose
+/// default keeps freed pages for a second before returning them; in `run` that buys speed, but
+/// an agent process with its threads then peaked at 60-65 MiB against 26 MiB with glibc
+/// (paper-sim, 400 steps). A 10 ms purge delay brings it to 29 MiB; an environment that sets
+/// `MIMALLOC_PURGE_DELAY` itself is left alone.
+fn agent_command(exe: &std::path::Path) -> Command {
+    let mut c = Command::new(exe);
+    if std::env::var_os(PURGE_DELAY).is_none() {
+        c.env(PURGE_DELAY, AGENT_PURGE_DELAY_MS);
+    }
+    c
+}
+
+/// mimalloc's option (milliseconds) read from the environment at start-up.
+const PURGE_DELAY: &str = "MIMALLOC_PURGE_DELAY";
+const AGENT_PURGE_DELAY_MS: &str = "10";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Agents get the 10 ms purge delay unless the launcher's environment names one, which
+    /// they then inherit unchanged.
+    #[test]
+    fn agents_get_the_short_purge_delay_unless_the_environment_sets_one() {
+        let c = agent_command(std::path::Path::new("dmvslam"));
+        let set: Vec<_> = c.get_envs().filter(|(k, _)| *k == PURGE_DELAY).collect();
+        match std::env::var_os(PURGE_DELAY) {
+            None => assert_eq!(set, [(std::ffi::OsStr::new(PURGE_DELAY), Some(std::ffi::OsStr::new("10")))]),
+            Some(_) => assert!(set.is_empty(), "{set:?}"),
+        }
+    }
 }
