@@ -481,18 +481,11 @@ impl ChainStep {
         match &self.scope {
             None => fuse_inside(acc),
             Some(scope) => {
-                // Sized up front (the fused inside is at most the own inside and the
-                // neighbour's, one to one): growing these by doubling was a fifth of the
-                // fusion's time.
+                // Sized up front: the fused inside is at most the own inside and the
+                // neighbour's, one to one.
                 let mut outside = Vec::with_capacity(acc.len() + self.other.powered.len());
                 let mut inside = Vec::with_capacity(acc.len());
-                for c in acc {
-                    if scope.covers(&c.mean) {
-                        inside.push(*c);
-                    } else {
-                        outside.push(*c);
-                    }
-                }
+                scope.split_into(acc, &mut outside, &mut inside);
                 outside.extend(fuse_inside(&inside));
                 outside
             }

@@ -222,15 +222,17 @@ pub fn total_order_key(x: f64) -> i64 {
 pub use crate::reducer::reduce_components;
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn comp(w: f64, x: f64, y: f64, s: f64) -> Component {
+    /// A test component: weight `w` at (x, y) with covariance `s·I` (also the reducer's tests).
+    pub(crate) fn comp(w: f64, x: f64, y: f64, s: f64) -> Component {
         Component::new(w, Vector2::new(x, y), Matrix2::identity() * s)
     }
 
-    const CFG: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 1000 };
+    pub(crate) const CFG: ReducerConfig =
+        ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 1000 };
 
     #[test]
     fn total_order_key_orders_as_total_cmp() {

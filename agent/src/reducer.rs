@@ -172,14 +172,8 @@ fn window_starts(xs: &[f64], reach: f64, out: &mut Vec<u32>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector2;
+    use crate::gm::tests::{comp, CFG};
     use proptest::prelude::*;
-
-    fn comp(w: f64, x: f64, y: f64, s: f64) -> Component {
-        Component::new(w, Vector2::new(x, y), Matrix2::identity() * s)
-    }
-
-    const CFG: ReducerConfig = ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 1000 };
 
     #[test]
     fn pruning_drops_light_components() {

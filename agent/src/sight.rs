@@ -110,16 +110,22 @@ impl View {
     }
 }
 
+/// The test sensor of this crate's tests: it sees the half disc of radius `max_range` ahead.
+#[cfg(test)]
+pub(crate) fn half_disc(max_range: f64) -> Sight {
+    Sight {
+        sensor: RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.01, bearing_offset: 0.0 },
+        fov: FieldOfView { min_range: 0.0, max_range, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
 
     fn sight() -> Sight {
-        Sight {
-            sensor: RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.01, bearing_offset: 0.0 },
-            fov: FieldOfView { min_range: 0.0, max_range: 10.0, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
-        }
+        half_disc(10.0)
     }
 
     #[test]

@@ -62,7 +62,21 @@ impl CollectiveFov {
     /// `comps` split by their means into (outside, inside), each in the original order.
     #[must_use]
     pub fn split(&self, comps: &[Component]) -> (Vec<Component>, Vec<Component>) {
-        comps.iter().partition(|c| !self.covers(&c.mean))
+        let (mut outside, mut inside) = (Vec::with_capacity(comps.len()), Vec::with_capacity(comps.len()));
+        self.split_into(comps, &mut outside, &mut inside);
+        (outside, inside)
+    }
+
+    /// [`CollectiveFov::split`] appending to the caller's lists (sized by the caller for what it
+    /// adds after: growing them by doubling was a fifth of the fusion's time).
+    pub fn split_into(&self, comps: &[Component], outside: &mut Vec<Component>, inside: &mut Vec<Component>) {
+        for c in comps {
+            if self.covers(&c.mean) {
+                inside.push(*c);
+            } else {
+                outside.push(*c);
+            }
+        }
     }
 
     /// The components of `comps` inside, in order.
@@ -75,15 +89,11 @@ impl CollectiveFov {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::models::{FieldOfView, RangeBearingModel};
     use nalgebra::Matrix2;
     use std::f64::consts::PI;
 
     fn sight() -> Sight {
-        Sight {
-            sensor: RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.01, bearing_offset: 0.0 },
-            fov: FieldOfView { min_range: 0.0, max_range: 10.0, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
-        }
+        crate::sight::half_disc(10.0)
     }
 
     #[test]

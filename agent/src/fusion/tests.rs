@@ -529,10 +529,7 @@ fn fuse_many_then_without_steps_appends_the_tail() {
 
 /// A sensor that sees the half disc of radius `r` ahead.
 fn sight(r: f64) -> Sight {
-    Sight {
-        sensor: crate::models::RangeBearingModel { sigma_range: 1.0, sigma_bearing: 0.01, bearing_offset: 0.0 },
-        fov: crate::models::FieldOfView { min_range: 0.0, max_range: r, min_bearing: -PI / 2.0, max_bearing: PI / 2.0 },
-    }
+    crate::sight::half_disc(r)
 }
 
 fn small_sight() -> Sight {
