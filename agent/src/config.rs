@@ -77,6 +77,15 @@ pub struct FilterConfig {
     /// T_P = 1e-5 keeps clutter remnants that consensus then shares and, being matched on both
     /// sides, preserves forever (fuse(a, a) = a); unsent, they decay as unmatched (40).
     pub broadcast_threshold: f64,
+    /// Variance [m², per axis] added to the covariance of every component of the broadcast
+    /// estimate `D̂`: the error of the sender's frame (its pose against the common frame),
+    /// which its particle cloud does not hold. A particle's map is conditioned on that
+    /// particle's trajectory, and the EAP mixture (9) spreads only as far as the particles do,
+    /// so the maps a vehicle sends are as tight as its own measurements made them, metres off
+    /// the neighbour's frame after a drift; fused by (38)-(47) at face value, they pull the
+    /// neighbour's landmarks (and then its poses) by more than its particles can follow. Not in
+    /// the paper (0 sends `D̂` as it is; see `scenarios/data/paper-sim.toml` for what it gives).
+    pub broadcast_frame_variance: f64,
     /// Frame alignment of each neighbour's map onto the own one before fusing it
     /// ([`crate::fusion::align`]; not in the paper, off by default).
     pub fusion_align: crate::fusion::AlignConfig,
@@ -136,6 +145,7 @@ impl Default for FilterConfig {
             measurement_gate: 25.0,
             reducer: ReducerConfig { prune_threshold: 1e-5, merge_threshold: 2.5, max_components: 2000 },
             broadcast_threshold: 1e-3,
+            broadcast_frame_variance: 0.0,
             fusion_align: crate::fusion::AlignConfig::default(),
             fusion_import: crate::fusion::ImportConfig::default(),
             fusion_gate: 5.0,
@@ -253,6 +263,9 @@ impl FilterConfig {
         if !(self.broadcast_threshold >= 0.0) {
             return bad("broadcast_threshold", self.broadcast_threshold, "must be non-negative");
         }
+        if !(self.broadcast_frame_variance >= 0.0 && self.broadcast_frame_variance.is_finite()) {
+            return bad("broadcast_frame_variance", self.broadcast_frame_variance, "must be finite and non-negative");
+        }
         if !(self.fusion_keep_min_weight >= 0.0) {
             return bad("fusion_keep_min_weight", self.fusion_keep_min_weight, "must be non-negative");
         }
@@ -309,6 +322,12 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert_eq!(e.field, "detection_probability");
         assert!(e.to_string().contains("1.5"));
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let c = FilterConfig { broadcast_frame_variance: bad, ..Default::default() };
+            assert_eq!(c.validate().unwrap_err().field, "broadcast_frame_variance", "{bad}");
+        }
+        let c: FilterConfig = toml::from_str("broadcast_frame_variance = 4.0").unwrap();
+        assert_eq!((c.broadcast_frame_variance, FilterConfig::default().broadcast_frame_variance), (4.0, 0.0));
         let mut c = FilterConfig::default();
         c.fusion_import.min_weight = f64::NAN;
         assert_eq!(c.validate().unwrap_err().field, "fusion_import.min_weight");

@@ -171,11 +171,19 @@ impl Vehicle {
     }
 
     /// The map the vehicle broadcasts to its neighbours: `D̂` without the components lighter
-    /// than the broadcast threshold.
+    /// than the broadcast threshold, each covariance widened by the frame variance
+    /// ([`FilterConfig::broadcast_frame_variance`]; weights and means as they are).
     #[must_use]
     pub fn broadcast_map(&self) -> GmMap {
         let mut m = self.map_estimate();
         m.components.retain(|c| c.weight >= self.cfg.broadcast_threshold);
+        let frame = self.cfg.broadcast_frame_variance;
+        if frame > 0.0 {
+            for c in &mut m.components {
+                c.cov[(0, 0)] += frame;
+                c.cov[(1, 1)] += frame;
+            }
+        }
         m.viewpoint = Some(self.pose_estimate());
         m
     }
@@ -701,6 +709,33 @@ mod tests {
 
     /// `[filter.fusion_import]`: a confirmed landmark of the neighbour far outside both fields
     /// of view ends every particle map, unchanged, and is extracted; a light one is not taken.
+    /// The frame variance widens the broadcast covariances by σ² I and nothing else: the
+    /// weights, means and off-diagonal terms are those of `D̂`, the vehicle's own maps stay
+    /// as they were, and 0 sends `D̂` as it is.
+    #[test]
+    fn broadcast_frame_variance_widens_only_the_sent_covariances() {
+        let cov = nalgebra::Matrix2::new(2.0, 0.5, 0.5, 1.0);
+        let held = Component::new(0.75, Vector2::new(3.0, -4.0), cov);
+        let faint = Component::new(1e-4, Vector2::new(30.0, 40.0), cov);
+        let cfg = FilterConfig { particles: 4, ..small_cfg() };
+        let plain = Vehicle::with_initial_map(0, cfg.clone(), Pose::new(0.0, 0.0, 0.0), 1, vec![held, faint]);
+        let sent = plain.broadcast_map();
+        assert_eq!(sent.components.len(), 1, "the faint component stays below the broadcast threshold");
+        assert_eq!(sent.components[0].mean, held.mean);
+        assert_eq!(sent.components[0].cov, cov);
+        assert!((sent.components[0].weight - 0.75).abs() < 1e-12, "{}", sent.components[0].weight);
+
+        let wide_cfg = FilterConfig { broadcast_frame_variance: 2.5, ..cfg };
+        let wide = Vehicle::with_initial_map(0, wide_cfg, Pose::new(0.0, 0.0, 0.0), 1, vec![held, faint]);
+        let widened = wide.broadcast_map();
+        assert_eq!(widened.components.len(), 1);
+        let c = widened.components[0];
+        assert_eq!((c.weight, c.mean), (sent.components[0].weight, held.mean));
+        assert_eq!(c.cov, nalgebra::Matrix2::new(4.5, 0.5, 0.5, 3.5));
+        assert_eq!(widened.viewpoint, sent.viewpoint);
+        assert_eq!(wide.map_estimate(), plain.map_estimate(), "only the message is widened");
+    }
+
     #[test]
     fn fusion_imports_the_neighbours_confirmed_landmarks_into_every_particle() {
         let cfg = small_cfg();

@@ -105,10 +105,12 @@ fn paper_sim_filter_is_the_default_filter_but_delta() {
     assert!(
         (f.fov.min_bearing - d.fov.min_bearing).abs() < 1e-15 && (f.fov.max_bearing - d.fov.max_bearing).abs() < 1e-15
     );
-    // the one setting of the file's [filter]: the density of undetected landmarks, 3.7 % of
-    // the map's 85 / 900² (the derivation is in the file)
+    // the settings of the file's [filter]: the density of undetected landmarks, 3.7 % of
+    // the map's 85 / 900² (the derivation is in the file), and the broadcast frame variance
+    // (not in the paper; its measurements are in the file)
     assert!((d.delta - 85.0 / (900.0 * 900.0)).abs() < 1e-18);
     assert_eq!(f.delta, 3.8e-6);
+    assert_eq!((f.broadcast_frame_variance, d.broadcast_frame_variance), (4.0, 0.0));
 }
 
 #[test]

@@ -27,6 +27,10 @@
 //! instead of lowering it.
 //!
 //! # Measured (paper-sim, `dmvslam run -L N --trials T`, seed 1; localization m / OSPA m)
+//! These figures are from before paper-sim set `broadcast_frame_variance = 4` (2026-12-22,
+//! `FilterConfig::broadcast_frame_variance`): an import now arrives with the widened
+//! covariance its sender broadcast, and paper-sim's L = 1 gives 2.03 / 9.53 (trials 0-9) and
+//! 3.12 / 10.18 (0-29) with both (the table is in `scenarios/data/paper-sim.toml`).
 //! | `min_weight` | L = 1, trials 0-9 | L = 1, trials 10-19 | L = 1, trials 0-29 | L = 2, trials 0-9 |
 //! |---|---|---|---|---|
 //! | off (the paper's rule) | 2.49 / 13.82 | 5.24 / 14.39 | 4.45 / 14.26 | 3.34 / 14.07 |
