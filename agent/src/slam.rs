@@ -707,8 +707,6 @@ mod tests {
         }
     }
 
-    /// `[filter.fusion_import]`: a confirmed landmark of the neighbour far outside both fields
-    /// of view ends every particle map, unchanged, and is extracted; a light one is not taken.
     /// The frame variance widens the broadcast covariances by σ² I and nothing else: the
     /// weights, means and off-diagonal terms are those of `D̂`, the vehicle's own maps stay
     /// as they were, and 0 sends `D̂` as it is.
@@ -736,6 +734,8 @@ mod tests {
         assert_eq!(wide.map_estimate(), plain.map_estimate(), "only the message is widened");
     }
 
+    /// `[filter.fusion_import]`: a confirmed landmark of the neighbour far outside both fields
+    /// of view ends every particle map, unchanged, and is extracted; a light one is not taken.
     #[test]
     fn fusion_imports_the_neighbours_confirmed_landmarks_into_every_particle() {
         let cfg = small_cfg();

@@ -92,7 +92,7 @@ fn filter_defaults_come_from_the_world_and_keys_override_one_by_one() {
 }
 
 #[test]
-fn paper_sim_filter_is_the_default_filter_but_delta() {
+fn paper_sim_filter_is_the_default_filter_but_delta_and_frame_variance() {
     let s = load("paper-sim").unwrap();
     assert_eq!(s.origin, "embedded:paper-sim");
     assert_eq!(crate::embedded_names(), &["paper-sim", "mrclam", "victoria-park"]);

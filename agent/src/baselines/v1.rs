@@ -287,12 +287,15 @@ impl Grid {
     }
 }
 
-/// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0 and a
-/// component cap raised by the grid size; everything else is DMV-PHD-SLAM's.
+/// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0, a
+/// component cap raised by the grid size and no broadcast frame variance (V1 is the paper's
+/// earlier version and sends its estimate as it is; widening its landmarks by paper-sim's
+/// 4 m² gave 44.5 m against 42.5 m at L = 1, trial 0); everything else is DMV-PHD-SLAM's.
 #[must_use]
 pub fn v1_filter_config(dmv: &FilterConfig, grid: &Grid) -> FilterConfig {
     let mut cfg = dmv.clone();
     cfg.delta = 0.0;
+    cfg.broadcast_frame_variance = 0.0;
     cfg.reducer.max_components = dmv.reducer.max_components.saturating_add(grid.len());
     cfg
 }
@@ -370,7 +373,7 @@ impl V1Vehicle {
     }
 
     /// What V1 broadcasts: `D̂` without the components lighter than the broadcast threshold (the
-    /// rule of [`Vehicle::broadcast_map`]).
+    /// rule of [`Vehicle::broadcast_map`], whose frame variance [`v1_filter_config`] sets to 0).
     #[must_use]
     pub fn broadcast_map(&self) -> GmMap {
         let mut m = self.map_estimate();

@@ -87,6 +87,25 @@ fn small() -> (FilterConfig, Arc<Grid>) {
     (f.clone(), Arc::new(Grid::new(&area, &GridConfig::paper(&f)).unwrap()))
 }
 
+/// V1 sends its estimate as it is, whatever frame variance the scenario's DMV-PHD-SLAM filter
+/// sets (paper-sim: 4 m²): `v1_filter_config` clears it, so the broadcast of a V1 vehicle built
+/// from a widened configuration equals that of one built from the plain one.
+#[test]
+fn v1_broadcast_takes_no_frame_variance() {
+    let (f, grid) = small();
+    let wide = FilterConfig { broadcast_frame_variance: 4.0, ..f.clone() };
+    assert_eq!(v1_filter_config(&wide, &grid), v1_filter_config(&f, &grid));
+    let pose = Pose::new(0.0, 0.0, 0.0);
+    let mut a = V1Vehicle::new(0, &f, Arc::clone(&grid), pose, 3);
+    let mut b = V1Vehicle::new(0, &wide, Arc::clone(&grid), pose, 3);
+    let z = [Measurement::new(40.0, 0.2)];
+    a.observe_initial(&z);
+    b.observe_initial(&z);
+    let (sa, sb) = (a.broadcast_map(), b.broadcast_map());
+    assert!(sa.components.iter().any(|c| grid.untouched_index(c).is_none()), "a landmark is sent");
+    assert_eq!(sa, sb);
+}
+
 /// One step with an empty scan: every particle's grid component 50 m ahead (in view) becomes
 /// `(1 − P_D) ρ b² N(c, 3.75 I)` = 0.02 · 2.623457e-3 = 5.246914e-5, unmoved; those behind the
 /// vehicle and beyond the 150 m range stay untouched grid components; Δ is 0.
