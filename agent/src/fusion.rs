@@ -581,7 +581,7 @@ impl Neighbourhood {
             return own.clone();
         }
         let covered = self.covered(&own.components, None);
-        let components = self.chain(&own.components, covered.as_deref(), &[], |step, inside| {
+        let components = self.chain(own.components.clone(), covered.as_deref(), &[], |step, inside| {
             let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);
             f
@@ -622,53 +622,53 @@ impl Neighbourhood {
     /// in order: no step would touch them, and the parts the steps fuse are the same as in the
     /// step-by-step chain, in the same order.
     ///
-    /// `covered` is [`Neighbourhood::covered`] of `own`: the first split. `tail` is appended
-    /// to the result (the imports).
+    /// The result is built in `own`'s buffer: what is set aside stays where it is (the covered
+    /// components are taken out behind it) and the fused parts and `tail` (the imports) are
+    /// appended. Copying the set-aside part into a new list for every particle map was a fifth
+    /// of the fusion's time. `covered` is [`Neighbourhood::covered`] of `own`: the first split.
     fn chain(
         &self,
-        own: &[Component],
+        mut own: Vec<Component>,
         covered: Option<&[bool]>,
         tail: &[Component],
         mut fuse_step: impl FnMut(&ChainStep, &[Component]) -> Vec<Component>,
     ) -> Vec<Component> {
-        // The result is sized once for everything it may hold (what is set aside, what each
-        // step fuses in, at most the neighbour's inside more one to one, and the tail):
-        // growing it by doubling, then by the tail, copied the whole map twice.
-        let capacity = own.len() + self.steps.iter().map(|s| s.other.powered.len()).sum::<usize>() + tail.len();
-        let (mut aside, mut acc) = match covered {
-            Some(covered) => {
-                let (mut aside, mut acc) = (Vec::with_capacity(capacity), Vec::with_capacity(own.len()));
-                // By runs of equal answers (most of a map is one long run outside): one copy
-                // per run instead of a branch and a push per component; the same order.
-                let mut start = 0;
-                while start < own.len() {
-                    let inside = covered[start];
-                    let end = start + covered[start..].iter().take_while(|&&c| c == inside).count();
-                    if inside { &mut acc } else { &mut aside }.extend_from_slice(&own[start..end]);
-                    start = end;
-                }
-                (aside, acc)
+        let Some(covered) = covered else {
+            // Nothing set aside: the whole map is fused, and the last step's list is the result.
+            let mut acc = own;
+            for step in &self.steps {
+                acc = step.apply(&acc, |inside| fuse_step(step, inside));
             }
-            None => (Vec::new(), own.to_vec()),
+            acc.extend_from_slice(tail);
+            return acc;
         };
+        debug_assert_eq!(covered.len(), own.len());
+        let mut acc = Vec::with_capacity(covered.iter().filter(|&&c| c).count());
+        let mut k = 0;
+        own.retain(|c| {
+            let inside = covered[k];
+            k += 1;
+            if inside {
+                acc.push(*c);
+            }
+            !inside
+        });
         // With one scoped step, what is left is exactly what that step's split would keep
         // inside (and nothing outside), so the split is skipped: the same parts, one test less.
-        if let (Some(_), [step]) = (covered, &self.steps[..]) {
-            aside.append(&mut fuse_step(step, &acc));
-            aside.extend_from_slice(tail);
-            return aside;
+        if let [step] = &self.steps[..] {
+            let fused = fuse_step(step, &acc);
+            own.reserve(fused.len() + tail.len());
+            own.extend_from_slice(&fused);
+            own.extend_from_slice(tail);
+            return own;
         }
         for step in &self.steps {
             acc = step.apply(&acc, |inside| fuse_step(step, inside));
         }
-        if aside.is_empty() {
-            // Nothing set aside (the whole map was fused): the last step's list is the result.
-            acc.extend_from_slice(tail);
-            return acc;
-        }
-        aside.append(&mut acc);
-        aside.extend_from_slice(tail);
-        aside
+        own.reserve(acc.len() + tail.len());
+        own.extend_from_slice(&acc);
+        own.extend_from_slice(tail);
+        own
     }
 }
 

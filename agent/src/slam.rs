@@ -170,6 +170,32 @@ impl Vehicle {
         }
     }
 
+    /// A copy of the vehicle that holds its maps alone: particles that share a map here share
+    /// one copy there, but no map is shared with `self` (a clone shares them all). That is how
+    /// a vehicle in a run holds its maps, and [`Vehicle::fuse`] then fuses each in its own
+    /// buffer; a benchmark starting every iteration from a clone would measure the copies.
+    #[must_use]
+    pub fn unshared(&self) -> Self {
+        let mut v = self.clone();
+        let mut copies: Vec<(usize, Arc<Vec<Component>>)> = Vec::new();
+        for (i, p) in v.particles.iter_mut().enumerate() {
+            let earlier = copies.iter().find(|(j, _)| Arc::ptr_eq(&self.particles[*j].map, &self.particles[i].map));
+            p.map = match earlier {
+                Some((_, copy)) => Arc::clone(copy),
+                None => {
+                    // With the same spare capacity, which the fusion appends into.
+                    let map = &self.particles[i].map;
+                    let mut copy = Vec::with_capacity(map.capacity());
+                    copy.extend_from_slice(map);
+                    let copy = Arc::new(copy);
+                    copies.push((i, Arc::clone(&copy)));
+                    copy
+                }
+            };
+        }
+        v
+    }
+
     /// The map the vehicle broadcasts to its neighbours: `D̂` without the components lighter
     /// than the broadcast threshold, each covariance widened by the frame variance
     /// ([`FilterConfig::broadcast_frame_variance`]; weights and means as they are).
@@ -279,12 +305,22 @@ impl Vehicle {
                     }
                 })
                 .collect();
-            // Distinct maps share most components bit for bit; `fuse_many` does their
+            // The particles let go of their maps, so that each distinct map is held once and
+            // is fused in its own buffer (copied only if someone else, a clone of the vehicle,
+            // still holds it).
+            let empty = Arc::new(Vec::new());
+            let held: Vec<Arc<Vec<Component>>> =
+                self.particles.iter_mut().map(|p| std::mem::replace(&mut p.map, Arc::clone(&empty))).collect();
+            let mut maps: Vec<Option<Arc<Vec<Component>>>> = vec![None; distinct.len()];
+            for (map, g) in held.into_iter().zip(&group) {
+                maps[*g].get_or_insert(map);
+            }
+            let maps: Vec<Vec<Component>> = maps.into_iter().flatten().map(Arc::unwrap_or_clone).collect();
+            // Distinct maps share most components bit for bit; `fuse_many_owned` does their
             // per-component work once (and in parallel over the maps), with the results of
             // `fuse` map by map.
-            let maps: Vec<&[Component]> = distinct.iter().map(|&d| &self.particles[d].map[..]).collect();
             let fused: Vec<Arc<Vec<Component>>> =
-                nb.fuse_many_then(&maps, delta, &imports).into_iter().map(|m| Arc::new(m.components)).collect();
+                nb.fuse_many_owned(maps, delta, &imports).into_iter().map(Arc::new).collect();
             for (p, g) in self.particles.iter_mut().zip(group) {
                 p.map = Arc::clone(&fused[g]);
             }
@@ -705,6 +741,33 @@ mod tests {
             let expect = nb.fuse(&GmMap { components: p.map.to_vec(), delta: cfg.delta, viewpoint: None }).components;
             assert_eq!(*f.map, expect);
         }
+    }
+
+    /// The fusion works in the buffers of the maps it alone holds, and copies the others: a
+    /// clone's maps stay as they were, and the vehicle fuses to the same maps whether its maps
+    /// were shared with a clone or not ([`Vehicle::unshared`], which keeps the sharing
+    /// between particles).
+    #[test]
+    fn fusion_in_place_leaves_a_clones_maps_alone() {
+        let cfg = FilterConfig { resample_fraction: 1.0, ..small_cfg() };
+        let (v, _, _, _) = drive(&cfg, 9, 25);
+        let (other, _, _, _) = drive(&cfg, 10, 25);
+        let sent = GmMap { viewpoint: Some(other.pose_estimate()), ..other.map_estimate() };
+        let snapshot: Vec<Vec<Component>> = v.particles().iter().map(|p| p.map.to_vec()).collect();
+        let mut shared = v.clone();
+        let mut alone = v.unshared();
+        let sharing = |v: &Vehicle| -> Vec<Vec<bool>> {
+            let ps = v.particles();
+            ps.iter().map(|a| ps.iter().map(|b| Arc::ptr_eq(&a.map, &b.map)).collect()).collect()
+        };
+        assert_eq!(sharing(&alone), sharing(&v), "unshared keeps the sharing between particles");
+        assert!(v.particles().iter().zip(alone.particles()).all(|(a, b)| !Arc::ptr_eq(&a.map, &b.map)));
+        shared.fuse(0.5, &[(0.5, &sent)]);
+        alone.fuse(0.5, &[(0.5, &sent)]);
+        let maps = |v: &Vehicle| v.particles().iter().map(|p| p.map.to_vec()).collect::<Vec<_>>();
+        assert_eq!(maps(&v), snapshot, "the clone's maps are untouched");
+        assert_eq!(maps(&shared), maps(&alone));
+        assert_ne!(maps(&alone), snapshot, "the fusion changed something");
     }
 
     /// The frame variance widens the broadcast covariances by σ² I and nothing else: the

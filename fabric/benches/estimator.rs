@@ -58,10 +58,17 @@ fn bench(c: &mut Criterion) {
         [("fusion_vehicle0_all_neighbours", &maps), ("fusion_vehicle0_all_neighbours_whole_map", &whole)]
     {
         let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
+        // From a vehicle holding its maps alone, as in a run: each is fused in its own buffer.
         g.bench_function(name, |b| {
-            b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
+            b.iter_batched(|| v0.unshared(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
         });
     }
+    // The baseline of the in-place fusion: the same fusion from a clone, whose maps `v0` still
+    // holds, so every map is copied before it is fused (what every fusion did before).
+    let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
+    g.bench_function("fusion_vehicle0_all_neighbours_copying", |b| {
+        b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
+    });
     // The part of the scoped fusion that decides the imports (`[filter.fusion_import]`): the
     // neighbours' confirmed landmarks outside each collective field of view gated against the
     // MAP map, on the same neighbourhood `Vehicle::fuse` builds.

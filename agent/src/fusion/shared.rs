@@ -117,46 +117,62 @@ impl Neighbourhood {
     /// every map once more for it.
     #[must_use]
     pub fn fuse_many_then(&self, maps: &[&[Component]], delta: f64, tail: &[Component]) -> Vec<GmMap> {
+        let owned = maps.iter().map(|m| m.to_vec()).collect();
+        self.fuse_many_owned(owned, delta, tail)
+            .into_iter()
+            .map(|components| GmMap { components, delta, viewpoint: None })
+            .collect()
+    }
+
+    /// [`Neighbourhood::fuse_many_then`] of maps the caller gives up: each result is built in
+    /// its map's buffer (what no step touches stays where it is), the same lists bit for bit.
+    #[must_use]
+    pub fn fuse_many_owned(
+        &self,
+        mut maps: Vec<Vec<Component>>,
+        delta: f64,
+        tail: &[Component],
+    ) -> Vec<Vec<Component>> {
         if self.steps.is_empty() {
-            let joined = |m: &[Component]| [m, tail].concat();
-            return maps.iter().map(|m| GmMap { components: joined(m), delta, viewpoint: None }).collect();
+            for m in &mut maps {
+                m.extend_from_slice(tail);
+            }
+            return maps;
         }
         let run = maps.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
-        let fused: Vec<Vec<GmMap>> = maps
-            .par_chunks(run)
-            .map(|chunk| {
-                let mut caches: Vec<StepCache> = self.steps.iter().map(|_| StepCache::default()).collect();
-                let mut prev: Option<(&[Component], Vec<bool>)> = None;
-                chunk
-                    .iter()
-                    .map(|own| {
-                        let covered = self.covered(own, prev.as_ref().map(|(m, c)| (*m, &c[..])));
-                        let fused = self.fuse_cached(own, covered.as_deref(), delta, tail, &mut caches);
-                        prev = covered.map(|c| (*own, c));
-                        fused
-                    })
-                    .collect()
-            })
-            .collect();
-        fused.into_iter().flatten().collect()
+        maps.par_chunks_mut(run).for_each(|chunk| {
+            // The first split of every map first, each against the previous map as it came
+            // (the maps are then fused in their own buffers).
+            let mut covered: Vec<Option<Vec<bool>>> = Vec::with_capacity(chunk.len());
+            for i in 0..chunk.len() {
+                let prev = i.checked_sub(1).and_then(|j| covered[j].as_deref().map(|c| (&chunk[j][..], c)));
+                let c = self.covered(&chunk[i], prev);
+                covered.push(c);
+            }
+            let mut caches: Vec<StepCache> = self.steps.iter().map(|_| StepCache::default()).collect();
+            for (own, covered) in chunk.iter_mut().zip(covered) {
+                let map = std::mem::take(own);
+                *own = self.fuse_cached(map, covered.as_deref(), delta, tail, &mut caches);
+            }
+        });
+        maps
     }
 
     /// The chain of [`Neighbourhood::fuse`] for one map, each step through its memo.
     fn fuse_cached(
         &self,
-        own: &[Component],
+        own: Vec<Component>,
         covered: Option<&[bool]>,
         delta: f64,
         tail: &[Component],
         caches: &mut [StepCache],
-    ) -> GmMap {
+    ) -> Vec<Component> {
         let mut caches = caches.iter_mut();
-        let components = self.chain(own, covered, tail, |step, inside| {
+        self.chain(own, covered, tail, |step, inside| {
             let cache = caches.next().expect("one memo per step");
             let mut f = cache.fuse(inside, delta, step, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);
             f
-        });
-        GmMap { components, delta, viewpoint: None }
+        })
     }
 }
