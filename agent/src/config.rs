@@ -112,8 +112,16 @@ pub struct FilterConfig {
     pub remark3: bool,
     /// The multi-object likelihood of (6).
     pub likelihood: LikelihoodKind,
-    /// MAP or EAP estimates (7)-(12).
+    /// MAP or EAP estimates (7)-(12): of the pose, and of the map unless
+    /// `broadcast_estimate` names another.
     pub estimate: EstimateKind,
+    /// The estimate `D̂` of the map a vehicle broadcasts (Algorithm 2, steps 2 and 9) and, with
+    /// Remark 3, fuses: the MAP particle's map (12) or the EAP mixture (9); unset, the one
+    /// `estimate` names. Algorithm 1 (step 6) allows either. The MAP map costs a copy where
+    /// the mixture sums and reduces every distinct particle map (a third of the fusion's
+    /// time on paper-sim), and it is one trajectory's map, as consistent as the particle's
+    /// own (see `scenarios/data/paper-sim.toml` for what it gives).
+    pub broadcast_estimate: Option<EstimateKind>,
     /// Datasets log no frame without detections (MRCLAM's camera, Victoria Park's tree
     /// detector), and their filter steps are finer than the sensor's frames, so an empty scan
     /// there means "no frame": with this set, a step with an empty scan only predicts (no
@@ -157,6 +165,7 @@ impl Default for FilterConfig {
             remark3: false,
             likelihood: LikelihoodKind::SingleCluster,
             estimate: EstimateKind::Eap,
+            broadcast_estimate: None,
             empty_scan_is_no_scan: false,
             resample_fraction: 0.5,
             extraction_threshold: 0.02,
@@ -326,6 +335,10 @@ mod tests {
             let c = FilterConfig { broadcast_frame_variance: bad, ..Default::default() };
             assert_eq!(c.validate().unwrap_err().field, "broadcast_frame_variance", "{bad}");
         }
+        let c: FilterConfig = toml::from_str("broadcast_estimate = \"map\"").unwrap();
+        assert_eq!((c.broadcast_estimate, FilterConfig::default().broadcast_estimate), (Some(EstimateKind::Map), None));
+        let e = toml::from_str::<FilterConfig>("broadcast_estimate = \"mean\"").unwrap_err();
+        assert!(e.to_string().contains("broadcast_estimate") || e.to_string().contains("mean"), "{e}");
         let c: FilterConfig = toml::from_str("broadcast_frame_variance = 4.0").unwrap();
         assert_eq!((c.broadcast_frame_variance, FilterConfig::default().broadcast_frame_variance), (4.0, 0.0));
         let mut c = FilterConfig::default();

@@ -196,12 +196,13 @@ impl Vehicle {
         v
     }
 
-    /// The map the vehicle broadcasts to its neighbours: `D̂` without the components lighter
-    /// than the broadcast threshold, each covariance widened by the frame variance
+    /// The map the vehicle broadcasts to its neighbours: `D̂` (of the kind
+    /// [`FilterConfig::broadcast_estimate`] names) without the components lighter than the
+    /// broadcast threshold, each covariance widened by the frame variance
     /// ([`FilterConfig::broadcast_frame_variance`]; weights and means as they are).
     #[must_use]
     pub fn broadcast_map(&self) -> GmMap {
-        let mut m = self.map_estimate();
+        let mut m = self.estimate_of(self.broadcast_kind());
         m.components.retain(|c| c.weight >= self.cfg.broadcast_threshold);
         let frame = self.cfg.broadcast_frame_variance;
         if frame > 0.0 {
@@ -233,10 +234,20 @@ impl Vehicle {
         held
     }
 
-    /// The unconditional map PHD `D̂` (9) or (12).
+    /// The unconditional map PHD `D̂` (9) or (12), as [`FilterConfig::estimate`] names.
     #[must_use]
     pub fn map_estimate(&self) -> GmMap {
-        let components = match self.cfg.estimate {
+        self.estimate_of(self.cfg.estimate)
+    }
+
+    /// The kind of `D̂` broadcast and, with Remark 3, fused.
+    fn broadcast_kind(&self) -> EstimateKind {
+        self.cfg.broadcast_estimate.unwrap_or(self.cfg.estimate)
+    }
+
+    /// The map PHD `D̂` of the given kind: the EAP mixture (9) or the MAP map (12).
+    fn estimate_of(&self, kind: EstimateKind) -> GmMap {
+        let components = match kind {
             EstimateKind::Map => self.particles[self.best].map.to_vec(),
             EstimateKind::Eap => eap_mixture(&self.held_maps(), &self.cfg.reducer),
         };
@@ -283,7 +294,7 @@ impl Vehicle {
         // appended to every fused map.
         let imports = nb.imports(&self.particles[self.best].map);
         if self.cfg.remark3 {
-            let own = GmMap { components: self.map_estimate().components, delta, viewpoint: None };
+            let own = GmMap { components: self.estimate_of(self.broadcast_kind()).components, delta, viewpoint: None };
             let mut fused = nb.fuse(&own).components;
             fused.extend_from_slice(&imports);
             let fused = Arc::new(fused);
@@ -768,6 +779,31 @@ mod tests {
         assert_eq!(maps(&v), snapshot, "the clone's maps are untouched");
         assert_eq!(maps(&shared), maps(&alone));
         assert_ne!(maps(&alone), snapshot, "the fusion changed something");
+    }
+
+    /// `broadcast_estimate = "map"` sends the MAP particle's map (12), with the broadcast
+    /// threshold and the viewpoint, while the vehicle's own estimates (map and pose) stay EAP;
+    /// unset, the broadcast is of the kind `estimate` names.
+    #[test]
+    fn broadcast_estimate_picks_the_sent_map() {
+        let cfg = FilterConfig { resample_fraction: 1.0, ..small_cfg() };
+        let sent_part = |mut m: GmMap| {
+            m.components.retain(|c| c.weight >= cfg.broadcast_threshold);
+            m.components
+        };
+        let (v, _, _, _) = drive(&cfg, 9, 25);
+        let eap = v.broadcast_map();
+        assert_eq!(eap.components, sent_part(v.map_estimate()));
+        let map_cfg = FilterConfig { broadcast_estimate: Some(EstimateKind::Map), ..cfg.clone() };
+        let (w, _, _, _) = drive(&map_cfg, 9, 25);
+        assert_eq!((w.map_estimate(), w.pose_estimate()), (v.map_estimate(), v.pose_estimate()));
+        let sent = w.broadcast_map();
+        assert_eq!(sent.components, sent_part(w.landmark_map()));
+        assert_ne!(sent.components, eap.components, "the MAP map is not the mixture");
+        assert_eq!(sent.viewpoint, Some(w.pose_estimate()));
+        let all_map = FilterConfig { estimate: EstimateKind::Map, ..cfg.clone() };
+        let (u, _, _, _) = drive(&all_map, 9, 25);
+        assert_eq!(u.broadcast_map().components, sent.components, "unset, it follows `estimate`");
     }
 
     /// The frame variance widens the broadcast covariances by σ² I and nothing else: the

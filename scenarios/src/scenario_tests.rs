@@ -92,7 +92,7 @@ fn filter_defaults_come_from_the_world_and_keys_override_one_by_one() {
 }
 
 #[test]
-fn paper_sim_filter_is_the_default_filter_but_delta_and_frame_variance() {
+fn paper_sim_filter_is_the_default_filter_but_delta_and_the_broadcast() {
     let s = load("paper-sim").unwrap();
     assert_eq!(s.origin, "embedded:paper-sim");
     assert_eq!(crate::embedded_names(), &["paper-sim", "mrclam", "victoria-park"]);
@@ -106,11 +106,14 @@ fn paper_sim_filter_is_the_default_filter_but_delta_and_frame_variance() {
         (f.fov.min_bearing - d.fov.min_bearing).abs() < 1e-15 && (f.fov.max_bearing - d.fov.max_bearing).abs() < 1e-15
     );
     // the settings of the file's [filter]: the density of undetected landmarks, 3.7 % of
-    // the map's 85 / 900² (the derivation is in the file), and the broadcast frame variance
-    // (not in the paper; its measurements are in the file)
+    // the map's 85 / 900² (the derivation is in the file), the broadcast frame variance
+    // (not in the paper) and the broadcast estimate (their measurements are in the file)
     assert!((d.delta - 85.0 / (900.0 * 900.0)).abs() < 1e-18);
     assert_eq!(f.delta, 3.8e-6);
     assert_eq!((f.broadcast_frame_variance, d.broadcast_frame_variance), (4.0, 0.0));
+    // and the MAP map as the broadcast estimate (the pose and the own map stay EAP)
+    assert_eq!((f.broadcast_estimate, d.broadcast_estimate), (Some(dmv_agent::EstimateKind::Map), None));
+    assert_eq!(f.estimate, d.estimate);
 }
 
 #[test]

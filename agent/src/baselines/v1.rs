@@ -288,14 +288,16 @@ impl Grid {
 }
 
 /// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0, a
-/// component cap raised by the grid size and no broadcast frame variance (V1 is the paper's
-/// earlier version and sends its estimate as it is; widening its landmarks by paper-sim's
-/// 4 m² gave 44.5 m against 42.5 m at L = 1, trial 0); everything else is DMV-PHD-SLAM's.
+/// component cap raised by the grid size, no broadcast frame variance and no
+/// `broadcast_estimate` of its own (V1 is the paper's earlier version and sends its estimate
+/// of the `estimate` kind as it is; widening its landmarks by paper-sim's 4 m² gave 44.5 m
+/// against 42.5 m at L = 1, trial 0); everything else is DMV-PHD-SLAM's.
 #[must_use]
 pub fn v1_filter_config(dmv: &FilterConfig, grid: &Grid) -> FilterConfig {
     let mut cfg = dmv.clone();
     cfg.delta = 0.0;
     cfg.broadcast_frame_variance = 0.0;
+    cfg.broadcast_estimate = None;
     cfg.reducer.max_components = dmv.reducer.max_components.saturating_add(grid.len());
     cfg
 }

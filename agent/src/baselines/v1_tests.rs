@@ -87,13 +87,14 @@ fn small() -> (FilterConfig, Arc<Grid>) {
     (f.clone(), Arc::new(Grid::new(&area, &GridConfig::paper(&f)).unwrap()))
 }
 
-/// V1 sends its estimate as it is, whatever frame variance the scenario's DMV-PHD-SLAM filter
-/// sets (paper-sim: 4 m²): `v1_filter_config` clears it, so the broadcast of a V1 vehicle built
-/// from a widened configuration equals that of one built from the plain one.
+/// V1 sends its estimate as it is, whatever frame variance and broadcast estimate the
+/// scenario's DMV-PHD-SLAM filter sets (paper-sim: 4 m², the MAP map): `v1_filter_config`
+/// clears both, so the broadcast of a V1 vehicle built from such a configuration equals that of
+/// one built from the plain one.
 #[test]
-fn v1_broadcast_takes_no_frame_variance() {
+fn v1_broadcast_takes_no_frame_variance_nor_broadcast_estimate() {
     let (f, grid) = small();
-    let wide = FilterConfig { broadcast_frame_variance: 4.0, ..f.clone() };
+    let wide = FilterConfig { broadcast_frame_variance: 4.0, broadcast_estimate: Some(EstimateKind::Map), ..f.clone() };
     assert_eq!(v1_filter_config(&wide, &grid), v1_filter_config(&f, &grid));
     let pose = Pose::new(0.0, 0.0, 0.0);
     let mut a = V1Vehicle::new(0, &f, Arc::clone(&grid), pose, 3);
