@@ -39,6 +39,9 @@ fn bench(c: &mut Criterion) {
     let held = v0.held_maps();
     let reducer = v0.config().reducer;
     g.bench_function("map_estimate_vehicle0", |b| b.iter(|| dmv_agent::gm::eap_mixture(&held, &reducer)));
+    // What the vehicle broadcasts as configured (paper-sim: the MAP particle's map,
+    // `broadcast_estimate = "map"`), against the EAP mixture above that it sent before.
+    g.bench_function("broadcast_vehicle0", |b| b.iter(|| v0.broadcast_map()));
     g.bench_function("map_estimate_vehicle0_reference", |b| {
         b.iter(|| dmv_agent::gm::eap_mixture_reference(&held, &reducer))
     });
