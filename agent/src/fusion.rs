@@ -589,6 +589,23 @@ impl Neighbourhood {
         GmMap { components, delta: own.delta, viewpoint: None }
     }
 
+    /// The chain as (30) and Remark 4 describe it: each step applied to the whole of the map
+    /// the previous one left (splitting off its own collective field of view), without the
+    /// first split or the in-place buffer of [`Neighbourhood::chain`]. The reference of the
+    /// tests.
+    #[cfg(test)]
+    pub(crate) fn fuse_step_by_step(&self, own: &GmMap) -> GmMap {
+        let mut acc = own.components.clone();
+        for step in &self.steps {
+            acc = step.apply(&acc, |inside| {
+                let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
+                reduce_components(&mut f, &self.cfg.reducer);
+                f
+            });
+        }
+        GmMap { components: acc, delta: own.delta, viewpoint: None }
+    }
+
     /// Whether each component of `own` lies in the collective field of view of some step (the
     /// first split of [`Neighbourhood::chain`]); `None` unless every step is scoped.
     ///
@@ -622,10 +639,12 @@ impl Neighbourhood {
     /// in order: no step would touch them, and the parts the steps fuse are the same as in the
     /// step-by-step chain, in the same order.
     ///
-    /// The result is built in `own`'s buffer: what is set aside stays where it is (the covered
-    /// components are taken out behind it) and the fused parts and `tail` (the imports) are
-    /// appended. Copying the set-aside part into a new list for every particle map was a fifth
-    /// of the fusion's time. `covered` is [`Neighbourhood::covered`] of `own`: the first split.
+    /// With every step scoped, the result is built in `own`'s buffer: what is set aside stays
+    /// where it is (the covered components are taken out behind it) and the fused parts and
+    /// `tail` (the imports) are appended. Copying the set-aside part into a new list for every
+    /// particle map was a fifth of the fusion's time. `covered` is [`Neighbourhood::covered`]
+    /// of `own`: the first split (`None` unless every step is scoped: then the whole map is
+    /// fused, into new lists).
     fn chain(
         &self,
         mut own: Vec<Component>,

@@ -1,8 +1,9 @@
 //! Criterion benches of the estimator on a realistic state: the paper-sim team after 300 steps
-//! with L = 1, then one vehicle's local step (all M particles), its broadcast EAP estimate (9)
-//! against the reference reduction, the estimate's summing of shared components (through the
-//! runs consecutive particle maps share, against a table lookup per component), one fusion
-//! iteration, and the choice of its imports (`[filter.fusion_import]`) alone.
+//! with L = 1, then one vehicle's local step (all M particles), its EAP estimate (9) against the
+//! reference reduction (what MRCLAM and Victoria Park broadcast), the estimate's summing of
+//! shared components (through the runs consecutive particle maps share, against a table lookup
+//! per component), its broadcast as configured (paper-sim: the MAP map), one fusion iteration
+//! (in place, and copying), and the choice of its imports (`[filter.fusion_import]`) alone.
 //! Run with `cargo bench -p dmv-fabric --bench estimator`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
@@ -34,7 +35,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("local_step_vehicle0", |b| {
         b.iter_batched(|| v0.clone(), |mut v| v.step(&control, &scan), BatchSize::LargeInput)
     });
-    // The broadcast EAP estimate (9): shared components summed before reducing, against
+    // The EAP estimate (9): shared components summed before reducing, against
     // reducing every particle map's copy (`eap_mixture_reference`, the previous code).
     let held = v0.held_maps();
     let reducer = v0.config().reducer;
@@ -67,7 +68,8 @@ fn bench(c: &mut Criterion) {
         });
     }
     // The baseline of the in-place fusion: the same fusion from a clone, whose maps `v0` still
-    // holds, so every map is copied before it is fused (what every fusion did before).
+    // holds, so every map is copied before it is fused (with no spare capacity, so appending
+    // the fused part may copy it once more, which the copying code before did not).
     let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
     g.bench_function("fusion_vehicle0_all_neighbours_copying", |b| {
         b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)

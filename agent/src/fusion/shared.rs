@@ -124,8 +124,9 @@ impl Neighbourhood {
             .collect()
     }
 
-    /// [`Neighbourhood::fuse_many_then`] of maps the caller gives up: each result is built in
-    /// its map's buffer (what no step touches stays where it is), the same lists bit for bit.
+    /// [`Neighbourhood::fuse_many_then`] of maps the caller gives up, the same lists bit for
+    /// bit: with every step scoped, each result is built in its map's buffer (what no step
+    /// touches stays where it is).
     #[must_use]
     pub fn fuse_many_owned(
         &self,

@@ -447,9 +447,10 @@ fn arb_particle_maps() -> impl Strategy<Value = Vec<GmMap>> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(512))]
     /// `fuse_many` (per-component work shared between maps) equals `fuse` map by map, bit for
-    /// bit: with Remark 4 copies (the neighbours hold some of the pool's components exactly),
-    /// both pairings, both fates of own unmatched components, and chains of one to three
-    /// neighbours.
+    /// bit, and both equal the chain computed step by step on the whole map: with Remark 4
+    /// copies (the neighbours hold some of the pool's components exactly), both pairings, both
+    /// fates of own unmatched components, chains of one to three neighbours, scoped, unscoped
+    /// and partly scoped.
     #[test]
     fn fuse_many_equals_fuse_map_by_map(maps in arb_particle_maps(), extra in arb_map(12),
                                         shared in prop::collection::vec(0usize..6, 0..12),
@@ -457,7 +458,8 @@ proptest! {
                                         eps in prop::sample::select(vec![-1.0, 1e-9, 0.3]),
                                         pairing in prop::sample::select(vec![Pairing::AllGated, Pairing::OneToOne]),
                                         own_unmatched in prop::sample::select(vec![OwnUnmatched::Scaled, OwnUnmatched::Kept]),
-                                        views in prop::option::of(prop::collection::vec((-9.0..9.0f64, -4.0..4.0f64, -PI..PI), 4))) {
+                                        views in prop::option::of(prop::collection::vec((-9.0..9.0f64, -4.0..4.0f64, -PI..PI), 4)),
+                                        all_scoped in any::<bool>()) {
         // Neighbour maps: some components copied from the particle maps (Remark 4 pairs) and
         // some of their own.
         let mut nb_comps: Vec<Component> = extra.components.clone();
@@ -468,14 +470,14 @@ proptest! {
             }
         }
         // With `views`, the fusion is scoped (Remark 4) to 6 m half discs around the own and the
-        // neighbours' viewpoints, so components fall inside and outside; one neighbour of
-        // three sends no viewpoint and is fused whole.
+        // neighbours' viewpoints, so components fall inside and outside; unless `all_scoped`,
+        // one neighbour of three sends no viewpoint and is fused whole.
         let pose = |v: &(f64, f64, f64)| Pose::new(v.0, v.1, v.2);
         let mut nb_maps: Vec<GmMap> =
             (0..weights.len() - 1).map(|s| map(1e-4, nb_comps.iter().skip(s).step_by(s + 1).copied().collect())).collect();
         if let Some(v) = &views {
             for (s, m) in nb_maps.iter_mut().enumerate() {
-                m.viewpoint = (s != 1).then(|| pose(&v[s + 1]));
+                m.viewpoint = (s != 1 || all_scoped).then(|| pose(&v[s + 1]));
             }
         }
         let total: f64 = weights.iter().sum();
@@ -487,6 +489,9 @@ proptest! {
         let many = n.fuse_many(&slices, 1e-4);
         let each: Vec<GmMap> = maps.iter().map(|m| n.fuse(m)).collect();
         prop_assert_eq!(&many, &each);
+        // and `fuse` (the first split, the in-place chain) is the chain step by step
+        let step_by_step: Vec<GmMap> = maps.iter().map(|m| n.fuse_step_by_step(m)).collect();
+        prop_assert_eq!(&each, &step_by_step);
         // With a tail (the imports): each fused map with the tail appended, in place.
         let tail = &extra.components[..extra.len().min(3)];
         let then = n.fuse_many_then(&slices, 1e-4, tail);
