@@ -2,9 +2,9 @@
 //! the per-component work between maps.
 //!
 //! Particle maps descended from one ancestor hold most of their components bit for bit in
-//! common (everything outside the field of view since they split): on paper-sim at L = 1,
-//! ~78 distinct maps of ~500 components hold only ~2 200 distinct components (5 %). In one
-//! chain step ([`fuse_powered`]), what a component's fate depends on splits in two:
+//! common (everything outside the field of view since they split): on paper-sim at L = 1
+//! (trials 0-2, counted at every fusion), ~49 distinct maps of ~350 components hold only
+//! ~1 000 distinct components (6 %). In one chain step ([`fuse_powered`]), what a component's fate depends on splits in two:
 //!
 //! - a function of the component alone (and of the step: π, Δ, the prepared neighbour map, the
 //!   gate): its power (43), its unmatched form (40), and its gated partners with their
