@@ -5,7 +5,7 @@
 //! # Reading (55)
 //! As typeset, (55) reads `x += V·(T cos θ − ψ tan(Ω)/H₂)`, i.e. the second term lacks the factor
 //! `T`: `V·ψ·tan(Ω)/H₂` is a velocity [m/s], which cannot be added to a time-scaled position
-//! increment `V·T cos θ` [m]. The heading row `T·V/H₂·tan Ω` has it. The physically correct model —
+//! increment `V·T cos θ` \[m\]. The heading row `T·V/H₂·tan Ω` has it. The physically correct model —
 //! and the standard Guivant-Nebot one the paper cites — is the Euler step of the laser point's exact
 //! velocity on a rigid body turning at `θ̇ = V tan α / L` about the rear axle:
 //!
@@ -28,17 +28,17 @@ use serde::{Deserialize, Serialize};
 /// The Victoria Park car with the laser as the tracked point, (55)-(58).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AckermannModel {
-    /// Sampling interval T [s] (the inputs are 40 Hz: 0.025 s).
+    /// Sampling interval T \[s\] (the inputs are 40 Hz: 0.025 s).
     pub dt: f64,
-    /// H₁: lateral offset of the rear-wheel encoder from the rear-axle centre [m].
+    /// H₁: lateral offset of the rear-wheel encoder from the rear-axle centre \[m\].
     pub h1: f64,
-    /// H₂ = L: wheelbase [m].
+    /// H₂ = L: wheelbase \[m\].
     pub h2: f64,
-    /// Laser offset forward of the rear axle [m].
+    /// Laser offset forward of the rear axle \[m\].
     pub a: f64,
-    /// Laser offset to the left of the vehicle's centre line [m].
+    /// Laser offset to the left of the vehicle's centre line \[m\].
     pub b: f64,
-    /// Process noise standard deviations σ_ξ [m], σ_η [m], σ_θ [rad] (per step).
+    /// Process noise standard deviations σ_ξ \[m\], σ_η \[m\], σ_θ \[rad\] (per step).
     pub sigma_x: f64,
     pub sigma_y: f64,
     pub sigma_theta: f64,
@@ -73,7 +73,7 @@ impl AckermannModel {
     }
 
     /// Propagates the laser pose one step with encoder speed `speed_encoder` [m/s] and steering
-    /// angle `steering` [rad], adding the already-scaled noise sample `noise = [w_ξ, w_η, w_θ]`
+    /// angle `steering` \[rad\], adding the already-scaled noise sample `noise = [w_ξ, w_η, w_θ]`
     /// (zeros for the noiseless prediction). The heading is wrapped. Outside the domain of
     /// [`Self::axle_speed`] the result is not finite (callers validate inputs; this never panics).
     #[must_use]

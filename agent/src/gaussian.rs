@@ -56,7 +56,7 @@ pub fn gaussian_pdf(x: &Vector2<f64>, mean: &Vector2<f64>, cov: &Matrix2<f64>) -
     }
 }
 
-/// `κ(π, P) = det(2πP/π)^½ / det(2πP)^(π/2)`, the mass of `N(·; μ, P)^π` (Remark 2, [46]).
+/// `κ(π, P) = det(2πP/π)^½ / det(2πP)^(π/2)`, the mass of `N(·; μ, P)^π` (Remark 2, \[46\]).
 /// In two dimensions this equals `det(2πP)^((1-π)/2) / π`.
 #[must_use]
 pub fn power_normalizer(pi: f64, cov: &Matrix2<f64>) -> f64 {

@@ -55,7 +55,7 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// `w_t ~ N(0, diag(σ_δ², σ_Ω²))`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct UnicycleModel {
-    /// Sampling interval T [s].
+    /// Sampling interval T \[s\].
     pub dt: f64,
     /// Speed noise standard deviation σ_δ [m/s].
     pub sigma_speed: f64,

@@ -4,7 +4,7 @@
 //! It runs once per touched part of every particle map in the local step and once per chain
 //! step of every fused map, on a few dozen components each time, so what costs is not the
 //! merging but the setting up: the two sorts, the window starts and a dozen buffers. The
-//! buffers are kept per thread ([`Scratch`]) and the window starts are found by one sweep.
+//! buffers are kept per thread (`Scratch`) and the window starts are found by one sweep.
 
 use crate::gaussian::{spd_inverse, Component};
 use crate::gm::{merge_moments, total_order_key, ReducerConfig};

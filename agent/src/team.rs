@@ -28,9 +28,9 @@ pub struct TeamInputs<'a> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct VehicleStepOutcome {
     pub report: StepReport,
-    /// Wall time of the local step (Algorithm 1) [s]. Measured, never used in the math.
+    /// Wall time of the local step (Algorithm 1) \[s\]. Measured, never used in the math.
     pub local_seconds: f64,
-    /// Wall time of the L consensus iterations [s]: computing the broadcast estimate `D̂`
+    /// Wall time of the L consensus iterations \[s\]: computing the broadcast estimate `D̂`
     /// (Algorithm 2, steps 2 and 9) and fusing the neighbours' maps into the particles (30).
     pub fusion_seconds: f64,
     /// Components broadcast over all iterations of this step (0 when the vehicle had no

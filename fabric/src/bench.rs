@@ -41,11 +41,11 @@ impl Default for BenchOptions {
 pub struct BenchRow {
     pub components: usize,
     pub rounds: usize,
-    /// Mean wall time of one round over iceoryx2, buffers validated in place [µs].
+    /// Mean wall time of one round over iceoryx2, buffers validated in place \[µs\].
     pub in_place_us: f64,
-    /// The same, each received map also decoded into a `GmMap` (what the agent fuses) [µs].
+    /// The same, each received map also decoded into a `GmMap` (what the agent fuses) \[µs\].
     pub zero_copy_us: f64,
-    /// Mean wall time of one round over Unix sockets with bincode [µs].
+    /// Mean wall time of one round over Unix sockets with bincode \[µs\].
     pub socket_us: f64,
 }
 

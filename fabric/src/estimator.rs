@@ -158,9 +158,9 @@ impl AgentEstimator for StandIn {
 /// pose of the step's report and the landmarks extracted after the step, against the truth.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepScore {
-    /// Position error of the pose estimate [m]; NaN when the step has no truth pose.
+    /// Position error of the pose estimate \[m\]; NaN when the step has no truth pose.
     pub position_error: f64,
-    /// OSPA of the extracted landmarks against the landmarks seen by the team so far [m]; NaN
+    /// OSPA of the extracted landmarks against the landmarks seen by the team so far \[m\]; NaN
     /// when the scenario scores no map.
     pub ospa: f64,
     /// Landmarks inside this vehicle's FoV (truth).

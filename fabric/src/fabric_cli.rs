@@ -117,7 +117,7 @@ fn topology(s: &str) -> Result<TopologySpec> {
     })
 }
 
-/// The default phase deadline of a V1 team [ms]: one fusion of two grid maps (~30 000
+/// The default phase deadline of a V1 team \[ms\]: one fusion of two grid maps (~30 000
 /// components each) took 9 s on paper-sim, and the agents share the cores.
 const V1_PHASE_MS: u64 = 300_000;
 

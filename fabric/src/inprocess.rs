@@ -12,7 +12,7 @@ use dmv_scenarios::{trial_inputs, Scenario, SimRun, SimStep, Topology, VehicleSt
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
-/// OSPA cutoff c [m] and order p used for map scores (Section VII-A); a scenario may set its
+/// OSPA cutoff c \[m\] and order p used for map scores (Section VII-A); a scenario may set its
 /// own cutoff (`ospa_cutoff`, see [`ospa_params`]).
 pub const OSPA: OspaParams = OspaParams { cutoff_m: 20.0, order: 2 };
 

@@ -62,11 +62,11 @@ pub struct CentreReport {
     pub scan_bytes_sent: u64,
     /// `scan_bytes_sent` per vehicle and completed step.
     pub scan_bytes_per_vehicle_step: f64,
-    /// Peak resident set size of the centre process [KiB].
+    /// Peak resident set size of the centre process \[KiB\].
     pub peak_rss_kib: Option<u64>,
 }
 
-/// Wall time of the supervisor's phases, means over the run [ms] (informative only): a round is
+/// Wall time of the supervisor's phases, means over the run \[ms\] (informative only): a round is
 /// from the command to the last vehicle's answer, so it includes the fusion of the slowest one.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PhaseTiming {

@@ -18,7 +18,7 @@
 //!   registry behind one adapter), the stand-in estimator and its in-process reference loop.
 //! - [`services`]: service names and QoS, command and status messages, liveness.
 //! - [`agent`]: the vehicle process. [`supervisor`]: the phase driver. [`launch`]: both together.
-//! - [`bench`]: `dmvslam bench rounds`, zero-copy rounds against a socket + bincode baseline.
+//! - [`mod@bench`]: `dmvslam bench rounds`, zero-copy rounds against a socket + bincode baseline.
 //! - [`preflight`]: stale-run cleanup and the /dev/shm budget. [`launch_report`]: the report of a
 //!   launch.
 

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use std::os::unix::fs::MetadataExt;
 use std::path::Path;
 
-/// A `kB` field (`VmHWM`, `VmRSS`, …) of a /proc/<pid>/status text, in KiB.
+/// A `kB` field (`VmHWM`, `VmRSS`, …) of a `/proc/<pid>/status` text, in KiB.
 #[must_use]
 pub fn status_field_kib(status: &str, key: &str) -> Option<u64> {
     status.lines().find_map(|l| {
@@ -33,9 +33,9 @@ pub fn own_rss_kib() -> (u64, u64) {
 pub struct ShmUsage {
     /// Files of the run in /dev/shm.
     pub files: usize,
-    /// Sum of their sizes [bytes].
+    /// Sum of their sizes \[bytes\].
     pub reserved_bytes: u64,
-    /// Sum of their allocated blocks [bytes].
+    /// Sum of their allocated blocks \[bytes\].
     pub touched_bytes: u64,
 }
 
@@ -71,11 +71,11 @@ pub fn shm_usage(run_id: u64) -> ShmUsage {
 /// Memory of a launch, in the report.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MemoryReport {
-    /// Peak RSS of each agent process [KiB], by vehicle (`None`: it did not finish).
+    /// Peak RSS of each agent process \[KiB\], by vehicle (`None`: it did not finish).
     pub agent_peak_rss_kib: Vec<Option<u64>>,
-    /// The largest of them [KiB].
+    /// The largest of them \[KiB\].
     pub max_agent_peak_rss_kib: Option<u64>,
-    /// Peak RSS of the launcher (the supervisor's process) [KiB].
+    /// Peak RSS of the launcher (the supervisor's process) \[KiB\].
     pub supervisor_peak_rss_kib: u64,
     /// The run's shared memory after `Finish`, before shutdown.
     pub shm: ShmUsage,

@@ -64,9 +64,9 @@ pub struct StepRecordHeader {
     pub ess: f64,
     /// Largest normalised particle weight before resampling.
     pub max_weight: f64,
-    /// Wall time of the local step [ms].
+    /// Wall time of the local step \[ms\].
     pub local_ms: f64,
-    /// Wall time of the step's L fusions [ms].
+    /// Wall time of the step's L fusions \[ms\].
     pub fusion_ms: f64,
     /// Components broadcast in the step's rounds that had a neighbour.
     pub components_sent: u64,

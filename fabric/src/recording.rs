@@ -167,7 +167,7 @@ pub fn step_record(r: &StepResult<'_>) -> Result<StepRecord, RecordingError> {
     })
 }
 
-/// The records of a step of [`run_trial_observed`].
+/// The records of a step of [`run_trial_observed`](crate::inprocess::run_trial_observed).
 pub fn view_record(v: &StepView<'_>) -> Result<StepRecord, RecordingError> {
     let scores: Vec<(f64, f64)> = v.records.iter().map(|r| (r.position_error, r.ospa)).collect();
     step_record(&StepResult {

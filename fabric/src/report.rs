@@ -16,19 +16,19 @@ pub struct OspaParams {
 /// Means over vehicles, steps and trials.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct Summary {
-    /// Mean position error of the MAP pose [m].
+    /// Mean position error of the MAP pose \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
-    /// Root mean square of the position error [m].
+    /// Root mean square of the position error \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub localization_rmse_m: f64,
-    /// Mean OSPA between the extracted and the true map [m].
+    /// Mean OSPA between the extracted and the true map \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
-    /// Mean wall time of one local step per vehicle [ms].
+    /// Mean wall time of one local step per vehicle \[ms\].
     pub local_slam_ms_per_step: f64,
     /// Mean wall time of the fusion (all L iterations: computing the broadcast estimate and
-    /// fusing the neighbours' maps) per vehicle per step [ms].
+    /// fusing the neighbours' maps) per vehicle per step \[ms\].
     pub fusion_ms_per_step: f64,
     /// Mean bytes broadcast per vehicle per step in our wire layout.
     pub comm_bytes_per_step: f64,
@@ -48,13 +48,13 @@ pub struct Summary {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct VehicleReport {
     pub id: usize,
-    /// Mean over steps and trials [m].
+    /// Mean over steps and trials \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
-    /// Mean over steps and trials [m].
+    /// Mean over steps and trials \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub ospa_m: f64,
-    /// OSPA at the final step of the first trial [m].
+    /// OSPA at the final step of the first trial \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub final_ospa_m: f64,
     pub final_map: Vec<[f64; 2]>,
@@ -72,10 +72,10 @@ pub struct Series {
     pub links: Vec<usize>,
     /// Landmarks inside the FoV of each vehicle at each step: `[step][vehicle]`.
     pub landmarks_in_view: Vec<Vec<usize>>,
-    /// Position error `[step][vehicle]` [m]; `null` where there is no truth (datasets).
+    /// Position error `[step][vehicle]` \[m\]; `null` where there is no truth (datasets).
     #[serde(deserialize_with = "nullable::series")]
     pub localization_error_m: Vec<Vec<f64>>,
-    /// OSPA `[step][vehicle]` [m]; `null` without landmark truth (Victoria Park).
+    /// OSPA `[step][vehicle]` \[m\]; `null` without landmark truth (Victoria Park).
     #[serde(deserialize_with = "nullable::series")]
     pub ospa_m: Vec<Vec<f64>>,
 }

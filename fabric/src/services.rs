@@ -197,19 +197,19 @@ pub struct Status {
     pub resampled: u32,
     /// Map messages broadcast in this step (rounds with at least one neighbour).
     pub step_messages: u32,
-    /// Position error of the pose estimate against the simulated truth [m].
+    /// Position error of the pose estimate against the simulated truth \[m\].
     pub position_error: f64,
-    /// OSPA of the extracted landmarks against the truth map [m].
+    /// OSPA of the extracted landmarks against the truth map \[m\].
     pub ospa: f64,
-    /// Wall time of the local step [ns] (informative).
+    /// Wall time of the local step \[ns\] (informative).
     pub local_ns: u64,
-    /// Wall time of this step's fusions, all L rounds [ns] (informative).
+    /// Wall time of this step's fusions, all L rounds \[ns\] (informative).
     pub fusion_ns: u64,
     /// Components broadcast in this step (`Correct` only).
     pub step_components_sent: u64,
-    /// Peak resident set size of the process, VmHWM [KiB] (`Finish` only; 0 if unknown).
+    /// Peak resident set size of the process, VmHWM \[KiB\] (`Finish` only; 0 if unknown).
     pub vm_hwm_kib: u64,
-    /// Resident set size at the time of the status, VmRSS [KiB] (`Finish` only).
+    /// Resident set size at the time of the status, VmRSS \[KiB\] (`Finish` only).
     pub vm_rss_kib: u64,
     /// The iceoryx2 id of a vehicle's scan publisher (centralised algorithms; 0 otherwise).
     pub scan_publisher: u128,

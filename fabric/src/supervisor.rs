@@ -2,7 +2,7 @@
 //! L consensus rounds, correction) and closes each with a barrier that has a deadline. Vehicles
 //! found dead (Node::list) or silent past the deadline are dropped from the adjacency, and the
 //! run goes on with the others; the report names each such vehicle and the step. A centralised
-//! algorithm runs with a fusion centre process instead of consensus ([`centre_link`]).
+//! algorithm runs with a fusion centre process instead of consensus (`centre_link`).
 
 use crate::algorithms::Algorithm;
 use crate::codec::{final_landmarks, MapCodec};

@@ -124,7 +124,7 @@ pub fn neighbours(edges: &[(usize, usize)], i: usize) -> Vec<usize> {
 }
 
 /// Metropolis weights, exactly those of the in-process team
-/// (`dmv_agent::consensus::metropolis_weights`, the paper's [64]): `w_ij = 1 / (1 + max(d_i, d_j))`
+/// (`dmv_agent::consensus::metropolis_weights`, the paper's \[64\]): `w_ij = 1 / (1 + max(d_i, d_j))`
 /// for each neighbour j, `w_ii = 1 − Σ_j w_ij`. Returns, per vehicle, `(w_ii, [(j, w_ij)] sorted
 /// by j)`. The edges must name vehicles of `0..n` (checked by [`TopologySpec::validate`]); any
 /// that do not are dropped.

@@ -56,7 +56,7 @@ pub struct RunHeader {
     pub vehicles: usize,
     /// Number of steps the run was configured for (a killed run logs fewer).
     pub steps: u64,
-    /// Sampling interval T [s]; the MCAP log time of step `t` is `t · round(dt · 10⁹)` ns.
+    /// Sampling interval T \[s\]; the MCAP log time of step `t` is `t · round(dt · 10⁹)` ns.
     pub dt: f64,
     /// Each vehicle's scan at its initial pose, before step 0 (empty when the scenario has
     /// none); added in format version 2.
@@ -243,16 +243,16 @@ impl Estimate {
 pub struct Metrics {
     pub t: u64,
     pub vehicle: usize,
-    /// `‖p̂ − p‖` [m]; NaN (`null` in the log) when the step has no truth pose (datasets).
+    /// `‖p̂ − p‖` \[m\]; NaN (`null` in the log) when the step has no truth pose (datasets).
     #[serde(with = "nan_as_null")]
     pub position_error: f64,
-    /// OSPA map distance (c, p of the scenario) [m]; NaN (`null`) when the scenario has no
+    /// OSPA map distance (c, p of the scenario) \[m\]; NaN (`null`) when the scenario has no
     /// landmark truth (Victoria Park).
     #[serde(with = "nan_as_null")]
     pub ospa: f64,
-    /// Wall time of the local step (Algorithm 1) [ms].
+    /// Wall time of the local step (Algorithm 1) \[ms\].
     pub local_ms: f64,
-    /// Wall time of the L fusion iterations [ms].
+    /// Wall time of the L fusion iterations \[ms\].
     pub fusion_ms: f64,
     /// Bytes broadcast in this step in the paper's convention (6 reals × 4 bytes per component).
     pub bytes_sent: u64,
@@ -316,7 +316,7 @@ pub mod nan_as_null {
     }
 }
 
-/// A point in the plane [m].
+/// A point in the plane \[m\].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Point {
     pub x: f64,

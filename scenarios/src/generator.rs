@@ -20,7 +20,7 @@ use crate::scenario::{parse, ScenarioError, PAPER_SIM_TOML};
 pub const TEAM_PREFIX: &str = "team-";
 /// Largest generated team.
 pub const MAX_TEAM: usize = 256;
-/// Side of one vehicle's cell [m].
+/// Side of one vehicle's cell \[m\].
 pub const CELL_M: f64 = 450.0;
 /// Steps of a generated scenario (as paper-sim).
 pub const TEAM_STEPS: usize = 720;

@@ -70,7 +70,7 @@ pub const VICTORIA_PARK_TOML: &str = include_str!("../data/victoria-park.toml");
 const EMBEDDED: &[(&str, &str)] =
     &[("paper-sim", PAPER_SIM_TOML), ("mrclam", MRCLAM_TOML), ("victoria-park", VICTORIA_PARK_TOML)];
 
-/// OSPA cutoff c [m] when a scenario names none (Section VII-A).
+/// OSPA cutoff c \[m\] when a scenario names none (Section VII-A).
 pub const DEFAULT_OSPA_CUTOFF: f64 = 20.0;
 
 /// Longest run a scenario may ask for (controls are expanded up front).
@@ -152,7 +152,7 @@ pub struct Scenario {
     pub world: WorldModel,
     /// T_d (m).
     pub comm_range: f64,
-    /// OSPA cutoff c [m] for the map score (`ospa_cutoff`, default 20 as in Section VII-A).
+    /// OSPA cutoff c \[m\] for the map score (`ospa_cutoff`, default 20 as in Section VII-A).
     pub ospa_cutoff: f64,
     pub filter: FilterConfig,
     /// The dataset the inputs come from (`[dataset]`), or `None` for the simulator; see

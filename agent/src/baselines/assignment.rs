@@ -1,4 +1,4 @@
-//! Gated 2-D assignment [76]: the optimal one-to-one matching of two sets (measurements and
+//! Gated 2-D assignment \[76\]: the optimal one-to-one matching of two sets (measurements and
 //! landmarks, or two vehicles' landmarks) that minimises the sum of squared Mahalanobis
 //! distances, where a pair outside the gate costs the same as leaving both unmatched.
 //!

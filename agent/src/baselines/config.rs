@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 /// gate on squared Mahalanobis distances of 2-D innovations and of landmark pairs.
 pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 
-/// The default gate radius of inter-vehicle landmark association [m]: a choice (the paper gives
+/// The default gate radius of inter-vehicle landmark association \[m\]: a choice (the paper gives
 /// none), a few times the range noise σ_d = 1 m and a quarter of the OSPA cutoff c = 20 m, so
 /// that landmarks closer than this are taken as one.
 pub const FUSION_RADIUS: f64 = 5.0;
@@ -45,7 +45,7 @@ pub struct BaselineConfig {
     pub association: Association,
     /// Gate on the squared Mahalanobis distance of a measurement's innovation.
     pub association_gate: f64,
-    /// Gate radius [m] on the distance between two vehicles' landmark estimates, for the 2-D
+    /// Gate radius \[m\] on the distance between two vehicles' landmark estimates, for the 2-D
     /// assignment of map fusion (why not a Mahalanobis gate: [`crate::baselines::map_fusion`]).
     pub fusion_radius: f64,
     /// Length of the false-landmark check period in steps (5 s in the paper).

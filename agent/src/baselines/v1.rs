@@ -111,7 +111,7 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// The paper's bin side [m] (Section VII-A).
+/// The paper's bin side \[m\] (Section VII-A).
 pub const PAPER_BIN: f64 = 5.0;
 /// The paper's β (Section VII-A), read as the covariance scale of the grid components.
 pub const PAPER_BETA: f64 = 1.8;
@@ -129,7 +129,7 @@ pub struct GridError {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GridConfig {
-    /// Bin side b [m] (5 m in the paper).
+    /// Bin side b \[m\] (5 m in the paper).
     pub bin: f64,
     /// β: each component's covariance is `β b²/12 · I` (1.8 in the paper; see the module doc).
     pub beta: f64,

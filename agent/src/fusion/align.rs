@@ -18,10 +18,10 @@
 //!
 //! | scenario | trials | default L = 1 | aligned L = 1 | L = 0 |
 //! |---|---|---|---|---|
-//! | paper-sim, localization [m] | 0-29 | 4.45 | 3.85 (−0.61 ± 0.37, paired; 17 of 30 better) | 2.91 |
-//! | paper-sim, OSPA [m] | 0-29 | 14.26 | 14.32 | 16.15 |
-//! | MRCLAM Dataset6, localization [m] (`radius = 1.5`, `cluster_radius = 0.3`) | 1 | 0.58 | 1.65 | |
-//! | Victoria Park, localization [m] (`radius = 3`, `cluster_radius = 1`) | 0-3 | 4.44 | 4.85 | 4.72 |
+//! | paper-sim, localization \[m\] | 0-29 | 4.45 | 3.85 (−0.61 ± 0.37, paired; 17 of 30 better) | 2.91 |
+//! | paper-sim, OSPA \[m\] | 0-29 | 14.26 | 14.32 | 16.15 |
+//! | MRCLAM Dataset6, localization \[m\] (`radius = 1.5`, `cluster_radius = 0.3`) | 1 | 0.58 | 1.65 | |
+//! | Victoria Park, localization \[m\] (`radius = 3`, `cluster_radius = 1`) | 0-3 | 4.44 | 4.85 | 4.72 |
 //!
 //! On paper-sim it takes away the vehicles' wrong turns at the patch borders (trial 28's
 //! vehicle 3 stays under 2.5 m), but another vehicle of the same trial still drifts off after
@@ -39,13 +39,13 @@ use serde::{Deserialize, Serialize};
 pub struct AlignConfig {
     /// Off by default: the paper fuses the maps as they arrive.
     pub enabled: bool,
-    /// Components closer than this [m] are pooled into one landmark before matching: the EAP
+    /// Components closer than this \[m\] are pooled into one landmark before matching: the EAP
     /// estimate (9) spreads one landmark over the particles' slightly different copies, each
     /// light on its own.
     pub cluster_radius: f64,
     /// Only pooled landmarks at least this heavy on both sides are matched.
     pub min_weight: f64,
-    /// A pair is matched only if its two means are at most this far apart [m] (after the
+    /// A pair is matched only if its two means are at most this far apart \[m\] (after the
     /// current transform estimate).
     pub radius: f64,
     /// Fewer matched pairs than this give no transform (the identity is used).

@@ -27,13 +27,13 @@ use dmv_agent::models::wrap_angle;
 use dmv_agent::{FieldOfView, Measurement, Pose};
 use nalgebra::Vector2;
 
-/// Windows of sightings [s] the initial-pose fit tries in turn when there is no ground truth:
+/// Windows of sightings \[s\] the initial-pose fit tries in turn when there is no ground truth:
 /// the first one in which the robot saw [`FIT_MIN_LANDMARKS`] different landmarks (short
 /// windows keep the odometry drift inside the fit small).
 pub const FIT_WINDOWS: [f64; 5] = [8.0, 15.0, 30.0, 60.0, 120.0];
 /// Distinct landmarks the fit needs.
 pub const FIT_MIN_LANDMARKS: usize = 3;
-/// Without ground truth, a sighting keeps a link up for this long [s].
+/// Without ground truth, a sighting keeps a link up for this long \[s\].
 pub const SIGHTING_WINDOW: f64 = 2.0;
 
 /// A team built from a dataset: the inputs and what the report should say about them.

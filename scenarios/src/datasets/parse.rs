@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// How far a time stamp may step backwards before the file is rejected [s].
+/// How far a time stamp may step backwards before the file is rejected \[s\].
 ///
 /// Both datasets write times with millisecond resolution (MRCLAM: Unix epoch seconds with three
 /// decimals; Victoria Park: seconds with three decimals), and samples of one stream can be stamped

@@ -15,7 +15,7 @@ use dmv_agent::Measurement;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The laser frame's bearing of "straight ahead" (footnote 3) [rad].
+/// The laser frame's bearing of "straight ahead" (footnote 3) \[rad\].
 pub const LASER_BEARING_OFFSET: f64 = std::f64::consts::FRAC_PI_2;
 
 /// Control inputs per virtual vehicle in the paper (Section VII-C).
@@ -24,14 +24,14 @@ pub const PAPER_INPUTS_PER_VEHICLE: usize = 13_000;
 pub const PAPER_VEHICLES: usize = 4;
 /// Grid of candidate start indices for [`VictoriaPark::spread_cut`]: every 40 inputs = 1 s.
 pub const CUT_GRID: usize = 40;
-/// A cut's start point must have a GPS fix within this many seconds of its first input [s].
+/// A cut's start point must have a GPS fix within this many seconds of its first input \[s\].
 /// GPS is nominally 5 Hz (0.2 s), so 0.5 s accepts any regular fix and nothing inside a gap.
 pub const CUT_GPS_TOLERANCE: f64 = 0.5;
-/// Neighbourhood of [`VictoriaPark::gps_consistent`] [s].
+/// Neighbourhood of [`VictoriaPark::gps_consistent`] \[s\].
 pub const GPS_NEIGHBOURHOOD_S: f64 = 3.0;
 /// Speed bound of [`VictoriaPark::gps_consistent`] [m/s].
 pub const GPS_MAX_SPEED: f64 = 10.0;
-/// Default tolerance of [`VictoriaPark::gps_near`] [s]: with it, times inside a GPS gap longer
+/// Default tolerance of [`VictoriaPark::gps_near`] \[s\]: with it, times inside a GPS gap longer
 /// than 1 s (= 2 × 0.5 s) get `None`.
 pub const GPS_TOLERANCE: f64 = 0.5;
 
@@ -47,7 +47,7 @@ pub struct ControlInput {
     pub t: f64,
     /// Rear-wheel encoder speed v_e (δ of (56)) [m/s].
     pub speed_encoder: f64,
-    /// Steering angle α (Ω of (55)-(56)) [rad].
+    /// Steering angle α (Ω of (55)-(56)) \[rad\].
     pub steering: f64,
 }
 
@@ -56,9 +56,9 @@ pub struct ControlInput {
 pub struct Detection {
     pub t: f64,
     pub range: f64,
-    /// Bearing in the laser frame: 0..π, π/2 straight ahead [rad].
+    /// Bearing in the laser frame: 0..π, π/2 straight ahead \[rad\].
     pub bearing_laser: f64,
-    /// Tree diameter [m].
+    /// Tree diameter \[m\].
     pub diameter: f64,
 }
 

@@ -77,9 +77,9 @@ pub struct VictoriaSpec {
     pub inputs_per_vehicle: usize,
     /// Steps between map exchanges (40 at 40 Hz: 1 Hz).
     pub exchange_every: usize,
-    /// Links iff the GPS distance is at most this [m].
+    /// Links iff the GPS distance is at most this \[m\].
     pub comm_range: f64,
-    /// Initial headings per vehicle [rad]; `None`: from the GPS track.
+    /// Initial headings per vehicle \[rad\]; `None`: from the GPS track.
     pub initial_headings: Option<Vec<f64>>,
     /// Detections outside are dropped (bearing in the laser frame, as in the file).
     pub fov: FieldOfView,
