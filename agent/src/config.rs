@@ -338,7 +338,7 @@ mod tests {
         let c: FilterConfig = toml::from_str("broadcast_estimate = \"map\"").unwrap();
         assert_eq!((c.broadcast_estimate, FilterConfig::default().broadcast_estimate), (Some(EstimateKind::Map), None));
         let e = toml::from_str::<FilterConfig>("broadcast_estimate = \"mean\"").unwrap_err();
-        assert!(e.to_string().contains("broadcast_estimate") || e.to_string().contains("mean"), "{e}");
+        assert!(e.to_string().contains("unknown variant `mean`, expected `map` or `eap`"), "{e}");
         let c: FilterConfig = toml::from_str("broadcast_frame_variance = 4.0").unwrap();
         assert_eq!((c.broadcast_frame_variance, FilterConfig::default().broadcast_frame_variance), (4.0, 0.0));
         let mut c = FilterConfig::default();

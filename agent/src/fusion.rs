@@ -581,7 +581,12 @@ impl Neighbourhood {
             return own.clone();
         }
         let covered = self.covered(&own.components, None);
-        let components = self.chain(own.components.clone(), covered.as_deref(), &[], |step, inside| {
+        self.fuse_split(own, covered.as_deref())
+    }
+
+    /// [`Neighbourhood::fuse`] with the first split `covered` given (`None`: none).
+    fn fuse_split(&self, own: &GmMap, covered: Option<&[bool]>) -> GmMap {
+        let components = self.chain(own.components.clone(), covered, &[], |step, inside| {
             let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
             reduce_components(&mut f, &self.cfg.reducer);
             f
@@ -591,19 +596,11 @@ impl Neighbourhood {
 
     /// The chain as (30) and Remark 4 describe it: each step applied to the whole of the map
     /// the previous one left (splitting off its own collective field of view), without the
-    /// first split or the in-place buffer of [`Neighbourhood::chain`]. The reference of the
-    /// tests.
+    /// first split, so without the in-place path of [`Neighbourhood::chain`]. The reference of
+    /// the tests.
     #[cfg(test)]
     pub(crate) fn fuse_step_by_step(&self, own: &GmMap) -> GmMap {
-        let mut acc = own.components.clone();
-        for step in &self.steps {
-            acc = step.apply(&acc, |inside| {
-                let mut f = fuse_powered(inside, own.delta, step.own_exponent, &step.other, &self.cfg).components;
-                reduce_components(&mut f, &self.cfg.reducer);
-                f
-            });
-        }
-        GmMap { components: acc, delta: own.delta, viewpoint: None }
+        self.fuse_split(own, None)
     }
 
     /// Whether each component of `own` lies in the collective field of view of some step (the

@@ -176,24 +176,41 @@ impl Vehicle {
     /// buffer; a benchmark starting every iteration from a clone would measure the copies.
     #[must_use]
     pub fn unshared(&self) -> Self {
+        let (distinct, group) = self.map_groups();
+        // With the same spare capacity, which the fusion appends into.
+        let copies: Vec<Arc<Vec<Component>>> = distinct
+            .iter()
+            .map(|&d| {
+                let map = &self.particles[d].map;
+                let mut copy = Vec::with_capacity(map.capacity());
+                copy.extend_from_slice(map);
+                Arc::new(copy)
+            })
+            .collect();
         let mut v = self.clone();
-        let mut copies: Vec<(usize, Arc<Vec<Component>>)> = Vec::new();
-        for (i, p) in v.particles.iter_mut().enumerate() {
-            let earlier = copies.iter().find(|(j, _)| Arc::ptr_eq(&self.particles[*j].map, &self.particles[i].map));
-            p.map = match earlier {
-                Some((_, copy)) => Arc::clone(copy),
-                None => {
-                    // With the same spare capacity, which the fusion appends into.
-                    let map = &self.particles[i].map;
-                    let mut copy = Vec::with_capacity(map.capacity());
-                    copy.extend_from_slice(map);
-                    let copy = Arc::new(copy);
-                    copies.push((i, Arc::clone(&copy)));
-                    copy
-                }
-            };
+        for (p, g) in v.particles.iter_mut().zip(group) {
+            p.map = Arc::clone(&copies[g]);
         }
         v
+    }
+
+    /// The particles grouped by the map they share: the first particle of each distinct map,
+    /// in particle order, and each particle's group (an index into the first list).
+    fn map_groups(&self) -> (Vec<usize>, Vec<usize>) {
+        let mut distinct: Vec<usize> = Vec::new();
+        let group = self
+            .particles
+            .iter()
+            .enumerate()
+            .map(|(i, p)| match distinct.iter().position(|&d| Arc::ptr_eq(&self.particles[d].map, &p.map)) {
+                Some(g) => g,
+                None => {
+                    distinct.push(i);
+                    distinct.len() - 1
+                }
+            })
+            .collect();
+        (distinct, group)
     }
 
     /// The map the vehicle broadcasts to its neighbours: `D̂` (of the kind
@@ -303,19 +320,7 @@ impl Vehicle {
             }
         } else {
             // One fusion per distinct map, in particle order of first appearance.
-            let mut distinct: Vec<usize> = Vec::new();
-            let group: Vec<usize> = self
-                .particles
-                .iter()
-                .enumerate()
-                .map(|(i, p)| match distinct.iter().position(|&d| Arc::ptr_eq(&self.particles[d].map, &p.map)) {
-                    Some(g) => g,
-                    None => {
-                        distinct.push(i);
-                        distinct.len() - 1
-                    }
-                })
-                .collect();
+            let (distinct, group) = self.map_groups();
             // The particles let go of their maps, so that each distinct map is held once and
             // (with every step scoped, the default) is fused in its own buffer; copied only if
             // someone else, a clone of the vehicle, still holds it.
