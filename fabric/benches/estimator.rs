@@ -69,7 +69,8 @@ fn bench(c: &mut Criterion) {
     }
     // The baseline of the in-place fusion: the same fusion from a clone, whose maps `v0` still
     // holds, so every map is copied before it is fused (with no spare capacity, so appending
-    // the fused part may copy it once more, which the copying code before did not).
+    // the fused part may copy it once more, which the copying code before did not). Its
+    // neighbours, the scoped maps, are also those of the imports bench below.
     let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
     g.bench_function("fusion_vehicle0_all_neighbours_copying", |b| {
         b.iter_batched(|| v0.clone(), |mut v| v.fuse(w.own[0], &nbs), BatchSize::LargeInput)
@@ -77,7 +78,6 @@ fn bench(c: &mut Criterion) {
     // The part of the scoped fusion that decides the imports (`[filter.fusion_import]`): the
     // neighbours' confirmed landmarks outside each collective field of view gated against the
     // MAP map, on the same neighbourhood `Vehicle::fuse` builds.
-    let nbs: Vec<(f64, &GmMap)> = w.neighbours[0].iter().map(|&(s, wt)| (wt, &maps[s])).collect();
     let cfg = dmv_agent::fusion::FusionConfig::from(v0.config());
     g.bench_function("fusion_imports_vehicle0_all_neighbours", |b| {
         b.iter(|| {
