@@ -204,7 +204,7 @@ fn a_recorded_dataset_scenario_parses_without_its_folder() {
     assert_eq!(d.team.notes, r.notes);
     assert!(trial_inputs(&s, 0).steps.is_empty(), "the inputs are the log's");
     // the [filter] table of the text, as when the dataset is read ([filter] sets delta)
-    assert_eq!(s.filter.particles, 50);
+    assert_eq!(s.filter.particles, 200);
     assert_eq!(s.filter.delta, 0.17);
     assert_eq!(s.ospa_cutoff, 1.0);
     // Victoria Park: no landmark truth, so no map score
