@@ -16,6 +16,13 @@ pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 /// that landmarks closer than this are taken as one.
 pub const FUSION_RADIUS: f64 = 5.0;
 
+/// The default import exclusion radius of map fusion \[m\]: four fusion radii. A neighbour's
+/// landmark that the assignment leaves unmatched but that lies this close to one the vehicle
+/// holds is taken for that landmark seen from the neighbour's drifted frame, not imported
+/// ([`crate::baselines::map_fusion`]). A choice for paper-sim's scale (85 landmarks in
+/// 900 m × 900 m, ~100 m apart; vehicle frames metres apart at L = 0).
+pub const IMPORT_EXCLUSION_RADIUS: f64 = 20.0;
+
 /// How measurements are associated with landmarks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -48,6 +55,15 @@ pub struct BaselineConfig {
     /// Gate radius \[m\] on the distance between two vehicles' landmark estimates, for the 2-D
     /// assignment of map fusion (why not a Mahalanobis gate: [`crate::baselines::map_fusion`]).
     pub fusion_radius: f64,
+    /// Radius \[m\] within which an unmatched landmark of a neighbour is not imported because
+    /// the vehicle already holds one (0: every unmatched landmark is imported; Appendix C's
+    /// union). Only with unknown association.
+    pub import_exclusion_radius: f64,
+    /// Variance \[m²\] per axis added to the covariance of every landmark the vehicle
+    /// broadcasts, for the error of its frame relative to its neighbours'
+    /// ([`FilterConfig::broadcast_frame_variance`], 0: none). When it is positive, fusion moves
+    /// an own landmark's mean by (82) but keeps its covariance ([`crate::baselines::fastslam`]).
+    pub frame_variance: f64,
     /// Length of the false-landmark check period in steps (5 s in the paper).
     pub removal_period: usize,
     /// A landmark detected no more than this many times during a period is false (2 in the
@@ -77,6 +93,8 @@ impl BaselineConfig {
             association,
             association_gate: CHI2_2DOF_99,
             fusion_radius: FUSION_RADIUS,
+            import_exclusion_radius: IMPORT_EXCLUSION_RADIUS,
+            frame_variance: cfg.broadcast_frame_variance,
             removal_period: period,
             max_false_detections: 2,
             empty_scan_is_no_scan: cfg.empty_scan_is_no_scan,
@@ -114,6 +132,13 @@ impl BaselineConfig {
         if !pos(self.fusion_radius) {
             return bad("fusion_radius", self.fusion_radius, "must be positive");
         }
+        let non_negative = |x: f64| x.is_finite() && x >= 0.0;
+        if !non_negative(self.import_exclusion_radius) {
+            return bad("import_exclusion_radius", self.import_exclusion_radius, "must be finite and non-negative");
+        }
+        if !non_negative(self.frame_variance) {
+            return bad("frame_variance", self.frame_variance, "must be finite and non-negative");
+        }
         if self.removal_period == 0 {
             return bad("removal_period", 0.0, "must be at least 1 step");
         }
@@ -138,6 +163,16 @@ mod tests {
         assert!(((-0.5 * CHI2_2DOF_99).exp() - 0.01).abs() < 1e-15);
         let e = BaselineConfig { removal_period: 0, ..c.clone() }.validate().unwrap_err();
         assert_eq!(e.field, "removal_period");
+        assert_eq!((c.import_exclusion_radius, c.frame_variance), (IMPORT_EXCLUSION_RADIUS, 0.0));
+        let widened = FilterConfig { broadcast_frame_variance: 4.0, ..f.clone() };
+        assert_eq!(BaselineConfig::from_filter(&widened, Association::Unknown).frame_variance, 4.0);
+        for bad_value in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = BaselineConfig { import_exclusion_radius: bad_value, ..c.clone() }.validate().unwrap_err();
+            assert_eq!(e.field, "import_exclusion_radius");
+            let e = BaselineConfig { frame_variance: bad_value, ..c.clone() }.validate().unwrap_err();
+            assert_eq!(e.field, "frame_variance");
+        }
+        assert!(BaselineConfig { import_exclusion_radius: 0.0, ..c.clone() }.validate().is_ok());
     }
 
     #[test]

@@ -109,12 +109,19 @@ impl FastSlam {
     }
 
     /// What the vehicle broadcasts: the MAP map without its tentative landmarks (those that
-    /// have not passed their first false-landmark check, [`super::tracks`]). Sent, a
-    /// clutter-born landmark would be taken by the neighbours as confirmed and kept wherever
-    /// they cannot see it; on paper-sim with L = 1 that multiplied the maps about tenfold.
+    /// have not passed their first false-landmark check, [`super::tracks`]), each covariance
+    /// widened by [`BaselineConfig::frame_variance`] on the diagonal. Sent, a clutter-born
+    /// landmark would be taken by the neighbours as confirmed and kept wherever they cannot see
+    /// it; on paper-sim with L = 1 that multiplied the maps about tenfold.
     #[must_use]
     pub fn broadcast_map(&self) -> Vec<LandmarkEstimate> {
-        self.particles[self.best].map.iter().filter(|t| t.confirmed).map(|t| t.estimate).collect()
+        let widen = Matrix2::identity() * self.cfg.frame_variance;
+        self.particles[self.best]
+            .map
+            .iter()
+            .filter(|t| t.confirmed)
+            .map(|t| LandmarkEstimate { cov: t.estimate.cov + widen, ..t.estimate })
+            .collect()
     }
 
     /// The landmark positions of the MAP map.
@@ -125,19 +132,31 @@ impl FastSlam {
 
     /// One consensus iteration (Appendix C, step 2): every particle's map fused with the
     /// neighbours' MAP maps, `neighbours` as `(π^rs, map)` sorted by vehicle id.
+    ///
+    /// With a positive [`BaselineConfig::frame_variance`] (not in the paper) the neighbours'
+    /// landmarks arrive widened by it ([`Self::broadcast_map`]): an own landmark takes the mean
+    /// of (82), which the widening pulls less far towards the neighbours, and keeps its own
+    /// covariance, not (81). A particle's landmark covariance is conditional on its own path;
+    /// (81) with a widened neighbour would inflate it at every consensus step the link lasts,
+    /// and a wide landmark gates clutter. Imports keep the widened covariance they arrive with,
+    /// so that the vehicle's own measurements move them into its frame.
     pub fn fuse(&mut self, own_weight: f64, neighbours: &[(f64, &[LandmarkEstimate])]) {
         if neighbours.is_empty() {
             return;
         }
         let matching = match self.cfg.association {
             Association::Known => MapMatching::ByLabel,
-            Association::Unknown => MapMatching::Assignment { radius: self.cfg.fusion_radius },
+            Association::Unknown => {
+                MapMatching::Assignment { radius: self.cfg.fusion_radius, exclusion: self.cfg.import_exclusion_radius }
+            }
         };
+        let keep_own_cov = self.cfg.frame_variance > 0.0;
         self.particles.par_iter_mut().for_each(|p| {
             let own: Vec<LandmarkEstimate> = p.map.iter().map(|t| t.estimate).collect();
             let fused = fuse_maps(own_weight, &own, neighbours, matching);
             for (t, f) in p.map.iter_mut().zip(fused.own) {
-                t.estimate = f;
+                let cov = if keep_own_cov { t.estimate.cov } else { f.cov };
+                t.estimate = LandmarkEstimate { cov, ..f };
             }
             p.map.extend(fused.imported.into_iter().map(Track::imported));
         });
@@ -478,6 +497,35 @@ mod tests {
             assert!((p.map[0].estimate.mean - (mine.mean + Vector2::new(0.5, 0.0))).norm() < 1e-9);
             assert_eq!(p.map[1].estimate, theirs[1]);
             assert_eq!((p.map[1].detections, p.map[1].opportunities), (0, 0));
+        }
+    }
+
+    /// The frame variance, by hand: own landmark (0, 0) with P = I, sent as 3 I with σ² = 2;
+    /// a neighbour's (4, 0) arriving as 3 I. (82) with π = ½: P̄ = [½ I + ⅙ I]⁻¹ = 1.5 I,
+    /// m = 1.5 (⅙ (4, 0)) = (1, 0). With σ² > 0 the own covariance stays I, without it (81)
+    /// gives 1.5 I; the import keeps the 3 I it came with.
+    #[test]
+    fn frame_variance_widens_the_broadcast_and_keeps_own_covariances() {
+        let i = Matrix2::identity();
+        for (variance, fused_cov) in [(2.0, i), (0.0, i * 1.5)] {
+            let mut c = cfg(Association::Known, 0.0);
+            c.particles = 1;
+            c.frame_variance = variance;
+            let mut v = FastSlam::new(0, c, Pose::default(), 1);
+            let own = LandmarkEstimate { label: 8, mean: Vector2::zeros(), cov: i };
+            let tentative = LandmarkEstimate { label: 9, mean: Vector2::new(30.0, 0.0), cov: i };
+            v.particles[0].map = vec![Track { confirmed: true, ..Track::born(own) }, Track::born(tentative)];
+            assert_eq!(v.broadcast_map(), vec![LandmarkEstimate { cov: i * (1.0 + variance), ..own }]);
+            assert_eq!(v.map_estimate(), vec![own, tentative]);
+            let theirs = [
+                LandmarkEstimate { label: 8, mean: Vector2::new(4.0, 0.0), cov: i * 3.0 },
+                LandmarkEstimate { label: 3, mean: Vector2::new(-50.0, 0.0), cov: i * 3.0 },
+            ];
+            v.fuse(0.5, &[(0.5, &theirs)]);
+            let map = v.map_estimate();
+            assert!((map[0].mean - Vector2::new(1.0, 0.0)).norm() < 1e-12, "{}", map[0].mean);
+            assert!((map[0].cov - fused_cov).norm() < 1e-12, "{}", map[0].cov);
+            assert_eq!((map[1], map[2]), (tentative, theirs[1]));
         }
     }
 }

@@ -24,6 +24,15 @@
 //!   of one landmark typically lie many of those σ apart (measured on a straight drive: metres
 //!   apart with σ of a few decimetres), and a Mahalanobis gate would duplicate every shared
 //!   landmark.
+//! - Imports (not in the paper): with unknown association, a neighbour's landmark that the
+//!   assignment leaves unmatched but that lies within the exclusion radius of a cluster is
+//!   neither fused nor imported. Two vehicles' frames drift apart (metres on paper-sim at
+//!   L = 0, with landmarks ~100 m apart), so such a landmark is most likely one the vehicle
+//!   already holds, seen from the neighbour's frame; imported, it stands as a duplicate, and
+//!   when the vehicle drops it (in view, not detected) the next consensus step brings it back.
+//!   On paper-sim (D-FastSLAM, L = 1, trial 0) the final maps held 227-283 landmarks per
+//!   vehicle, against 85 in the world, with every unmatched landmark imported, and 102-121 with
+//!   the exclusion (`scenarios/data/paper-sim.toml` has the figures).
 
 use super::assignment::gated_assignment;
 use super::landmark_ekf::LandmarkEstimate;
@@ -36,8 +45,10 @@ use std::collections::BTreeMap;
 pub enum MapMatching {
     /// Same label, same landmark (known association).
     ByLabel,
-    /// Gated 2-D assignment on the squared Euclidean distance, gate radius in metres.
-    Assignment { radius: f64 },
+    /// Gated 2-D assignment on the squared Euclidean distance, gate `radius` in metres; an
+    /// unmatched landmark within `exclusion` metres of a cluster is dropped (module doc; 0 keeps
+    /// every one).
+    Assignment { radius: f64, exclusion: f64 },
 }
 
 /// Eq. (81)-(82) for one landmark held by several vehicles: `parts` are `(π, m, P)`; the weights
@@ -70,6 +81,16 @@ pub struct FusedMap {
     pub imported: Vec<LandmarkEstimate>,
 }
 
+/// Where a neighbour's landmark goes.
+enum Target {
+    /// Fused into this cluster.
+    Cluster(usize),
+    /// A cluster of its own (imported, or fused with later neighbours' matches).
+    New,
+    /// Neither: an unmatched landmark inside the exclusion radius.
+    Dropped,
+}
+
 /// One consensus iteration on a feature map (module doc): `own` with weight `own_weight`,
 /// `neighbours` as `(π^rs, map)` sorted by vehicle id. With no neighbours the map is returned
 /// unchanged. A cluster whose fusion fails (a non-positive-definite covariance from a peer) keeps
@@ -84,38 +105,52 @@ pub fn fuse_maps(
     // clusters[c] = members (π, estimate); the first member represents the cluster.
     let mut clusters: Vec<Vec<(f64, LandmarkEstimate)>> = own.iter().map(|l| vec![(own_weight, *l)]).collect();
     for &(w, map) in neighbours {
-        let matched: Vec<Option<usize>> = match matching {
+        let matched: Vec<Target> = match matching {
             MapMatching::ByLabel => {
                 let by_label: BTreeMap<u64, usize> =
                     clusters.iter().enumerate().map(|(c, m)| (m[0].1.label, c)).collect();
-                map.iter().map(|l| by_label.get(&l.label).copied()).collect()
+                map.iter().map(|l| by_label.get(&l.label).map_or(Target::New, |&c| Target::Cluster(c))).collect()
             }
-            MapMatching::Assignment { radius } => {
+            MapMatching::Assignment { radius, exclusion } => {
                 let gate = radius * radius;
-                // clusters sorted by x: each landmark looks only at the window |Δx| < radius
+                let window = radius.max(exclusion);
+                // clusters sorted by x: each landmark looks only at the window |Δx| < window
                 let mut by_x: Vec<(f64, usize)> =
                     clusters.iter().enumerate().map(|(c, m)| (m[0].1.mean.x, c)).collect();
                 by_x.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let mut pairs = Vec::new();
+                // nearest cluster distance² of each landmark, within the window
+                let mut nearest = vec![f64::INFINITY; map.len()];
                 for (j, l) in map.iter().enumerate() {
-                    let lo = by_x.partition_point(|e| e.0 <= l.mean.x - radius);
+                    let lo = by_x.partition_point(|e| e.0 <= l.mean.x - window);
                     for &(x, c) in &by_x[lo..] {
-                        if x >= l.mean.x + radius {
+                        if x >= l.mean.x + window {
                             break;
                         }
                         let d = (l.mean - clusters[c][0].1.mean).norm_squared();
+                        nearest[j] = nearest[j].min(d);
                         if d < gate {
                             pairs.push((j, c, d));
                         }
                     }
                 }
-                gated_assignment(map.len(), clusters.len(), gate, &pairs)
+                let assigned = gated_assignment(map.len(), clusters.len(), gate, &pairs);
+                assigned
+                    .into_iter()
+                    .zip(&nearest)
+                    .map(|(a, &d)| match a {
+                        None if d < exclusion * exclusion => Target::Dropped,
+                        None => Target::New,
+                        Some(c) => Target::Cluster(c),
+                    })
+                    .collect()
             }
         };
         for (l, m) in map.iter().zip(matched) {
             match m {
-                Some(c) => clusters[c].push((w, *l)),
-                None => clusters.push(vec![(w, *l)]),
+                Target::Cluster(c) => clusters[c].push((w, *l)),
+                Target::New => clusters.push(vec![(w, *l)]),
+                Target::Dropped => {}
             }
         }
     }
@@ -201,11 +236,52 @@ mod tests {
         let i = Matrix2::identity();
         let own = [lm(1, 0.0, 0.0, i), lm(2, 10.0, 0.0, i)];
         let s = [lm(77, 10.5, 0.0, i), lm(78, 0.5, 0.0, i), lm(79, 100.0, 0.0, i)];
-        let f = fuse_maps(0.5, &own, &[(0.5, &s)], MapMatching::Assignment { radius: 3.0 });
+        let f = fuse_maps(0.5, &own, &[(0.5, &s)], MapMatching::Assignment { radius: 3.0, exclusion: 0.0 });
         assert!((f.own[0].mean - Vector2::new(0.25, 0.0)).norm() < 1e-12);
         assert!((f.own[1].mean - Vector2::new(10.25, 0.0)).norm() < 1e-12);
         assert_eq!(f.own[0].label, 1);
         assert_eq!(f.imported, vec![s[2]]);
+    }
+
+    /// The exclusion radius: own landmarks at 0 and 50 m; the neighbour's at 0.5 (matched),
+    /// 8 (unmatched, 8 m from the own one at 0: dropped with an exclusion of 20 m, imported
+    /// without one), 12 (another 12 m from it: dropped too), 80 (30 m from the nearest:
+    /// imported) and 49 (matched with 50).
+    #[test]
+    fn fuse_maps_drops_unmatched_landmarks_near_own_ones() {
+        let i = Matrix2::identity();
+        let own = [lm(1, 0.0, 0.0, i), lm(2, 50.0, 0.0, i)];
+        let s = [
+            lm(70, 0.5, 0.0, i),
+            lm(71, 8.0, 0.0, i),
+            lm(72, 0.0, 12.0, i),
+            lm(73, 80.0, 0.0, i),
+            lm(74, 49.0, 0.0, i),
+        ];
+        let f = fuse_maps(0.5, &own, &[(0.5, &s)], MapMatching::Assignment { radius: 5.0, exclusion: 20.0 });
+        assert!((f.own[0].mean - Vector2::new(0.25, 0.0)).norm() < 1e-12);
+        assert!((f.own[1].mean - Vector2::new(49.5, 0.0)).norm() < 1e-12);
+        assert_eq!(f.imported, vec![s[3]]);
+        let f = fuse_maps(0.5, &own, &[(0.5, &s)], MapMatching::Assignment { radius: 5.0, exclusion: 0.0 });
+        assert_eq!(f.imported, vec![s[1], s[2], s[3]]);
+        // an exclusion below the gate radius: a gated landmark that lost its cluster to a nearer
+        // one (71 at 2 m from 0 loses to 70) is dropped, as it is within both
+        let s2 = [lm(70, 0.5, 0.0, i), lm(71, 2.0, 0.0, i)];
+        let f = fuse_maps(0.5, &own, &[(0.5, &s2)], MapMatching::Assignment { radius: 5.0, exclusion: 3.0 });
+        assert!(f.imported.is_empty());
+        // the imports of one neighbour are clusters for the next: the second neighbour's copy of
+        // 73 fuses with it, its landmark 15 m from 73 is dropped
+        let s3 = [lm(90, 81.0, 0.0, i), lm(91, 95.0, 0.0, i)];
+        let third = 1.0 / 3.0;
+        let f = fuse_maps(
+            third,
+            &own,
+            &[(third, &s), (third, &s3)],
+            MapMatching::Assignment { radius: 5.0, exclusion: 20.0 },
+        );
+        assert_eq!(f.imported.len(), 1);
+        assert!((f.imported[0].mean - Vector2::new(80.5, 0.0)).norm() < 1e-12);
+        assert_eq!(f.imported[0].label, 73);
     }
 
     proptest! {
@@ -238,7 +314,7 @@ mod tests {
             let sum = w.own[0] + w.neighbours[0].iter().map(|x| x.1).sum::<f64>();
             prop_assert!((sum - 1.0).abs() < 1e-12);
             let nbs: Vec<(f64, &[LandmarkEstimate])> = w.neighbours[0].iter().map(|&(_, x)| (x, own.as_slice())).collect();
-            for matching in [MapMatching::ByLabel, MapMatching::Assignment { radius: 3.0 }] {
+            for matching in [MapMatching::ByLabel, MapMatching::Assignment { radius: 3.0, exclusion: 0.0 }] {
                 let f = fuse_maps(w.own[0], &own, &nbs, matching);
                 prop_assert!(f.imported.is_empty());
                 for (a, b) in f.own.iter().zip(&own) {
