@@ -44,6 +44,23 @@ pub enum VehicleModel {
     Ackermann(AckermannModel),
 }
 
+/// The shape of DMV-PHD-SLAM-V1's flat grid prior ([`crate::baselines::v1::Grid`]): the paper's
+/// 5 × 5 m bins and β = 1.8 by default (Section VII-A). DMV-PHD-SLAM does not read it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct V1GridShape {
+    /// Bin side b \[m\].
+    pub bin: f64,
+    /// β: each grid component's covariance is `β b²/12 · I` (our reading of \[47, eq. (40)\]).
+    pub beta: f64,
+}
+
+impl Default for V1GridShape {
+    fn default() -> Self {
+        Self { bin: crate::baselines::v1::PAPER_BIN, beta: crate::baselines::v1::PAPER_BETA }
+    }
+}
+
 /// Everything one vehicle's filter needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -106,6 +123,11 @@ pub struct FilterConfig {
     /// Which part of the map a pairwise fusion touches: the whole map or, per Remark 4, the
     /// collective field of view of the two vehicles: see [`crate::fusion::FusionScope`].
     pub fusion_scope: crate::fusion::FusionScope,
+    /// The flat prior whose components the fusion treats as the density they stand for
+    /// ([`crate::fusion::FlatPrior`]): set by DMV-PHD-SLAM-V1 from its grid, never read from a
+    /// scenario file.
+    #[serde(skip)]
+    pub fusion_flat_prior: Option<crate::fusion::FlatPrior>,
     /// Remark 4: matched pairs with a distance (45) at or below this are copied, not fused.
     pub consensus_epsilon: f64,
     /// Remark 3: every particle takes the fused estimate.
@@ -136,6 +158,8 @@ pub struct FilterConfig {
     /// 0.5 threshold would report a landmark learnt through fusion only late or never; 0.02 sits
     /// above the clutter remnants (a birth of weight ~0.5 missed once keeps 0.5 (1 − P_D) = 0.01).
     pub extraction_threshold: f64,
+    /// The shape of DMV-PHD-SLAM-V1's grid prior (`[filter.v1_grid]`; V1 only).
+    pub v1_grid: V1GridShape,
 }
 
 impl Default for FilterConfig {
@@ -159,6 +183,7 @@ impl Default for FilterConfig {
             fusion_gate: 5.0,
             fusion_pairing: crate::fusion::Pairing::OneToOne,
             fusion_scope: crate::fusion::FusionScope::CollectiveFov,
+            fusion_flat_prior: None,
             fusion_own_unmatched: crate::fusion::OwnUnmatched::Scaled,
             fusion_keep_min_weight: 0.0,
             consensus_epsilon: 1e-9,
@@ -169,6 +194,7 @@ impl Default for FilterConfig {
             empty_scan_is_no_scan: false,
             resample_fraction: 0.5,
             extraction_threshold: 0.02,
+            v1_grid: V1GridShape::default(),
         }
     }
 }
@@ -290,6 +316,12 @@ impl FilterConfig {
         if self.extraction_threshold.is_nan() || self.extraction_threshold < 0.0 {
             return bad("extraction_threshold", self.extraction_threshold, "must be non-negative");
         }
+        if !pos(self.v1_grid.bin) {
+            return bad("v1_grid.bin", self.v1_grid.bin, "must be positive and finite");
+        }
+        if !pos(self.v1_grid.beta) {
+            return bad("v1_grid.beta", self.v1_grid.beta, "must be positive and finite");
+        }
         Ok(())
     }
 }
@@ -356,5 +388,28 @@ mod tests {
         assert_eq!(off.fusion_import, crate::fusion::ImportConfig { enabled: false, min_weight: 0.9 });
         let e = toml::from_str::<FilterConfig>("[fusion_import]\nmin_wieght = 0.5").unwrap_err();
         assert!(e.to_string().contains("min_wieght"), "{e}");
+    }
+
+    /// `[filter.v1_grid]`: the paper's 5 m and 1.8 by default, either key alone, both checked;
+    /// the fusion's flat prior is never read from TOML (V1 sets it from its grid).
+    #[test]
+    fn v1_grid_table_reads_from_toml_and_is_validated() {
+        let d = FilterConfig::default();
+        assert_eq!((d.v1_grid.bin, d.v1_grid.beta), (5.0, 1.8));
+        assert_eq!(d.fusion_flat_prior, None);
+        let c: FilterConfig = toml::from_str("[v1_grid]\nbeta = 7.2").unwrap();
+        assert_eq!(c.v1_grid, V1GridShape { bin: 5.0, beta: 7.2 });
+        assert!(c.validate().is_ok());
+        for (field, bad) in [("v1_grid.bin", 0.0), ("v1_grid.beta", -1.0), ("v1_grid.beta", f64::INFINITY)] {
+            let mut c = FilterConfig::default();
+            if field == "v1_grid.bin" {
+                c.v1_grid.bin = bad;
+            } else {
+                c.v1_grid.beta = bad;
+            }
+            assert_eq!(c.validate().unwrap_err().field, field, "{bad}");
+        }
+        assert!(toml::from_str::<FilterConfig>("[v1_grid]\nbata = 2.0").unwrap_err().to_string().contains("bata"));
+        assert!(toml::from_str::<FilterConfig>("fusion_flat_prior = 1.0").is_err());
     }
 }

@@ -175,6 +175,7 @@ mod tests {
             keep_min_weight: 0.0,
             scope: None,
             import_min_weight: None,
+            flat: None,
         };
         let delta = 1e-4;
         let start = [

@@ -14,6 +14,7 @@ use crate::gaussian::Component;
 use crate::gm::{reduce_components, total_order_key, GmMap, ReducerConfig};
 use crate::models::Pose;
 pub use align::{AlignConfig, Rigid2};
+pub use flat::FlatPrior;
 use import::ImportCandidates;
 pub use import::ImportConfig;
 pub use scope::{CollectiveFov, FusionScope, Sight, View};
@@ -50,6 +51,9 @@ pub struct FusionConfig {
     /// view at least `w` heavy that the vehicle does not hold are imported
     /// ([`Neighbourhood::imports`], [`ImportConfig`]).
     pub import_min_weight: Option<f64>,
+    /// With `Some`, the components of this flat prior (DMV-PHD-SLAM-V1's grid) are fused as
+    /// the density they stand for, not as Gaussians ([`flat`]); `None` for DMV-PHD-SLAM.
+    pub flat: Option<FlatPrior>,
 }
 
 impl FusionConfig {
@@ -124,6 +128,7 @@ impl From<&FilterConfig> for FusionConfig {
                 FusionScope::CollectiveFov => Some(Sight { sensor: c.sensor, fov: c.fov }),
             },
             import_min_weight: c.fusion_import.enabled.then_some(c.fusion_import.min_weight),
+            flat: c.fusion_flat_prior,
         }
     }
 }
@@ -144,15 +149,22 @@ struct PoweredMap {
     unmatched: Vec<Component>,
     /// `powered` by mean x, for the gating window.
     index: XIndex,
+    /// With a flat prior, `ℓ^exponent` for each flat component of level ℓ and `None` for the
+    /// others; empty without one.
+    flat_scale: Vec<Option<f64>>,
 }
 
 impl PoweredMap {
-    fn new(map: &GmMap, exponent: f64) -> Self {
+    fn new(map: &GmMap, exponent: f64, flat: Option<&FlatPrior>) -> Self {
         let powered: Vec<Component> = map.components.iter().map(|c| c.power(exponent)).collect();
         let index = XIndex::new(&powered);
         let rule = UnmatchedRule::new(exponent, map.delta);
         let unmatched = map.components.iter().zip(&powered).map(|(c, p)| rule.apply(c, p)).collect();
-        Self { powered, unmatched, index }
+        let flat_scale = match flat {
+            Some(f) => map.components.iter().map(|c| f.level(c).map(|l| l.powf(exponent))).collect(),
+            None => Vec::new(),
+        };
+        Self { powered, unmatched, index, flat_scale }
     }
 }
 
@@ -270,7 +282,7 @@ pub fn fuse_pair(own: &GmMap, pi_own: f64, other: &GmMap, cfg: &FusionConfig) ->
     if pi_own <= 0.0 {
         return GmMap { components: other.components.clone(), delta: own.delta, viewpoint: None };
     }
-    let prepared = PoweredMap::new(other, 1.0 - pi_own);
+    let prepared = PoweredMap::new(other, 1.0 - pi_own, cfg.flat.as_ref());
     fuse_powered(&own.components, own.delta, pi_own, &prepared, cfg)
 }
 
@@ -294,6 +306,7 @@ fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, 
     // are not Remark 4 copies, which is the whole point of Remark 4.
     let components = assemble(
         own,
+        pi_own,
         &mut pairs,
         other,
         cfg,
@@ -333,13 +346,16 @@ fn gated_partners(c: &Component, pi_own: f64, other: &PoweredMap, gate: f64, out
 }
 
 /// Steps 3-5 of [`fuse_pair`], given the gated `pairs` in (k, n) order: Remark 4 copies,
-/// products of the selected pairs (47), then the unmatched components (40)-(41). `power(k)` is
+/// products of the selected pairs (47) (with a flat partner, [`flat::flat_pair`]), then the
+/// unmatched components (40)-(41). `pi` is the own exponent. `power(k)` is
 /// own component k raised to π (43) and `own_unmatched(k, power)` its fused form when it has no
 /// partner; both are asked only for the components that are not Remark 4 copies. These depend
 /// on the component alone; the copies, the pairing and the unmatched sets depend on the whole
 /// map and are always computed here.
+#[allow(clippy::too_many_arguments)]
 fn assemble(
     own: &[Component],
+    pi: f64,
     pairs: &mut [GatedPair],
     other: &PoweredMap,
     cfg: &FusionConfig,
@@ -373,8 +389,15 @@ fn assemble(
         if p.consensus {
             out.push(own[p.k]);
         } else if sel {
-            // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
-            if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
+            let other_scale = other.flat_scale.get(p.n).copied().flatten();
+            if let Some(f) =
+                flat::flat_pair(cfg.flat.as_ref(), pi, &own[p.k], &own_pow[p.k], other_scale, &other.powered[p.n])
+            {
+                out.extend(f);
+                own_fused[p.k] = true;
+                other_fused[p.n] = true;
+            } else if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
+                // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
                 out.push(f);
                 own_fused[p.k] = true;
                 other_fused[p.n] = true;
@@ -546,14 +569,15 @@ impl Neighbourhood {
             // One field-of-view test per neighbour component: the inside is fused, the outside
             // is where the imports come from.
             let (other, import) = match &scope {
-                None => (PoweredMap::new(map, w / next), None),
+                None => (PoweredMap::new(map, w / next, cfg.flat.as_ref()), None),
                 Some(s) => {
                     let (outside, inside) = s.split(&map.components);
                     let import = cfg.import_min_weight.map(|min_weight| ImportCandidates {
                         exponent: w / next,
                         components: outside.into_iter().filter(|c| c.weight >= min_weight).collect(),
                     });
-                    (PoweredMap::new(&GmMap { components: inside, ..*map }, w / next), import)
+                    let inside = GmMap { components: inside, ..*map };
+                    (PoweredMap::new(&inside, w / next, cfg.flat.as_ref()), import)
                 }
             };
             steps.push(ChainStep { own_exponent: c / next, other, scope, import });
@@ -696,6 +720,8 @@ impl Neighbourhood {
 pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
     let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
     let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
+    let b_scale: Vec<Option<f64>> =
+        other.components.iter().map(|c| cfg.flat.and_then(|f| f.level(c)).map(|l| l.powf(1.0 - pi))).collect();
     let t: Vec<Vec<f64>> = a.iter().map(|x| b.iter().map(|y| x.gate_distance(y)).collect()).collect();
     let mut consumed_a = vec![false; a.len()];
     let mut consumed_b = vec![false; b.len()];
@@ -728,7 +754,12 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
         if p.consensus {
             out.push(own.components[k]);
         } else if sel {
-            if let Some(f) = a[k].product(&b[n]) {
+            let flat = flat::flat_pair(cfg.flat.as_ref(), pi, &own.components[k], &a[k], b_scale[n], &b[n]);
+            if let Some(f) = flat {
+                out.extend(f);
+                used_a[k] = true;
+                used_b[n] = true;
+            } else if let Some(f) = a[k].product(&b[n]) {
                 out.push(f);
                 used_a[k] = true;
                 used_b[n] = true;
@@ -747,6 +778,7 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
 }
 
 pub mod align;
+mod flat;
 mod import;
 mod scope;
 mod shared;

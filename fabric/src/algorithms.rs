@@ -268,7 +268,7 @@ pub fn map_capacity(algorithm: Algorithm, s: &Scenario) -> Result<usize, Algorit
 pub fn v1_grid(s: &Scenario) -> Result<Grid, AlgorithmError> {
     let a = &s.area;
     let area = GridArea { min_x: a.min_x, max_x: a.max_x, min_y: a.min_y, max_y: a.max_y };
-    let mut cfg = GridConfig::paper(&s.filter);
+    let mut cfg = GridConfig::of_filter(&s.filter);
     if !s.landmarks.is_empty() && a.area() > 0.0 {
         cfg.density = s.landmarks.len() as f64 / a.area();
     }

@@ -251,3 +251,19 @@ fn v1_grid_takes_the_map_density() {
     let w = v1_grid(&s).unwrap().weight();
     assert!((w - s.filter.delta * 25.0).abs() < 1e-18, "{w}");
 }
+
+/// V1's grid takes the shape of the scenario's `[filter.v1_grid]`: the paper's 5 m bins and
+/// β = 1.8 by default (covariance β b²/12 = 3.75 I, 180 × 180 bins on paper-sim); β = 7.2 gives
+/// 15 I, and 10 m bins give 90 × 90 components of weight ρ · 100.
+#[test]
+fn v1_grid_takes_the_scenarios_shape() {
+    let mut s = dmv_scenarios::load("paper-sim").unwrap();
+    let g = v1_grid(&s).unwrap();
+    assert_eq!((g.dims(), g.cov()), ((180, 180), nalgebra::Matrix2::identity() * 3.75));
+    s.filter.v1_grid.beta = 7.2;
+    assert_eq!(v1_grid(&s).unwrap().cov(), nalgebra::Matrix2::identity() * 15.0);
+    s.filter.v1_grid.bin = 10.0;
+    let g = v1_grid(&s).unwrap();
+    assert_eq!(g.dims(), (90, 90));
+    assert!((g.weight() - 85.0 / (900.0 * 900.0) * 100.0).abs() < 1e-15);
+}

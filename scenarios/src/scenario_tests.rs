@@ -209,6 +209,10 @@ fn filter_validation_points_at_the_key() {
     expect_err(&with_line(23, "particles = \"ten\""), 23, "filter.particles");
     expect_err(&with_line(23, "partikles = 10"), 23, "partikles");
     expect_err(&format!("{BASE}[filter.motion]\ndt = 2.0\n"), 25, "filter.motion.dt");
+    // V1's grid shape
+    expect_err(&format!("{BASE}[filter.v1_grid]\nbeta = 0.0\n"), 25, "filter.v1_grid.beta");
+    let s = parse(&format!("{BASE}[filter.v1_grid]\nbeta = 7.2\n"), "ok.toml").unwrap();
+    assert_eq!((s.filter.v1_grid.bin, s.filter.v1_grid.beta), (5.0, 7.2));
 }
 
 #[test]

@@ -95,7 +95,7 @@ fn fastslam_team(association: Association, starts: &[Pose], l: usize) -> Distrib
 fn v1_team(starts: &[Pose], l: usize) -> DistributedTeam<V1Vehicle> {
     let f = FilterConfig { particles: 30, ..FilterConfig::default() };
     let area = GridArea { min_x: -160.0, max_x: 220.0, min_y: -160.0, max_y: 170.0 };
-    let grid = Arc::new(Grid::new(&area, &GridConfig::paper(&f)).unwrap());
+    let grid = Arc::new(Grid::new(&area, &GridConfig::of_filter(&f)).unwrap());
     DistributedTeam::new(
         starts.iter().enumerate().map(|(i, p)| V1Vehicle::new(i, &f, Arc::clone(&grid), *p, 11 + i as u64)).collect(),
         l,

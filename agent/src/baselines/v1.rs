@@ -49,6 +49,15 @@
 //!   of Δ in (40)-(41); where neither has looked, the two grids are identical and Remark 4
 //!   copies them (distance (45) exactly 0 ≤ `consensus_epsilon`). The other fusion settings
 //!   (gate, pairing, own-unmatched rule) are DMV-PHD-SLAM's.
+//! - **A grid component in the fusion is the flat density it stands for** (2026-12-22,
+//!   [`crate::fusion::FlatPrior`], set by [`v1_filter_config`]): a landmark paired with a grid
+//!   cell of the other map takes the cell's level ℓ = w / b² as the Δ of (40)-(41), instead of
+//!   being multiplied with that one Gaussian, which moved it towards the bin's centre at every
+//!   fusion (by up to ~0.3 m with 3.75 m² cells; [`crate::fusion`]'s `flat` module has the
+//!   arithmetic). A grid cell is told from a landmark by its covariance, which the correction
+//!   keeps for a missed cell and changes for a detected one.
+//! - **The grid's shape is a scenario key**, `[filter.v1_grid]` `bin` and `beta` (the paper's 5 m
+//!   and 1.8 by default), since β's meaning is our reading; see "Measured" for what it changes.
 //! - **J_max.** The paper gives only T_P and T_M; our reducer also caps the component count
 //!   (`reducer.max_components`, 2 000 for DMV-PHD-SLAM), which would cut the grid. V1 raises the
 //!   cap by the grid size.
@@ -97,12 +106,36 @@
 //! (whole-map fusion): 68.8 m, OSPA 19.3 m, fusion 74 ms. With the viewpoint, so that Remark 4's
 //! collective-FoV scope applies (the paper: V1 adopts Remark 4), trial 0: 37.3 m, OSPA 18.3 m;
 //! the same with `fusion_gate = 30`, which matches the pairs that pose errors carry beyond
-//! T_ω = 5 instead of zeroing both: 9.5 m, OSPA 17.4 m. V1 at L ≥ 1 is still far from the
-//! paper's 2.78 m.
+//! T_ω = 5 instead of zeroing both: 9.5 m, OSPA 17.4 m.
+//!
+//! 2026-12-22, `dmvslam run --algorithm dmv-phd-slam-v1 -L N --trials 4` (seed 1, trials 0-3,
+//! localization m / OSPA m, per trial in brackets):
+//!
+//! | | L = 0 | L = 1 | L = 2 |
+//! |---|---|---|---|
+//! | before the flat rule, β = 1.8 | 1.85 / 16.00 | 27.19 / 17.10 (42.5 30.7 33.9 1.7) | |
+//! | flat rule, β = 1.8 (the default) | 1.85 (unchanged: no fusion) | 15.13 / 16.84 (6.4 45.0 2.6 6.6) | 13.96 / 17.08 (9.1 21.8 23.1 1.9) |
+//! | flat rule, β = 3.24 | | 7.25 / 15.89 (2.6 0.9 23.7 1.8) | |
+//! | flat rule, β = 7.2 | 1.70 / 15.99 | 1.95 / 15.50 (1.3 2.2 2.3 2.0) | |
+//! | Gaussian products, β = 7.2 | | 1.64 / 15.44 (1.2 2.1 1.0 2.2) | |
+//!
+//! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
+//! with.) So at the paper's β, under our reading of it, V1's consensus still collapses on some
+//! trials; with grid components four times as wide it does not, and L = 1 is then level with
+//! L = 0 (the paper: 4.37 → 2.78 m). What the width changes is not isolated: the births are not
+//! it (one landmark seen four times from 100 m ends as one component of the same weight and
+//! covariance at β = 1.8, 3.24 and 7.2), and
+//! neither is the fusion gate's reach (`fusion_gate = 20` with β = 1.8: 17.75 m). Counted over
+//! trial 0 at L = 1 (`cargo run --release -p dmv-fabric --example v1_fusion_diag`: every
+//! fusion, each landmark of weight ≥ 0.5 of a vehicle's MAP particle),
+//! fewer than 1 % of the landmarks lose their weight in a fusion at either β (184 of 22 957 at
+//! 1.8, 233 of 45 598 at 7.2), but the maps at 1.8 hold half as many (18-22 landmarks per
+//! vehicle at the end against 44-49; 31-34 at L = 0).
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
 use crate::config::{EstimateKind, FilterConfig};
+use crate::fusion::FlatPrior;
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
 use crate::models::{Control, Measurement, Pose};
@@ -138,11 +171,12 @@ pub struct GridConfig {
 }
 
 impl GridConfig {
-    /// The paper's grid (b = 5 m, β = 1.8) at the level of `cfg`'s Δ (a caller that knows the map's
-    /// density sets `density` to it).
+    /// The grid of `cfg.v1_grid` (the paper's b = 5 m, β = 1.8 unless a scenario sets
+    /// `[filter.v1_grid]`) at the level of `cfg`'s Δ (a caller that knows the map's density sets
+    /// `density` to it).
     #[must_use]
-    pub fn paper(cfg: &FilterConfig) -> Self {
-        Self { bin: PAPER_BIN, beta: PAPER_BETA, density: cfg.delta }
+    pub fn of_filter(cfg: &FilterConfig) -> Self {
+        Self { bin: cfg.v1_grid.bin, beta: cfg.v1_grid.beta, density: cfg.delta }
     }
 }
 
@@ -244,6 +278,19 @@ impl Grid {
         self.cov
     }
 
+    /// The area `b²` of one bin.
+    #[must_use]
+    pub fn cell_area(&self) -> f64 {
+        self.bin * self.bin
+    }
+
+    /// The grid as the fusion's flat prior: its components are fused as the density of their
+    /// cell ([`FlatPrior`]).
+    #[must_use]
+    pub fn flat_prior(&self) -> FlatPrior {
+        FlatPrior { cov: self.cov, cell_area: self.cell_area() }
+    }
+
     /// `∫ D₀ = Σ ρ b²`: the expected number of landmarks of the flat prior.
     #[must_use]
     pub fn integral(&self) -> f64 {
@@ -287,8 +334,9 @@ impl Grid {
     }
 }
 
-/// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0, a
-/// component cap raised by the grid size, no broadcast frame variance and no
+/// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0, the grid
+/// as the fusion's flat prior ([`Grid::flat_prior`]), a component cap raised by the grid size,
+/// no broadcast frame variance and no
 /// `broadcast_estimate` of its own (V1 is the paper's earlier version and sends its estimate
 /// of the `estimate` kind as it is; widening its landmarks by paper-sim's 4 m² gave 44.5 m
 /// against 42.5 m at L = 1, trial 0); everything else is DMV-PHD-SLAM's.
@@ -298,6 +346,7 @@ pub fn v1_filter_config(dmv: &FilterConfig, grid: &Grid) -> FilterConfig {
     cfg.delta = 0.0;
     cfg.broadcast_frame_variance = 0.0;
     cfg.broadcast_estimate = None;
+    cfg.fusion_flat_prior = Some(grid.flat_prior());
     cfg.reducer.max_components = dmv.reducer.max_components.saturating_add(grid.len());
     cfg
 }

@@ -18,7 +18,7 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 #[test]
 fn paper_grid_integrates_to_the_expected_landmark_count() {
     let f = FilterConfig::default();
-    let g = Grid::new(&PAPER_AREA, &GridConfig::paper(&f)).unwrap();
+    let g = Grid::new(&PAPER_AREA, &GridConfig::of_filter(&f)).unwrap();
     assert_eq!(g.dims(), (180, 180));
     assert_eq!(g.len(), 32_400);
     assert!(close(g.weight(), 2.623_456_790_123_457e-3, 1e-12), "{}", g.weight());
@@ -37,7 +37,7 @@ fn paper_grid_integrates_to_the_expected_landmark_count() {
 #[test]
 fn paper_grid_is_flat_to_the_poisson_sum() {
     let f = FilterConfig::default();
-    let g = Grid::new(&PAPER_AREA, &GridConfig::paper(&f)).unwrap();
+    let g = Grid::new(&PAPER_AREA, &GridConfig::of_filter(&f)).unwrap();
     let rho = f.delta;
     for (point, factor) in [
         (Vector2::new(452.5, 452.5), 1.217_846_67),
@@ -68,7 +68,7 @@ fn partial_bins_and_bad_parameters() {
 
 #[test]
 fn untouched_index_recognises_only_exact_grid_components() {
-    let g = Grid::new(&PAPER_AREA, &GridConfig::paper(&FilterConfig::default())).unwrap();
+    let g = Grid::new(&PAPER_AREA, &GridConfig::of_filter(&FilterConfig::default())).unwrap();
     for k in [0, 181, 32_399] {
         assert_eq!(g.untouched_index(&g.component(k)), Some(k));
     }
@@ -84,7 +84,7 @@ fn untouched_index_recognises_only_exact_grid_components() {
 fn small() -> (FilterConfig, Arc<Grid>) {
     let f = FilterConfig { particles: 8, ..FilterConfig::default() };
     let area = GridArea { min_x: -200.0, max_x: 300.0, min_y: -200.0, max_y: 200.0 };
-    (f.clone(), Arc::new(Grid::new(&area, &GridConfig::paper(&f)).unwrap()))
+    (f.clone(), Arc::new(Grid::new(&area, &GridConfig::of_filter(&f)).unwrap()))
 }
 
 /// V1 sends its estimate as it is, whatever frame variance and broadcast estimate the
@@ -210,6 +210,47 @@ fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
         best.iter().all(|c| (c.mean - Vector2::new(-60.0, 0.0)).norm() > 5.0),
         "the area both see now, which the explorer emptied, is emptied"
     );
+}
+
+/// A landmark only the explorer holds, fused into a vehicle that still holds the flat grid
+/// there, is the explorer's landmark powered to 1 − π and scaled by the grid's level to the
+/// power π ((41) with Δ = ρ, [`crate::fusion::FlatPrior`]): the same mean bit for bit, not
+/// moved towards the centre of the bin it lies in, covariance P/(1 − π). The explorer scans
+/// twice so that its missed grid components in view (0.02 ρ b² after one scan, which Remark 4
+/// would pair with the other's untouched ones) are pruned.
+#[test]
+fn a_transferred_landmark_keeps_its_mean_against_the_flat_grid() {
+    let (f, grid) = small();
+    let pose = Pose::new(0.0, 0.0, 0.0);
+    let z = [Measurement::new(40.0, 0.2)];
+    let mut explorer = V1Vehicle::new(0, &f, Arc::clone(&grid), pose, 1);
+    explorer.observe_initial(&z);
+    explorer.local_step(&Control::new(0.0, 0.0), &Scan::unlabelled(&z)).unwrap();
+    let msg = explorer.broadcast_map();
+    let sent: Vec<&Component> = msg.components.iter().filter(|c| c.weight > 0.5).collect();
+    assert_eq!(sent.len(), 1, "one landmark sent: {sent:?}");
+    let lm = *sent[0];
+    assert!(grid.untouched_index(&lm).is_none() && lm.cov != grid.cov());
+    // the landmark alone (the lighter components the broadcast also holds near it would be
+    // transferred too and merged with it by the reducer); the other vehicle looks the other
+    // way, so its grid near the landmark is untouched
+    let only = GmMap { components: vec![lm], ..msg };
+    let mut other = V1Vehicle::new(1, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, std::f64::consts::PI), 2);
+    other.fuse(0.5, &[(0.5, &only)]);
+    let powered = lm.power(0.5);
+    let level = grid.weight() / grid.cell_area();
+    for p in other.vehicle().particles() {
+        let got: Vec<&Component> = p.map.iter().filter(|c| (c.mean - lm.mean).norm() < 5.0).collect();
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert_eq!(got[0].mean, lm.mean, "not pulled towards a bin centre");
+        assert!(
+            close(got[0].weight, powered.weight * level.sqrt(), 1e-12),
+            "{} vs {}",
+            got[0].weight,
+            powered.weight * level.sqrt()
+        );
+        assert!((got[0].cov - lm.cov * 2.0).abs().max() < 1e-12);
+    }
 }
 
 /// V1 through `DistributedTeam`, two linked vehicles, L = 1, with a few landmarks: run A ==

@@ -88,6 +88,7 @@ impl StepCache {
         let entries = &self.entries;
         let components = assemble(
             own,
+            pi,
             pairs,
             &step.other,
             cfg,
