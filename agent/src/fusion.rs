@@ -346,8 +346,8 @@ fn gated_partners(c: &Component, pi_own: f64, other: &PoweredMap, gate: f64, out
 }
 
 /// Steps 3-5 of [`fuse_pair`], given the gated `pairs` in (k, n) order: Remark 4 copies,
-/// products of the selected pairs (47) (with a flat partner, [`flat::flat_pair`]), then the
-/// unmatched components (40)-(41). `pi` is the own exponent. `power(k)` is
+/// products of the selected pairs (47), then the unmatched components (40)-(41) (with a flat
+/// prior, [`flat::FlatSides`]). `pi` is the own exponent. `power(k)` is
 /// own component k raised to π (43) and `own_unmatched(k, power)` its fused form when it has no
 /// partner; both are asked only for the components that are not Remark 4 copies. These depend
 /// on the component alone; the copies, the pairing and the unmatched sets depend on the whole
@@ -380,8 +380,13 @@ fn assemble(
     own_pow
         .extend(own.iter().zip(&*own_copied).enumerate().map(|(k, (c, &copied))| if copied { *c } else { power(k) }));
 
-    // Step 4: copies and products, in (k, n) order.
-    let selected = select_pairs(pairs, own_copied, other_copied, cfg.pairing, selection);
+    // Step 4: copies and products, in (k, n) order. Flat components take no part in the
+    // products: a pair with one ([`flat`]) is handled with the unmatched ones below.
+    let flats = cfg.flat.map(|f| flat::FlatSides::new(&f, own, &other.flat_scale, pairs, own_copied, other_copied));
+    let selected = match &flats {
+        None => select_pairs(pairs, own_copied, other_copied, cfg.pairing, selection),
+        Some(f) => select_pairs(pairs, &f.own_blocked, &f.other_blocked, cfg.pairing, selection),
+    };
     reset(own_fused, own_pow.len());
     reset(other_fused, other.powered.len());
     let mut out = Vec::with_capacity(pairs.len() + own_pow.len() + other.powered.len());
@@ -389,15 +394,8 @@ fn assemble(
         if p.consensus {
             out.push(own[p.k]);
         } else if sel {
-            let other_scale = other.flat_scale.get(p.n).copied().flatten();
-            if let Some(f) =
-                flat::flat_pair(cfg.flat.as_ref(), pi, &own[p.k], &own_pow[p.k], other_scale, &other.powered[p.n])
-            {
-                out.extend(f);
-                own_fused[p.k] = true;
-                other_fused[p.n] = true;
-            } else if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
-                // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
+            // `product` fails only if P_k + P_n is singular, and then the gate was infinite.
+            if let Some(f) = own_pow[p.k].product(&other.powered[p.n]) {
                 out.push(f);
                 own_fused[p.k] = true;
                 other_fused[p.n] = true;
@@ -405,15 +403,25 @@ fn assemble(
         }
     }
 
-    // Step 5: unmatched components, (40) and (41) (see [`unmatched`]).
+    // Step 5: unmatched components, (40) and (41) (see [`unmatched`]); with a flat prior, a
+    // landmark with a flat partner takes that partner's level as Δ.
     for (k, a) in own_pow.iter().enumerate() {
         if !own_copied[k] && !own_fused[k] {
-            out.push(own_unmatched(k, a));
+            match flats.as_ref().and_then(|f| f.own_scale(k)) {
+                Some(scale) => out.push(Component { weight: a.weight * scale, ..*a }),
+                None => out.push(own_unmatched(k, a)),
+            }
         }
     }
     for (n, b) in other.unmatched.iter().enumerate() {
         if !other_copied[n] && !other_fused[n] {
-            out.push(*b);
+            match flats.as_ref().and_then(|f| f.other_level(n)) {
+                Some(level) => {
+                    let c = other.powered[n];
+                    out.push(Component { weight: c.weight * level.powf(pi), ..c });
+                }
+                None => out.push(*b),
+            }
         }
     }
     out
@@ -720,8 +728,10 @@ impl Neighbourhood {
 pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
     let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
     let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
-    let b_scale: Vec<Option<f64>> =
-        other.components.iter().map(|c| cfg.flat.and_then(|f| f.level(c)).map(|l| l.powf(1.0 - pi))).collect();
+    let b_scale: Vec<Option<f64>> = match cfg.flat {
+        Some(f) => other.components.iter().map(|c| f.level(c).map(|l| l.powf(1.0 - pi))).collect(),
+        None => Vec::new(),
+    };
     let t: Vec<Vec<f64>> = a.iter().map(|x| b.iter().map(|y| x.gate_distance(y)).collect()).collect();
     let mut consumed_a = vec![false; a.len()];
     let mut consumed_b = vec![false; b.len()];
@@ -745,7 +755,11 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
         }
     }
     let mut selection = Selection::default();
-    let selected = select_pairs(&pairs, &consumed_a, &consumed_b, cfg.pairing, &mut selection);
+    let flats = cfg.flat.map(|f| flat::FlatSides::new(&f, &own.components, &b_scale, &pairs, &consumed_a, &consumed_b));
+    let selected = match &flats {
+        None => select_pairs(&pairs, &consumed_a, &consumed_b, cfg.pairing, &mut selection),
+        Some(f) => select_pairs(&pairs, &f.own_blocked, &f.other_blocked, cfg.pairing, &mut selection),
+    };
     let mut out = Vec::new();
     let mut used_a = vec![false; a.len()];
     let mut used_b = vec![false; b.len()];
@@ -754,12 +768,7 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
         if p.consensus {
             out.push(own.components[k]);
         } else if sel {
-            let flat = flat::flat_pair(cfg.flat.as_ref(), pi, &own.components[k], &a[k], b_scale[n], &b[n]);
-            if let Some(f) = flat {
-                out.extend(f);
-                used_a[k] = true;
-                used_b[n] = true;
-            } else if let Some(f) = a[k].product(&b[n]) {
+            if let Some(f) = a[k].product(&b[n]) {
                 out.push(f);
                 used_a[k] = true;
                 used_b[n] = true;
@@ -769,10 +778,16 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
     let d = own.delta;
     let rule = UnmatchedRule::new(pi, d);
     for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
-        out.push(cfg.own_unmatched_component(&own.components[k], &a[k], &rule));
+        match flats.as_ref().and_then(|f| f.own_scale(k)) {
+            Some(scale) => out.push(Component { weight: a[k].weight * scale, ..a[k] }),
+            None => out.push(cfg.own_unmatched_component(&own.components[k], &a[k], &rule)),
+        }
     }
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
-        out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta));
+        match flats.as_ref().and_then(|f| f.other_level(n)) {
+            Some(level) => out.push(Component { weight: b[n].weight * level.powf(pi), ..b[n] }),
+            None => out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta)),
+        }
     }
     GmMap { components: out, delta: d, viewpoint: None }
 }

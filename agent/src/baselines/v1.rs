@@ -50,11 +50,12 @@
 //!   copies them (distance (45) exactly 0 ≤ `consensus_epsilon`). The other fusion settings
 //!   (gate, pairing, own-unmatched rule) are DMV-PHD-SLAM's.
 //! - **A grid component in the fusion is the flat density it stands for** (2026-12-22,
-//!   [`crate::fusion::FlatPrior`], set by [`v1_filter_config`]): a landmark paired with a grid
-//!   cell of the other map takes the cell's level ℓ = w / b² as the Δ of (40)-(41), instead of
-//!   being multiplied with that one Gaussian, which moved it towards the bin's centre at every
-//!   fusion (by up to ~0.3 m with 3.75 m² cells; [`crate::fusion`]'s `flat` module has the
-//!   arithmetic). A grid cell is told from a landmark by its covariance, which the correction
+//!   [`crate::fusion::FlatPrior`], set by [`v1_filter_config`]): grid cells are never multiplied
+//!   in (47); a landmark left unmatched that is gated with a grid cell of the other map takes
+//!   the cell's level ℓ = w / b² as the Δ of (40)-(41), whether or not that cell is also a
+//!   Remark 4 copy. Multiplied with that one Gaussian, the landmark moved towards the bin's centre
+//!   at every fusion (by up to ~0.3 m with 3.75 m² cells; [`crate::fusion`]'s `flat` module has
+//!   the arithmetic). A grid cell is told from a landmark by its covariance, which the correction
 //!   keeps for a missed cell and changes for a detected one.
 //! - **The grid's shape is a scenario key**, `[filter.v1_grid]` `bin` and `beta` (the paper's 5 m
 //!   and 1.8 by default), since β's meaning is our reading; see "Measured" for what it changes.
@@ -113,20 +114,24 @@
 //!
 //! | | L = 0 | L = 1 | L = 2 |
 //! |---|---|---|---|
-//! | before the flat rule, β = 1.8 | 1.85 / 16.00 | 27.19 / 17.10 (42.5 30.7 33.9 1.7) | |
-//! | flat rule, β = 1.8 (the default) | 1.85 (unchanged: no fusion) | 15.13 / 16.84 (6.4 45.0 2.6 6.6) | 13.96 / 17.08 (9.1 21.8 23.1 1.9) |
-//! | flat rule, β = 3.24 | | 7.25 / 15.89 (2.6 0.9 23.7 1.8) | |
-//! | flat rule, β = 7.2 | 1.70 / 15.99 | 1.95 / 15.50 (1.3 2.2 2.3 2.0) | |
+//! | Gaussian products (before), β = 1.8 | 1.85 / 16.00 | 27.19 / 17.10 (42.5 30.7 33.9 1.7) | |
+//! | cells paired one to one (first version), β = 1.8 | | 15.13 / 16.84 (6.4 45.0 2.6 6.6) | 13.96 / 17.08 (9.1 21.8 23.1 1.9) |
+//! | **cells outside the pairing (now)**, β = 1.8 | 1.85 (no fusion) | **5.22 / 16.52** (8.4 4.4 2.0 6.1) | 19.21 / 17.16 (11.4 33.6 21.4 10.4) |
+//! | cells paired one to one, β = 3.24 | | 7.25 / 15.89 (2.6 0.9 23.7 1.8) | |
+//! | cells paired one to one, β = 7.2 | 1.70 / 15.99 | 1.95 / 15.50 (1.3 2.2 2.3 2.0) | |
+//! | cells outside the pairing (now), β = 7.2 | | 4.62 / 15.43 (1.3 14.9 1.1 1.2) | |
 //! | Gaussian products, β = 7.2 | | 1.64 / 15.44 (1.2 2.1 1.0 2.2) | |
 //!
 //! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
-//! with.) So at the paper's β, under our reading of it, V1's consensus still collapses on some
-//! trials; with grid components four times as wide it does not, and L = 1 is then level with
-//! L = 0 (the paper: 4.37 → 2.78 m). What the width changes is not isolated: the births are not
+//! with.) So at the paper's β, under our reading of it, V1's consensus is still worse than no
+//! consensus (the paper: 4.37 → 2.78 m), and the current rule is better than the first at L = 1
+//! but worse at L = 2; with grid components four times as wide it is level
+//! with L = 0 on three trials of four, and one trial diverges or not depending on the rule (4
+//! trials are few for a failure this bimodal). What the width changes is not isolated: the births are not
 //! it (one landmark seen four times from 100 m ends as one component of the same weight and
 //! covariance at β = 1.8, 3.24 and 7.2), and
 //! neither is the fusion gate's reach (`fusion_gate = 20` with β = 1.8: 17.75 m). Counted over
-//! trial 0 at L = 1 (`cargo run --release -p dmv-fabric --example v1_fusion_diag`: every
+//! trial 0 at L = 1 with the first version (`cargo run --release -p dmv-fabric --example v1_fusion_diag`: every
 //! fusion, each landmark of weight ≥ 0.5 of a vehicle's MAP particle),
 //! fewer than 1 % of the landmarks lose their weight in a fusion at either β (184 of 22 957 at
 //! 1.8, 233 of 45 598 at 7.2), but the maps at 1.8 hold half as many (18-22 landmarks per

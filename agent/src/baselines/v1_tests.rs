@@ -215,9 +215,7 @@ fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
 /// A landmark only the explorer holds, fused into a vehicle that still holds the flat grid
 /// there, is the explorer's landmark powered to 1 − π and scaled by the grid's level to the
 /// power π ((41) with Δ = ρ, [`crate::fusion::FlatPrior`]): the same mean bit for bit, not
-/// moved towards the centre of the bin it lies in, covariance P/(1 − π). The explorer scans
-/// twice so that its missed grid components in view (0.02 ρ b² after one scan, which Remark 4
-/// would pair with the other's untouched ones) are pruned.
+/// moved towards the centre of the bin it lies in, covariance P/(1 − π).
 #[test]
 fn a_transferred_landmark_keeps_its_mean_against_the_flat_grid() {
     let (f, grid) = small();

@@ -1,6 +1,5 @@
 //! A flat prior represented by Gaussian components (DMV-PHD-SLAM-V1's grid,
-//! [`crate::baselines::v1`]), and what the fusion (47) does with a pair of which one side is such
-//! a component.
+//! [`crate::baselines::v1`]), and what the fusion (39)-(47) does with such components.
 //!
 //! Each grid component stands for the flat density of its cell, not for a landmark: the sum of
 //! the grid is nearly constant, `ρ`, while any one component is a bump of width `√(β b²/12)`.
@@ -10,17 +9,21 @@
 //! persists) and scales its weight by how far off-centre it happens to lie. Fused against the
 //! density the grid stands for, the geometric mean (35) of a component `w N(m; μ, P)` with the
 //! constant `ℓ` is `[w N]^π ℓ^(1−π)`, which is (40) with Δ = ℓ: the powered component, unmoved,
-//! scaled by `ℓ^(1−π)`. That is what a pair with a flat partner gives here; the flat partner
-//! is consumed, since where one vehicle holds a landmark (not its flat prior) it has looked, and
-//! its Δ there is 0 (V1 has no Δ). Two flat components that are gated but not in consensus
-//! (Remark 4 copies identical ones) lie in cells each vehicle has looked at and the other not,
-//! so each meets the other side's 0 there and both are dropped.
+//! scaled by `ℓ^(1−π)`. That is what a landmark left unmatched gives here when it is gated with
+//! a flat component of the other map ([`FlatSides`]). Flat components are never multiplied: they
+//! are Remark 4 copies (identical cells: neither vehicle has looked) or unmatched, and then (40)-
+//! (41) with V1's Δ = 0 drop them (the other vehicle has looked there: its density is its
+//! landmarks, which come across by the rule above).
 //!
-//! Measured (paper-sim, `dmvslam run --algorithm dmv-phd-slam-v1 -L 1 --trials 4`): V1's
-//! localization error was 27.19 m (42.5, 30.7, 33.9, 1.7 m by trial) before this rule and is
-//! 15.13 m (6.4, 45.0, 2.6, 6.6) with it, against 1.85 m at L = 0; [`crate::baselines::v1`] has
-//! the rest (the grid's width matters more).
+//! A first version paired landmarks with flat cells in the one-to-one selection of (47), so a
+//! cell served one landmark and a cell taken by a Remark 4 copy served none (the landmark then
+//! met V1's Δ = 0 and was dropped). Measured (paper-sim, `dmvslam run --algorithm
+//! dmv-phd-slam-v1 -L 1 --trials 4`): V1's localization error was 27.19 m (42.5, 30.7, 33.9,
+//! 1.7 m by trial) with Gaussian products, 15.13 m (6.4, 45.0, 2.6, 6.6) with that first
+//! version, and is 5.22 m (8.4, 4.4, 2.0, 6.1) with flat partners outside the selection, against
+//! 1.85 m at L = 0; [`crate::baselines::v1`] has the rest.
 
+use super::GatedPair;
 use crate::gaussian::Component;
 use nalgebra::Matrix2;
 
@@ -44,26 +47,69 @@ impl FlatPrior {
     }
 }
 
-/// The fused form of a gated pair selected for (47), when either side is flat; `None` when
-/// neither is (then it is the product of the two powered Gaussians). `own` and `own_pow` are
-/// the own component and its power π; `other_scale` is `ℓ^(1−π)` for a flat other component
-/// of level ℓ ([`FlatPrior::level`] raised to the other's exponent), `other_pow` the other
-/// component raised to `1 − π`. `Some(None)`: both flat, nothing is kept.
-#[must_use]
-pub(super) fn flat_pair(
-    flat: Option<&FlatPrior>,
-    pi: f64,
-    own: &Component,
-    own_pow: &Component,
-    other_scale: Option<f64>,
-    other_pow: &Component,
-) -> Option<Option<Component>> {
-    let own_level = flat.and_then(|f| f.level(own));
-    match (own_level, other_scale) {
-        (None, None) => None,
-        (None, Some(s)) => Some(Some(Component { weight: own_pow.weight * s, ..*own_pow })),
-        (Some(level), None) => Some(Some(Component { weight: other_pow.weight * level.powf(pi), ..*other_pow })),
-        (Some(_), Some(_)) => Some(None),
+/// The flat components of the two maps of one pairwise fusion, and the flat partner each
+/// landmark takes its level from. Flat components take no part in the products (47) (they are
+/// blocked from the pair selection) and are consumed by nothing but Remark 4: a landmark that
+/// ends unmatched takes as its Δ the level of the nearest flat component of the other map it is
+/// gated with (by (45), first in (k, n) order on ties), copied or not, since the other map's
+/// density there is that level whether or not the cell also meets a cell of this map.
+#[derive(Clone, Debug)]
+pub(super) struct FlatSides {
+    /// Remark 4 copies and flat components of the own map: not selectable for (47).
+    pub(super) own_blocked: Vec<bool>,
+    /// The same for the other map.
+    pub(super) other_blocked: Vec<bool>,
+    own_level: Vec<Option<f64>>,
+    other_scale: Vec<Option<f64>>,
+    own_partner: Vec<Option<usize>>,
+    other_partner: Vec<Option<usize>>,
+}
+
+impl FlatSides {
+    /// `other_scale` is `ℓ^(1−π)` for each flat other component (`None` for the others), `pairs`
+    /// every gated pair in (k, n) order, `own_copied` / `other_copied` the Remark 4 copies.
+    #[must_use]
+    pub(super) fn new(
+        flat: &FlatPrior,
+        own: &[Component],
+        other_scale: &[Option<f64>],
+        pairs: &[GatedPair],
+        own_copied: &[bool],
+        other_copied: &[bool],
+    ) -> Self {
+        let own_level: Vec<Option<f64>> = own.iter().map(|c| flat.level(c)).collect();
+        let own_blocked = own_level.iter().zip(own_copied).map(|(l, &c)| c || l.is_some()).collect();
+        let other_blocked = other_scale.iter().zip(other_copied).map(|(s, &c)| c || s.is_some()).collect();
+        let mut own_partner: Vec<Option<(usize, f64)>> = vec![None; own.len()];
+        let mut other_partner: Vec<Option<(usize, f64)>> = vec![None; other_scale.len()];
+        let closer = |best: &Option<(usize, f64)>, t: f64| best.is_none_or(|(_, b)| t < b);
+        for p in pairs {
+            match (own_level[p.k].is_some(), other_scale[p.n].is_some()) {
+                (false, true) if closer(&own_partner[p.k], p.t) => own_partner[p.k] = Some((p.n, p.t)),
+                (true, false) if closer(&other_partner[p.n], p.t) => other_partner[p.n] = Some((p.k, p.t)),
+                _ => {}
+            }
+        }
+        Self {
+            own_blocked,
+            other_blocked,
+            own_level,
+            other_scale: other_scale.to_vec(),
+            own_partner: own_partner.into_iter().map(|p| p.map(|(n, _)| n)).collect(),
+            other_partner: other_partner.into_iter().map(|p| p.map(|(k, _)| k)).collect(),
+        }
+    }
+
+    /// For own landmark `k` with a flat partner n: `ℓ_n^(1−π)`, the factor of (40) with Δ = ℓ_n.
+    #[must_use]
+    pub(super) fn own_scale(&self, k: usize) -> Option<f64> {
+        self.own_partner[k].and_then(|n| self.other_scale[n])
+    }
+
+    /// For other landmark `n` with a flat partner k: `ℓ_k` (the caller raises it to π, (41)).
+    #[must_use]
+    pub(super) fn other_level(&self, n: usize) -> Option<f64> {
+        self.other_partner[n].and_then(|k| self.own_level[k])
     }
 }
 
@@ -102,6 +148,11 @@ mod tests {
     fn landmark(x: f64, y: f64) -> Component {
         Component::new(1.0, Vector2::new(x, y), Matrix2::identity())
     }
+    /// The components the fusion kept with a positive weight (those at weight 0, (40)-(41) with
+    /// Δ = 0, are left to the reducer's pruning).
+    fn positive(m: &GmMap) -> Vec<Component> {
+        m.components.iter().filter(|c| c.weight > 0.0).copied().collect()
+    }
     fn gm(comps: Vec<Component>) -> GmMap {
         GmMap { components: comps, delta: 0.0, viewpoint: None }
     }
@@ -132,8 +183,9 @@ mod tests {
             fuse_pair(&own, 0.5, &other, &cfg(Some(flat()))),
             fuse_pair_reference(&own, 0.5, &other, &cfg(Some(flat()))),
         ] {
-            assert_eq!(f.components.len(), 1);
-            let c = f.components[0];
+            let kept = positive(&f);
+            assert_eq!(kept.len(), 1, "{kept:?}");
+            let c = kept[0];
             assert!((c.weight - w).abs() < 1e-12, "{}", c.weight);
             assert_eq!(c.mean, Vector2::new(0.0, 0.0));
             assert!((c.cov - Matrix2::identity() * 2.0).abs().max() < 1e-12);
@@ -157,8 +209,9 @@ mod tests {
             fuse_pair(&own, 0.3, &other, &cfg(Some(flat()))),
             fuse_pair_reference(&own, 0.3, &other, &cfg(Some(flat()))),
         ] {
-            assert_eq!(f.components.len(), 1);
-            let c = f.components[0];
+            let kept = positive(&f);
+            assert_eq!(kept.len(), 1, "{kept:?}");
+            let c = kept[0];
             assert!((c.weight - w).abs() < 1e-12, "{} vs {w}", c.weight);
             assert_eq!(c.mean, Vector2::new(0.0, 0.0));
             assert!((c.cov - Matrix2::identity() / 0.7).abs().max() < 1e-12);
@@ -166,8 +219,8 @@ mod tests {
     }
 
     /// Identical cells are Remark 4 copies; neighbouring cells that gate each other (5 m apart:
-    /// T = 25 / (2 · 3.75 + 2 · 3.75) = 1.67) are both dropped; a landmark matched with a
-    /// landmark is still the product.
+    /// T = 25 / (2 · 3.75 + 2 · 3.75) = 1.67) are never multiplied and end unmatched, at weight 0;
+    /// a landmark matched with a landmark is still the product.
     #[test]
     fn cells_copy_or_drop_and_landmarks_still_multiply() {
         let own = gm(vec![cell(2.5, 2.5), cell(7.5, 2.5), landmark(50.0, 50.0)]);
@@ -176,10 +229,33 @@ mod tests {
             fuse_pair(&own, 0.5, &other, &cfg(Some(flat()))),
             fuse_pair_reference(&own, 0.5, &other, &cfg(Some(flat()))),
         ] {
-            assert_eq!(f.components.len(), 2, "{:?}", f.components);
-            assert_eq!(f.components[0], cell(2.5, 2.5));
+            let kept = positive(&f);
+            assert_eq!(kept.len(), 2, "{:?}", f.components);
+            assert_eq!(kept[0], cell(2.5, 2.5));
             let product = own.components[2].power(0.5).product(&other.components[2].power(0.5)).unwrap();
-            assert_eq!(f.components[1], product);
+            assert_eq!(kept[1], product);
+            assert_eq!(f.components.len(), 4, "the two lone cells are there at weight 0 (Δ = 0), for the reducer");
+        }
+    }
+
+    /// A cell that is a Remark 4 copy still gives its level: both maps hold the untouched cell at
+    /// (2.5, 2.5), the neighbour also a landmark at (3, 3) (gated with it: T = 0.5 / 9.5). The
+    /// cell is copied, and the landmark comes across as `[N]^½ · ρ^½` = 0.050133 at its own mean.
+    /// (Paired one to one with cells, it found its only cell taken by the copy and met Δ = 0.)
+    #[test]
+    fn a_cell_copied_by_remark4_still_gives_its_level() {
+        let own = gm(vec![cell(2.5, 2.5)]);
+        let other = gm(vec![cell(2.5, 2.5), landmark(3.0, 3.0)]);
+        let w = (2.0 * PI).sqrt() / 0.5 * RHO.sqrt();
+        for f in [
+            fuse_pair(&own, 0.5, &other, &cfg(Some(flat()))),
+            fuse_pair_reference(&own, 0.5, &other, &cfg(Some(flat()))),
+        ] {
+            let kept = positive(&f);
+            assert_eq!(kept.len(), 2, "{kept:?}");
+            assert_eq!(kept[0], cell(2.5, 2.5));
+            assert_eq!(kept[1].mean, Vector2::new(3.0, 3.0));
+            assert!((kept[1].weight - w).abs() < 1e-12, "{}", kept[1].weight);
         }
     }
 
