@@ -380,8 +380,7 @@ fn assemble(
     own_pow
         .extend(own.iter().zip(&*own_copied).enumerate().map(|(k, (c, &copied))| if copied { *c } else { power(k) }));
 
-    // Step 4: copies and products, in (k, n) order. Flat components take no part in the
-    // products: a pair with one ([`flat`]) is handled with the unmatched ones below.
+    // Step 4: copies and products, in (k, n) order; flat components ([`flat`]) take no part.
     let flats = cfg.flat.map(|f| flat::FlatSides::new(&f, own, &other.flat_scale, pairs, own_copied, other_copied));
     let selected = match &flats {
         None => select_pairs(pairs, own_copied, other_copied, cfg.pairing, selection),
@@ -403,8 +402,7 @@ fn assemble(
         }
     }
 
-    // Step 5: unmatched components, (40) and (41) (see [`unmatched`]); with a flat prior, a
-    // landmark with a flat partner takes that partner's level as Δ.
+    // Step 5: unmatched components, (40)-(41) ([`unmatched`]); with a flat partner, its level as Δ.
     for (k, a) in own_pow.iter().enumerate() {
         if !own_copied[k] && !own_fused[k] {
             match flats.as_ref().and_then(|f| f.own_scale(k)) {
@@ -584,8 +582,7 @@ impl Neighbourhood {
                         exponent: w / next,
                         components: outside.into_iter().filter(|c| c.weight >= min_weight).collect(),
                     });
-                    let inside = GmMap { components: inside, ..*map };
-                    (PoweredMap::new(&inside, w / next, cfg.flat.as_ref()), import)
+                    (PoweredMap::new(&GmMap { components: inside, ..*map }, w / next, cfg.flat.as_ref()), import)
                 }
             };
             steps.push(ChainStep { own_exponent: c / next, other, scope, import });
