@@ -160,10 +160,7 @@ impl PoweredMap {
         let index = XIndex::new(&powered);
         let rule = UnmatchedRule::new(exponent, map.delta);
         let unmatched = map.components.iter().zip(&powered).map(|(c, p)| rule.apply(c, p)).collect();
-        let flat_scale = match flat {
-            Some(f) => map.components.iter().map(|c| f.level(c).map(|l| l.powf(exponent))).collect(),
-            None => Vec::new(),
-        };
+        let flat_scale = flat.map_or_else(Vec::new, |f| f.scales(&map.components, exponent));
         Self { powered, unmatched, index, flat_scale }
     }
 }
@@ -725,10 +722,7 @@ impl Neighbourhood {
 pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConfig) -> GmMap {
     let a: Vec<Component> = own.components.iter().map(|c| c.power(pi)).collect();
     let b: Vec<Component> = other.components.iter().map(|c| c.power(1.0 - pi)).collect();
-    let b_scale: Vec<Option<f64>> = match cfg.flat {
-        Some(f) => other.components.iter().map(|c| f.level(c).map(|l| l.powf(1.0 - pi))).collect(),
-        None => Vec::new(),
-    };
+    let b_scale = cfg.flat.map_or_else(Vec::new, |f| f.scales(&other.components, 1.0 - pi));
     let t: Vec<Vec<f64>> = a.iter().map(|x| b.iter().map(|y| x.gate_distance(y)).collect()).collect();
     let mut consumed_a = vec![false; a.len()];
     let mut consumed_b = vec![false; b.len()];

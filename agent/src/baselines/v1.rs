@@ -124,18 +124,17 @@
 //!
 //! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
 //! with.) So at the paper's β, under our reading of it, V1's consensus is still worse than no
-//! consensus (the paper: 4.37 → 2.78 m), and the current rule is better than the first at L = 1
-//! but worse at L = 2; with grid components four times as wide it is level
-//! with L = 0 on three trials of four, and one trial diverges or not depending on the rule (4
-//! trials are few for a failure this bimodal). What the width changes is not isolated: the births are not
-//! it (one landmark seen four times from 100 m ends as one component of the same weight and
-//! covariance at β = 1.8, 3.24 and 7.2), and
-//! neither is the fusion gate's reach (`fusion_gate = 20` with β = 1.8: 17.75 m). Counted over
-//! trial 0 at L = 1 with the first version (`cargo run --release -p dmv-fabric --example v1_fusion_diag`: every
-//! fusion, each landmark of weight ≥ 0.5 of a vehicle's MAP particle),
-//! fewer than 1 % of the landmarks lose their weight in a fusion at either β (184 of 22 957 at
-//! 1.8, 233 of 45 598 at 7.2), but the maps at 1.8 hold half as many (18-22 landmarks per
-//! vehicle at the end against 44-49; 31-34 at L = 0).
+//! consensus (the paper: 4.37 → 2.78 m), and the current rule is better than the first at L = 1 but
+//! worse at L = 2; with grid components four times as wide it is level with L = 0 on three trials
+//! of four, and one trial diverges or not depending on the rule (4 trials are few for a failure
+//! this bimodal). What the width changes is not isolated: the births are not it (one landmark seen
+//! four times from 100 m ends as one component of the same weight and covariance at β = 1.8, 3.24
+//! and 7.2), and neither is the fusion gate's reach (`fusion_gate = 20` with β = 1.8: 17.75 m).
+//! Counted over trial 0 at L = 1 with the first version (`cargo run --release -p dmv-fabric
+//! --example v1_fusion_diag`: every fusion, each landmark of weight ≥ 0.5 of a vehicle's MAP
+//! particle), fewer than 1 % of the landmarks lose their weight in a fusion at either β (184 of
+//! 22 957 at 1.8, 233 of 45 598 at 7.2), but the maps at 1.8 hold half as many (18-22 landmarks
+//! per vehicle at the end against 44-49; 31-34 at L = 0).
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};

@@ -45,6 +45,13 @@ impl FlatPrior {
     pub fn level(&self, c: &Component) -> Option<f64> {
         (c.cov == self.cov).then(|| c.weight / self.cell_area)
     }
+
+    /// `ℓ^exponent` for each component of level ℓ ([`Self::level`]), `None` for the others: the
+    /// factor a landmark fused against that component takes, (40)-(41) with Δ = ℓ.
+    #[must_use]
+    pub(super) fn scales(&self, comps: &[Component], exponent: f64) -> Vec<Option<f64>> {
+        comps.iter().map(|c| self.level(c).map(|l| l.powf(exponent))).collect()
+    }
 }
 
 /// The flat components of the two maps of one pairwise fusion, and the flat partner each
@@ -54,25 +61,25 @@ impl FlatPrior {
 /// gated with (by (45), first in (k, n) order on ties), copied or not, since the other map's
 /// density there is that level whether or not the cell also meets a cell of this map.
 #[derive(Clone, Debug)]
-pub(super) struct FlatSides {
+pub(super) struct FlatSides<'a> {
     /// Remark 4 copies and flat components of the own map: not selectable for (47).
     pub(super) own_blocked: Vec<bool>,
     /// The same for the other map.
     pub(super) other_blocked: Vec<bool>,
     own_level: Vec<Option<f64>>,
-    other_scale: Vec<Option<f64>>,
+    other_scale: &'a [Option<f64>],
     own_partner: Vec<Option<usize>>,
     other_partner: Vec<Option<usize>>,
 }
 
-impl FlatSides {
+impl<'a> FlatSides<'a> {
     /// `other_scale` is `ℓ^(1−π)` for each flat other component (`None` for the others), `pairs`
     /// every gated pair in (k, n) order, `own_copied` / `other_copied` the Remark 4 copies.
     #[must_use]
     pub(super) fn new(
         flat: &FlatPrior,
         own: &[Component],
-        other_scale: &[Option<f64>],
+        other_scale: &'a [Option<f64>],
         pairs: &[GatedPair],
         own_copied: &[bool],
         other_copied: &[bool],
@@ -94,7 +101,7 @@ impl FlatSides {
             own_blocked,
             other_blocked,
             own_level,
-            other_scale: other_scale.to_vec(),
+            other_scale,
             own_partner: own_partner.into_iter().map(|p| p.map(|(n, _)| n)).collect(),
             other_partner: other_partner.into_iter().map(|p| p.map(|(k, _)| k)).collect(),
         }
@@ -148,6 +155,11 @@ mod tests {
     fn landmark(x: f64, y: f64) -> Component {
         Component::new(1.0, Vector2::new(x, y), Matrix2::identity())
     }
+    /// `fuse_pair` and `fuse_pair_reference` with the flat prior: every case is checked on both.
+    fn with_flat_prior(own: &GmMap, pi: f64, other: &GmMap) -> [GmMap; 2] {
+        let c = cfg(Some(flat()));
+        [fuse_pair(own, pi, other, &c), fuse_pair_reference(own, pi, other, &c)]
+    }
     /// The components the fusion kept with a positive weight (those at weight 0, (40)-(41) with
     /// Δ = 0, are left to the reducer's pruning).
     fn positive(m: &GmMap) -> Vec<Component> {
@@ -179,10 +191,7 @@ mod tests {
         let own = gm(vec![landmark(0.0, 0.0)]);
         let other = gm(vec![cell(2.0, 1.0)]);
         let w = (2.0 * PI).sqrt() / 0.5 * RHO.sqrt();
-        for f in [
-            fuse_pair(&own, 0.5, &other, &cfg(Some(flat()))),
-            fuse_pair_reference(&own, 0.5, &other, &cfg(Some(flat()))),
-        ] {
+        for f in with_flat_prior(&own, 0.5, &other) {
             let kept = positive(&f);
             assert_eq!(kept.len(), 1, "{kept:?}");
             let c = kept[0];
@@ -205,10 +214,7 @@ mod tests {
         let own = gm(vec![cell(2.0, 1.0)]);
         let other = gm(vec![landmark(0.0, 0.0)]);
         let w = (2.0 * PI).powf(0.3) / 0.7 * RHO.powf(0.3);
-        for f in [
-            fuse_pair(&own, 0.3, &other, &cfg(Some(flat()))),
-            fuse_pair_reference(&own, 0.3, &other, &cfg(Some(flat()))),
-        ] {
+        for f in with_flat_prior(&own, 0.3, &other) {
             let kept = positive(&f);
             assert_eq!(kept.len(), 1, "{kept:?}");
             let c = kept[0];
@@ -225,10 +231,7 @@ mod tests {
     fn cells_copy_or_drop_and_landmarks_still_multiply() {
         let own = gm(vec![cell(2.5, 2.5), cell(7.5, 2.5), landmark(50.0, 50.0)]);
         let other = gm(vec![cell(2.5, 2.5), cell(12.5, 2.5), landmark(50.5, 50.0)]);
-        for f in [
-            fuse_pair(&own, 0.5, &other, &cfg(Some(flat()))),
-            fuse_pair_reference(&own, 0.5, &other, &cfg(Some(flat()))),
-        ] {
+        for f in with_flat_prior(&own, 0.5, &other) {
             let kept = positive(&f);
             assert_eq!(kept.len(), 2, "{:?}", f.components);
             assert_eq!(kept[0], cell(2.5, 2.5));
@@ -247,10 +250,7 @@ mod tests {
         let own = gm(vec![cell(2.5, 2.5)]);
         let other = gm(vec![cell(2.5, 2.5), landmark(3.0, 3.0)]);
         let w = (2.0 * PI).sqrt() / 0.5 * RHO.sqrt();
-        for f in [
-            fuse_pair(&own, 0.5, &other, &cfg(Some(flat()))),
-            fuse_pair_reference(&own, 0.5, &other, &cfg(Some(flat()))),
-        ] {
+        for f in with_flat_prior(&own, 0.5, &other) {
             let kept = positive(&f);
             assert_eq!(kept.len(), 2, "{kept:?}");
             assert_eq!(kept[0], cell(2.5, 2.5));
