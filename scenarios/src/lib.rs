@@ -30,7 +30,7 @@ mod topology_tests;
 pub use dataset_source::{data_root, trial_inputs, DatasetSource, RecordedDataset};
 pub use scenario::{
     embedded_names, load, load_with, parse, parse_recorded, parse_with, Area, Scenario, ScenarioError, VehicleSpec,
-    WorldModel, MRCLAM_TOML, PAPER_SIM_TOML, VICTORIA_PARK_TOML,
+    WorldModel, MRCLAM_TOML, PAPER_SIM_TOML, SHARED_LOOP_TOML, VICTORIA_PARK_TOML,
 };
 pub use sim::{simulate, stats, SimRun, SimStats, SimStep, VehicleStep};
 pub use topology::{Topology, TopologyError};

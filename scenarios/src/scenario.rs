@@ -66,9 +66,16 @@ pub const PAPER_SIM_TOML: &str = include_str!("../data/paper-sim.toml");
 pub const MRCLAM_TOML: &str = include_str!("../data/mrclam.toml");
 /// The text of the embedded Victoria Park scenario (Section VII-C).
 pub const VICTORIA_PARK_TOML: &str = include_str!("../data/victoria-park.toml");
+/// The text of the embedded shared-loop scenario: paper-sim's world with the four robots on one
+/// shared loop (not in the paper; its file says why).
+pub const SHARED_LOOP_TOML: &str = include_str!("../data/shared-loop.toml");
 
-const EMBEDDED: &[(&str, &str)] =
-    &[("paper-sim", PAPER_SIM_TOML), ("mrclam", MRCLAM_TOML), ("victoria-park", VICTORIA_PARK_TOML)];
+const EMBEDDED: &[(&str, &str)] = &[
+    ("paper-sim", PAPER_SIM_TOML),
+    ("mrclam", MRCLAM_TOML),
+    ("victoria-park", VICTORIA_PARK_TOML),
+    ("shared-loop", SHARED_LOOP_TOML),
+];
 
 /// OSPA cutoff c \[m\] when a scenario names none (Section VII-A).
 pub const DEFAULT_OSPA_CUTOFF: f64 = 20.0;
@@ -82,7 +89,7 @@ pub const MAX_CLUTTER_PER_SCAN: f64 = 10_000.0;
 /// Names accepted by [`load`] without a file.
 #[must_use]
 pub fn embedded_names() -> &'static [&'static str] {
-    &["paper-sim", "mrclam", "victoria-park"]
+    &["paper-sim", "mrclam", "victoria-park", "shared-loop"]
 }
 
 /// The axis-aligned rectangle the world lives in.

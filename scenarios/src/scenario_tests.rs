@@ -95,7 +95,7 @@ fn filter_defaults_come_from_the_world_and_keys_override_one_by_one() {
 fn paper_sim_filter_is_the_default_filter_but_delta_and_the_broadcast() {
     let s = load("paper-sim").unwrap();
     assert_eq!(s.origin, "embedded:paper-sim");
-    assert_eq!(crate::embedded_names(), &["paper-sim", "mrclam", "victoria-park"]);
+    assert_eq!(crate::embedded_names(), &["paper-sim", "mrclam", "victoria-park", "shared-loop"]);
     let d = FilterConfig::default();
     let f = &s.filter;
     assert_eq!((f.particles, f.fusion_gate, f.reducer), (100, 5.0, d.reducer));

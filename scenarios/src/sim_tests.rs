@@ -328,3 +328,41 @@ fn initial_scan_measures_the_landmarks_in_view_of_the_initial_pose() {
         assert!(!got.is_empty());
     }
 }
+
+/// The design of the embedded shared-loop: paper-sim's world and filter, the four robots on one
+/// 600 m square loop (two each way), each completing a lap, links from early on that come and go.
+#[test]
+fn shared_loop_design_constraints() {
+    let s = load("shared-loop").unwrap();
+    let p = load("paper-sim").unwrap();
+    assert_eq!(
+        (s.world, s.filter.clone(), s.dt, s.steps, s.comm_range),
+        (p.world, p.filter.clone(), p.dt, p.steps, p.comm_range)
+    );
+    assert_eq!((s.landmarks.clone(), s.area, s.ospa_cutoff), (p.landmarks.clone(), p.area, p.ospa_cutoff));
+    assert_eq!(s.vehicles.len(), 4);
+    let run = simulate(&s, 0);
+    for (i, spec) in s.vehicles.iter().enumerate() {
+        // on the loop: within the rounded corners' 0.293 R (<= 14.4 m at 4.8 m/s) of a side of the
+        // square [150, 750]², give or take 4 m (simulated: x in [146.3, 751.7], y in [148.2, 750.9]:
+        // legs are rounded to whole steps, and a turn is 16 steps, not the arc)
+        for st in &run.steps {
+            let q = st.vehicles[i].true_pose;
+            let to_side = [q.x - 150.0, 750.0 - q.x, q.y - 150.0, 750.0 - q.y];
+            assert!(to_side.iter().all(|&d| d > -4.0), "vehicle {i} at ({}, {}) leaves the square", q.x, q.y);
+            let nearest = to_side.iter().copied().fold(f64::INFINITY, f64::min);
+            assert!(nearest <= 18.0, "vehicle {i} at ({}, {}) is {nearest} m off the loop", q.x, q.y);
+        }
+        // 0 and 2 counter-clockwise, 1 and 3 clockwise, at least one whole lap each
+        let turned: f64 = spec.controls.iter().take(s.steps).map(|u| u.turn_rate * s.dt).sum();
+        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+        assert!(sign * turned >= 2.0 * std::f64::consts::PI - 1e-9, "vehicle {i} turned {turned} rad");
+    }
+    let st = stats(&run);
+    let first = st.first_link_step.expect("vehicles never meet");
+    assert!(first <= 100, "first link at {first}");
+    for k in 0..=2 {
+        assert!(st.links_per_step.contains(&k), "link count {k} never occurs");
+    }
+    assert!(st.coverage >= 0.8, "coverage {}", st.coverage);
+}

@@ -137,5 +137,11 @@ fn run_names_the_file_line_and_field_of_a_bad_scenario() {
 fn scenarios_lists_the_embedded_ones() {
     let out = run(&args(&["scenarios"]));
     assert!(out.status.success());
-    assert!(String::from_utf8_lossy(&out.stdout).lines().any(|l| l.trim() == "paper-sim"));
+    let listed = String::from_utf8_lossy(&out.stdout).into_owned();
+    for name in ["paper-sim", "mrclam", "victoria-park", "shared-loop"] {
+        assert!(listed.lines().any(|l| l.trim() == name), "{name} not listed: {listed}");
+    }
+    // the simulated ones run by name
+    let out = run(&args(&["run", "--quiet", "--scenario", "shared-loop", "--steps", "20", "-L", "1"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
