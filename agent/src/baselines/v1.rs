@@ -57,6 +57,11 @@
 //!   at every fusion (by up to ~0.3 m with 3.75 m² cells; [`crate::fusion`]'s `flat` module has
 //!   the arithmetic). A grid cell is told from a landmark by its covariance, which the correction
 //!   keeps for a missed cell and changes for a detected one.
+//! - **A grid cell does not hold off an import** (2026-12-22, [`crate::fusion::import`]): the
+//!   neighbour's confirmed landmarks outside the collective field of view are imported where the
+//!   vehicle holds no landmark, and a grid cell is the prior, not a landmark. Before, every such
+//!   landmark was gated with some cell (a cell's 3.75 m² reaches the whole bin), so V1 imported
+//!   nothing; now its OSPA at L = 1 falls from 16.52 to 11.05 m (table below).
 //! - **The grid's shape is a scenario key**, `[filter.v1_grid]` `bin` and `beta` (the paper's 5 m
 //!   and 1.8 by default), since β's meaning is our reading; see "Measured" for what it changes.
 //! - **J_max.** The paper gives only T_P and T_M; our reducer also caps the component count
@@ -116,16 +121,18 @@
 //! |---|---|---|---|
 //! | Gaussian products (before), β = 1.8 | 1.85 / 16.00 | 27.19 / 17.10 (42.5 30.7 33.9 1.7) | |
 //! | cells paired one to one (first version), β = 1.8 | | 15.13 / 16.84 (6.4 45.0 2.6 6.6) | 13.96 / 17.08 (9.1 21.8 23.1 1.9) |
-//! | **cells outside the pairing (now)**, β = 1.8 | 1.85 (no fusion) | **5.22 / 16.52** (8.4 4.4 2.0 6.1) | 19.21 / 17.16 (11.4 33.6 21.4 10.4) |
+//! | cells outside the pairing, β = 1.8 | 1.85 (no fusion) | 5.22 / 16.52 (8.4 4.4 2.0 6.1) | 19.21 / 17.16 (11.4 33.6 21.4 10.4) |
+//! | **the same, cells no longer holding off imports (now)**, β = 1.8 | 1.85 / 16.00 | **7.17 / 11.05** (8.5 6.3 12.2 1.6) | **9.57 / 11.36** (3.2 31.8 1.6 1.7) |
 //! | cells paired one to one, β = 3.24 | | 7.25 / 15.89 (2.6 0.9 23.7 1.8) | |
 //! | cells paired one to one, β = 7.2 | 1.70 / 15.99 | 1.95 / 15.50 (1.3 2.2 2.3 2.0) | |
 //! | cells outside the pairing (now), β = 7.2 | | 4.62 / 15.43 (1.3 14.9 1.1 1.2) | |
 //! | Gaussian products, β = 7.2 | | 1.64 / 15.44 (1.2 2.1 1.0 2.2) | |
 //!
 //! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
-//! with.) So at the paper's β, under our reading of it, V1's consensus is still worse than no
-//! consensus (the paper: 4.37 → 2.78 m), and the current rule is better than the first at L = 1 but
-//! worse at L = 2; with grid components four times as wide it is level with L = 0 on three trials
+//! with.) So at the paper's β, under our reading of it, V1's consensus now lowers the OSPA
+//! (16.00 → 11.05 m at L = 1; the paper: 18.72 → 13.06), but its localization is still worse
+//! than no consensus (the paper: 4.37 → 2.78 m). Without the imports, the flat rule was better
+//! than the first version at L = 1 but worse at L = 2; with grid components four times as wide it is level with L = 0 on three trials
 //! of four, and one trial diverges or not depending on the rule (4 trials are few for a failure
 //! this bimodal). What the width changes is not isolated: the births are not it (one landmark seen
 //! four times from 100 m ends as one component of the same weight and covariance at β = 1.8, 3.24

@@ -45,7 +45,12 @@
 //! fuses the whole map, where nothing is imported; scoped with the import, its first 10 000
 //! steps (`--steps 10000 --trials 2`) gave 0.49 m / 0.69 m against 0.25 m / 0.65 m for the
 //! whole map. DMV-PHD-SLAM-V1 (`--algorithm dmv-phd-slam-v1 -L 1 --trials 1`) gave 42.5 m /
-//! 18.1 m against 37.3 m / 18.3 m: it does not help V1's collapse at L ≥ 1 either.
+//! 18.1 m against 37.3 m / 18.3 m: it did not help V1's collapse at L ≥ 1 either. That was
+//! with V1's grid cells holding off every import (each confirmed landmark is within the gate of
+//! some cell). A flat-prior component ([`super::FlatPrior`]) no longer counts as a landmark the
+//! vehicle holds (2026-12-22). With the flat rule of [`super::flat`] as well, V1 at L = 1 on
+//! trials 0-3 gives 7.17 m / 11.05 m against 5.22 m / 16.52 m, and at L = 2 9.57 / 11.36 against
+//! 19.21 / 17.16 (`agent/src/baselines/v1.rs` has the table).
 //!
 //! Importing with the powered covariance `P/π` of (41) instead of `P` (looser, so that an
 //! import misplaced by the neighbour's pose error pulls the particles less) gave 2.34 / 10.84
@@ -101,7 +106,16 @@ impl Neighbourhood {
         if self.steps.iter().all(|s| s.import.as_ref().is_none_or(|c| c.components.is_empty())) {
             return Vec::new();
         }
-        let own = OwnIndex::new(own);
+        // A flat-prior component (V1's grid) is the prior, not a landmark the vehicle holds: it
+        // does not stand in the way of an import ([`super::flat`] keeps it out of (47) alike).
+        let landmarks: Vec<Component>;
+        let own = match &self.cfg.flat {
+            Some(f) => {
+                landmarks = own.iter().filter(|c| f.level(c).is_none()).copied().collect();
+                OwnIndex::new(&landmarks)
+            }
+            None => OwnIndex::new(own),
+        };
         let mut taken: Vec<Component> = Vec::new();
         for step in &self.steps {
             let Some(cand) = &step.import else { continue };

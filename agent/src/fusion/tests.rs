@@ -649,6 +649,28 @@ fn imports_are_the_confirmed_neighbour_landmarks_outside_that_the_vehicle_lacks(
     assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg).imports(&own).is_empty());
 }
 
+/// With a flat prior (V1's grid), a flat cell of the own map is not a landmark the vehicle holds:
+/// the neighbour's confirmed landmark over it is imported; a landmark of the own map still
+/// holds one off, and without the flat prior the same cell does too.
+#[test]
+fn a_flat_cell_does_not_hold_off_an_import() {
+    let i = Matrix2::identity();
+    let flat = flat_prior();
+    let cell = Component::new(1e-4 * flat.cell_area, Vector2::new(-15.0, 0.0), flat.cov);
+    let own = vec![comp(1.0, 5.0, 0.0, i), cell, comp(1.0, 15.0, 0.0, i)];
+    let over_cell = comp(1.0, -15.2, 0.3, i);
+    let over_landmark = comp(1.0, 15.3, 0.0, i);
+    let mut other = map(1e-4, vec![over_cell, over_landmark]);
+    other.viewpoint = Some(Pose::new(30.0, 0.0, PI));
+    let view = Some(Pose::new(0.0, 0.0, 0.0));
+    let cfg = FusionConfig { scope: Some(sight(10.0)), import_min_weight: Some(0.9), ..CFG };
+    let with_flat = FusionConfig { flat: Some(flat), ..cfg };
+    // the cell is within the gate of the landmark over it (squared distance 0.13 m² against
+    // 5 · (2 + 2.4) = 22 m²), so only the flat prior lets it through
+    assert_eq!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], with_flat).imports(&own), vec![over_cell]);
+    assert!(Neighbourhood::viewed_from(view, 0.5, &[(0.5, &other)], cfg).imports(&own).is_empty());
+}
+
 /// Two neighbours holding the same landmark outside: the first step of the chain imports it,
 /// and the second finds it held (gated with the chain's exponents, ½ | ½ then ⅔ | ⅓).
 #[test]
