@@ -125,18 +125,19 @@
 //! | **the same, cells no longer holding off imports (now)**, β = 1.8 | 1.85 / 16.00 | **7.17 / 11.05** (8.5 6.3 12.2 1.6) | **9.57 / 11.36** (3.2 31.8 1.6 1.7) |
 //! | cells paired one to one, β = 3.24 | | 7.25 / 15.89 (2.6 0.9 23.7 1.8) | |
 //! | cells paired one to one, β = 7.2 | 1.70 / 15.99 | 1.95 / 15.50 (1.3 2.2 2.3 2.0) | |
-//! | cells outside the pairing (now), β = 7.2 | | 4.62 / 15.43 (1.3 14.9 1.1 1.2) | |
+//! | cells outside the pairing, β = 7.2 | | 4.62 / 15.43 (1.3 14.9 1.1 1.2) | |
 //! | Gaussian products, β = 7.2 | | 1.64 / 15.44 (1.2 2.1 1.0 2.2) | |
 //!
 //! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
 //! with.) So at the paper's β, under our reading of it, V1's consensus now lowers the OSPA
 //! (16.00 → 11.05 m at L = 1; the paper: 18.72 → 13.06), but its localization is still worse
 //! than no consensus (the paper: 4.37 → 2.78 m). Without the imports, the flat rule was better
-//! than the first version at L = 1 but worse at L = 2; with grid components four times as wide it is level with L = 0 on three trials
-//! of four, and one trial diverges or not depending on the rule (4 trials are few for a failure
-//! this bimodal). What the width changes is not isolated: the births are not it (one landmark seen
-//! four times from 100 m ends as one component of the same weight and covariance at β = 1.8, 3.24
-//! and 7.2), and neither is the fusion gate's reach (`fusion_gate = 20` with β = 1.8: 17.75 m).
+//! than the first version at L = 1 but worse at L = 2; with grid components four times as wide
+//! it was level with L = 0 on three trials of four, and one trial diverged or not depending on
+//! the rule (4 trials are few for a failure this bimodal). What the width changes is not
+//! isolated: the births are not it (one landmark seen four times from 100 m ends as one
+//! component of the same weight and covariance at β = 1.8, 3.24 and 7.2), and neither is the
+//! fusion gate's reach (`fusion_gate = 20` with β = 1.8: 17.75 m).
 //! Counted over trial 0 at L = 1 with the first version (`cargo run --release -p dmv-fabric
 //! --example v1_fusion_diag`: every fusion, each landmark of weight ≥ 0.5 of a vehicle's MAP
 //! particle), fewer than 1 % of the landmarks lose their weight in a fusion at either β (184 of
