@@ -86,10 +86,10 @@ pub const MAX_STEPS: usize = 10_000_000;
 /// Bound on the mean clutter count per scan, κ · FoV area in (r, φ).
 pub const MAX_CLUTTER_PER_SCAN: f64 = 10_000.0;
 
-/// Names accepted by [`load`] without a file.
+/// Names accepted by [`load`] without a file, in the order of the embedded table.
 #[must_use]
-pub fn embedded_names() -> &'static [&'static str] {
-    &["paper-sim", "mrclam", "victoria-park", "shared-loop"]
+pub fn embedded_names() -> Vec<&'static str> {
+    EMBEDDED.iter().map(|(name, _)| *name).collect()
 }
 
 /// The axis-aligned rectangle the world lives in.

@@ -165,6 +165,16 @@ mod tests {
     fn positive(m: &GmMap) -> Vec<Component> {
         m.components.iter().filter(|c| c.weight > 0.0).copied().collect()
     }
+    /// The fused map keeps exactly one component of positive weight: the landmark at (0, 0), not
+    /// moved, of weight `w` and covariance `cov` (both to 1e-12).
+    fn assert_one_unmoved_landmark(f: &GmMap, w: f64, cov: Matrix2<f64>) {
+        let kept = positive(f);
+        assert_eq!(kept.len(), 1, "{kept:?}");
+        let c = kept[0];
+        assert!((c.weight - w).abs() < 1e-12, "{} vs {w}", c.weight);
+        assert_eq!(c.mean, Vector2::new(0.0, 0.0));
+        assert!((c.cov - cov).abs().max() < 1e-12, "{}", c.cov);
+    }
     fn gm(comps: Vec<Component>) -> GmMap {
         GmMap { components: comps, delta: 0.0, viewpoint: None }
     }
@@ -192,12 +202,7 @@ mod tests {
         let other = gm(vec![cell(2.0, 1.0)]);
         let w = (2.0 * PI).sqrt() / 0.5 * RHO.sqrt();
         for f in with_flat_prior(&own, 0.5, &other) {
-            let kept = positive(&f);
-            assert_eq!(kept.len(), 1, "{kept:?}");
-            let c = kept[0];
-            assert!((c.weight - w).abs() < 1e-12, "{}", c.weight);
-            assert_eq!(c.mean, Vector2::new(0.0, 0.0));
-            assert!((c.cov - Matrix2::identity() * 2.0).abs().max() < 1e-12);
+            assert_one_unmoved_landmark(&f, w, Matrix2::identity() * 2.0);
         }
         // without the flat rule: the product, pulled towards the cell's centre
         let g = fuse_pair(&own, 0.5, &other, &cfg(None));
@@ -215,12 +220,7 @@ mod tests {
         let other = gm(vec![landmark(0.0, 0.0)]);
         let w = (2.0 * PI).powf(0.3) / 0.7 * RHO.powf(0.3);
         for f in with_flat_prior(&own, 0.3, &other) {
-            let kept = positive(&f);
-            assert_eq!(kept.len(), 1, "{kept:?}");
-            let c = kept[0];
-            assert!((c.weight - w).abs() < 1e-12, "{} vs {w}", c.weight);
-            assert_eq!(c.mean, Vector2::new(0.0, 0.0));
-            assert!((c.cov - Matrix2::identity() / 0.7).abs().max() < 1e-12);
+            assert_one_unmoved_landmark(&f, w, Matrix2::identity() / 0.7);
         }
     }
 
