@@ -2,6 +2,7 @@
 //! File formats are described in `../shared/data/README.md`; every malformed file is a
 //! [`DatasetError`] naming the file, line and column.
 
+pub mod gps_smoother;
 pub mod mrclam;
 pub mod mrclam_team;
 pub mod parse;

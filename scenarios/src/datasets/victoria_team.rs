@@ -16,9 +16,11 @@
 //!   (40 steps of 25 ms), between vehicles whose GPS positions (linearly interpolated between
 //!   fixes, held beyond the ends) are at most `comm_range` (350 m) apart.
 //! - **Initial poses**: position of the GPS fix at the window's start (the cut only starts
-//!   windows at a consistent fix), heading given per vehicle or else fitted to the GPS of the
-//!   first [`HEADING_FIT_S`] seconds by dead reckoning ([`fit_heading`]).
+//!   windows at a consistent fix), heading given per vehicle or else the heading at the window's
+//!   first input of the whole dataset's track smoothed from odometry and GPS
+//!   ([`super::gps_smoother`], which says why).
 
+use super::gps_smoother::{smooth_track, SmoothedState, SmootherConfig};
 use super::mrclam_team::{DatasetTeam, TeamError};
 use super::victoria::{VictoriaPark, CUT_GRID};
 use crate::sim::{SimRun, SimStep, VehicleStep};
@@ -102,6 +104,18 @@ fn gps_position(vp: &VictoriaPark, t: f64) -> Option<(f64, f64)> {
     }
 }
 
+/// The smoothed track of the whole dataset ([`smooth_track`]): from the GPS position at the first
+/// input, with the heading fitted to its first [`HEADING_FIT_S`] seconds (0 without GPS there;
+/// the smoother's heading prior is wide).
+fn smoothed_track(vp: &VictoriaPark) -> Result<Vec<SmoothedState>, TeamError> {
+    let t0 = vp.inputs.first().map_or(0.0, |u| u.t);
+    let (x, y) = gps_position(vp, t0).ok_or_else(|| TeamError::Invalid("the dataset has no GPS fixes".into()))?;
+    let theta = fit_heading(vp, 0, HEADING_FIT_S).unwrap_or(0.0);
+    let car = dmv_agent::ackermann::AckermannModel::victoria_park(0.025);
+    smooth_track(vp, &vp.gps, &car, Pose::new(x, y, theta), &SmootherConfig::default())
+        .map_err(|e| TeamError::Invalid(format!("initial headings: {e}")))
+}
+
 /// Builds the team (see the module doc).
 pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTeam, TeamError> {
     let cut = vp
@@ -139,16 +153,30 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
             at.join(", ")
         ));
     }
+    // (heading, where it comes from) per vehicle
+    let headings: Vec<(f64, String)> = match &spec.initial_headings {
+        Some(h) => h.iter().map(|&th| (th, "given".to_string())).collect(),
+        None => {
+            let track = smoothed_track(vp)?;
+            let offsets: Vec<String> =
+                cut.iter().map(|w| format!("{:+.4}", track[w.start_index].steering_offset)).collect();
+            notes.push(format!(
+                "GPS/odometry smoother: steering offset at the window starts {} rad (the filter's car model has none)",
+                offsets.join(", ")
+            ));
+            cut.iter()
+                .map(|w| {
+                    let s = track[w.start_index];
+                    (s.pose.theta, format!("GPS/odometry smoother, sd {:.3} rad", s.heading_sd))
+                })
+                .collect()
+        }
+    };
     let mut initial_poses = Vec::with_capacity(cut.len());
-    for (v, w) in cut.iter().enumerate() {
-        let theta = match &spec.initial_headings {
-            Some(h) => h[v],
-            None => fit_heading(vp, w.start_index, HEADING_FIT_S)
-                .ok_or_else(|| TeamError::Invalid(format!("vehicle {v}: no GPS fixes to fit an initial heading to")))?,
-        };
-        initial_poses.push(Pose::new(w.start_gps.x, w.start_gps.y, theta));
+    for (v, (w, (theta, how))) in cut.iter().zip(&headings).enumerate() {
+        initial_poses.push(Pose::new(w.start_gps.x, w.start_gps.y, *theta));
         notes.push(format!(
-            "virtual vehicle {v}: inputs {}..{} (t = {:.1}..{:.1} s), start ({:.1}, {:.1}) heading {:.3} rad",
+            "virtual vehicle {v}: inputs {}..{} (t = {:.1}..{:.1} s), start ({:.1}, {:.1}) heading {:.3} rad ({how})",
             w.start_index,
             w.start_index + w.len,
             w.t_start,
