@@ -24,8 +24,8 @@
 //!   Jacobian is taken by central differences.
 //! - Update: each GPS fix is a position measurement with σ = [`SmootherConfig::sigma_gps`]. It
 //!   is applied before the first input stamped after it. A fix whose squared Mahalanobis
-//!   distance exceeds [`SmootherConfig::gate`] is skipped; the file's GPS jumps by 2-5 m after
-//!   some of its gaps.
+//!   distance exceeds [`SmootherConfig::gate`] is skipped: the file's GPS jumps by 1.5-6 m
+//!   between fixes less than 1 s apart, 37 times in the four virtual vehicles' 1 300 s.
 //! - The backward pass is the RTS smoother.
 
 use super::victoria::{GpsFix, VictoriaPark};
@@ -38,7 +38,7 @@ use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SmootherConfig {
     /// Standard deviation of a GPS fix per axis \[m\]. The file's fixes scatter by about 1 m
-    /// about a smooth track, and they jump by 2-5 m after some gaps.
+    /// about a smooth track, and now and then jump by 1.5-6 m.
     pub sigma_gps: f64,
     /// Random-walk standard deviation of the steering offset per input \[rad\].
     pub sigma_offset: f64,
@@ -52,7 +52,7 @@ pub struct SmootherConfig {
 
 impl Default for SmootherConfig {
     /// The values used for the `victoria-park` scenario. σ_gps = 3 m is above the scatter, so
-    /// the jumps pull less. The offset drifts by 0.002 rad over 1 000 s.
+    /// the jumps pull less. The offset may drift by 0.002 rad (1 sd) over 1 000 s.
     fn default() -> Self {
         Self { sigma_gps: 3.0, sigma_offset: 1e-5, sigma_offset0: 0.01, sigma_heading0: 0.7, gate: 25.0 }
     }
