@@ -296,10 +296,14 @@ mod tests {
         }
         let mean = dist.iter().sum::<f64>() / dist.len() as f64;
         let offsets: Vec<f64> = out.iter().step_by(4000).map(|s| s.steering_offset).collect();
-        let cut = clean.paper_cut().unwrap();
+        // the team cuts the file as it is (the cut already refuses starts near the outlier)
+        let cut = vp.paper_cut().unwrap();
         let heads: Vec<(f64, f64)> =
             cut.iter().map(|w| (out[w.start_index].pose.theta, out[w.start_index].heading_sd)).collect();
-        eprintln!("smoothed track: {mean:.2} m mean from GPS; offsets {offsets:.4?}; window starts {heads:.4?}");
+        eprintln!(
+            "smoothed track: {mean:.2} m mean from GPS; offsets {offsets:.4?}; window starts {heads:.4?} at {:?}",
+            cut.iter().map(|w| w.start_index).collect::<Vec<_>>()
+        );
         assert!(mean < 1.5, "{mean}");
         assert!(offsets.iter().all(|b| (0.002..0.008).contains(b)), "{offsets:?}");
         assert!(heads.iter().all(|(_, sd)| *sd < 0.03), "{heads:?}");
