@@ -276,7 +276,7 @@ mod tests {
         assert_eq!(e, Err(SmootherError::NoInputs));
     }
 
-    /// The whole dataset: the smoothed track stays close to the GPS it was smoothed from, the
+    /// The whole dataset, smoothed as the team does it: the smoothed track stays close to the GPS it was smoothed from, the
     /// steering offset stays near the one that dead reckoning over 60 s windows fits best
     /// (+0.005 rad; the smoother's drifts between +0.003 and +0.008), and the headings at the
     /// window starts are known to better than 0.03 rad (1 sd).
@@ -285,9 +285,8 @@ mod tests {
         let Some(dir) = crate::datasets::real_data("victoria_park") else { return };
         let vp = crate::datasets::load_victoria_park(&dir).unwrap();
         let (clean, _) = vp.without_gps_outliers();
-        let car = AckermannModel::victoria_park(0.025);
-        let start = Pose::new(clean.gps[0].x, clean.gps[0].y, 0.053);
-        let out = smooth_track(&clean, &clean.gps, &car, start, &SmootherConfig::default()).unwrap();
+        // the track the team takes its headings from
+        let out = crate::datasets::victoria_team::smoothed_track(&clean).unwrap();
         assert_eq!(out.len(), clean.inputs.len());
         let mut dist = Vec::new();
         for g in &clean.gps {

@@ -107,7 +107,7 @@ fn gps_position(vp: &VictoriaPark, t: f64) -> Option<(f64, f64)> {
 /// The smoothed track of the whole dataset ([`smooth_track`]): from the GPS position at the first
 /// input, with the heading fitted to its first [`HEADING_FIT_S`] seconds (0 without GPS there;
 /// the smoother's heading prior is wide).
-fn smoothed_track(vp: &VictoriaPark) -> Result<Vec<SmoothedState>, TeamError> {
+pub(crate) fn smoothed_track(vp: &VictoriaPark) -> Result<Vec<SmoothedState>, TeamError> {
     let t0 = vp.inputs.first().map_or(0.0, |u| u.t);
     let (x, y) = gps_position(vp, t0).ok_or_else(|| TeamError::Invalid("the dataset has no GPS fixes".into()))?;
     let theta = fit_heading(vp, 0, HEADING_FIT_S).unwrap_or(0.0);
