@@ -1,10 +1,13 @@
-//! Consensus weights π^rs for the consensus steps (19) and (30): Metropolis weights \[64\] on an
-//! undirected communication graph. They make the weight matrix Π symmetric and doubly
+//! Consensus weights π^rs for the consensus steps (19) and (30) on an undirected communication
+//! graph, by one of the two rules of Remark 1 ([`WeightRule`]): Metropolis weights \[64\] (the
+//! default) or `Π = I − εΛ` \[65\]. Both make the weight matrix Π symmetric and doubly
 //! stochastic, so that on a connected graph Π is primitive and repeated consensus converges to
-//! the unweighted KLA (20), (32)-(33) (Remark 1).
+//! the unweighted KLA (20), (32)-(33).
+
+use serde::{Deserialize, Serialize};
 
 /// A communication graph that cannot be given consensus weights.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TopologyError {
     /// An edge joins a vehicle to itself; π^rr is not an edge weight.
     #[error("edge #{index} ({vertex}, {vertex}) is a self-loop")]
@@ -12,6 +15,57 @@ pub enum TopologyError {
     /// An edge names a vehicle id outside `0..n`.
     #[error("edge #{index} names vehicle {vertex}, but there are only {n} vehicles (ids 0..{n})")]
     OutOfRange { index: usize, vertex: usize, n: usize },
+    /// The Laplacian rule's ε times a vehicle's degree is 1 or more, so its own weight
+    /// π^rr = 1 − ε d_r would not be positive.
+    #[error("vehicle {vertex} has {degree} neighbours: with epsilon = {epsilon} its own weight 1 - epsilon x {degree} is not positive")]
+    EpsilonTooLarge { vertex: usize, degree: usize, epsilon: f64 },
+    /// The Laplacian rule's ε is not a positive finite number.
+    #[error("the laplacian epsilon must be positive and finite, got {epsilon}")]
+    BadEpsilon { epsilon: f64 },
+}
+
+/// How the consensus weights follow from the links (Remark 1). In a scenario file:
+/// `consensus_weights = "metropolis"` (the default) or `consensus_weights = { laplacian = ε }`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WeightRule {
+    /// Metropolis weights \[64\]: `π^rs = 1 / (1 + max(d_r, d_s))` ([`metropolis_weights`]).
+    #[default]
+    Metropolis,
+    /// `Π = I − εΛ` \[65\], Λ the graph Laplacian: `π^rs = ε` for every neighbour and
+    /// `π^rr = 1 − ε d_r` ([`laplacian_weights`]). A small ε pulls a vehicle's map less far
+    /// towards a neighbour's per consensus iteration.
+    Laplacian(f64),
+}
+
+impl WeightRule {
+    /// The weights of the graph on vehicles `0..n` with these edges.
+    ///
+    /// # Errors
+    /// As [`metropolis_weights`] and [`laplacian_weights`].
+    pub fn weights(&self, n: usize, edges: &[(usize, usize)]) -> Result<ConsensusWeights, TopologyError> {
+        match *self {
+            Self::Metropolis => metropolis_weights(n, edges),
+            Self::Laplacian(epsilon) => laplacian_weights(n, edges, epsilon),
+        }
+    }
+
+    /// Whether the rule gives valid weights on every graph of `n` vehicles: for the Laplacian
+    /// rule, `0 < ε` and `ε (n − 1) < 1` (a vehicle linked to all the others keeps a positive
+    /// own weight). The message names the bound.
+    ///
+    /// # Errors
+    /// The reason, for a scenario loader to report with the field's position.
+    pub fn validate(&self, n: usize) -> Result<(), String> {
+        match *self {
+            Self::Metropolis => Ok(()),
+            Self::Laplacian(e) if !(e > 0.0 && e * (n.saturating_sub(1) as f64) < 1.0) => Err(format!(
+                "laplacian epsilon must be above 0 and below 1 / (vehicles - 1) = 1 / {} for {n} vehicles, got {e}",
+                n.saturating_sub(1)
+            )),
+            Self::Laplacian(_) => Ok(()),
+        }
+    }
 }
 
 /// The consensus weights of every vehicle, as used by (19)/(30): vehicle r fuses its own map
@@ -62,6 +116,41 @@ impl ConsensusWeights {
 /// `π^rr = 1 − Σ_s π^rs` (≥ 1/(1 + d_r) > 0). Duplicate edges and both orientations (a, b),
 /// (b, a) count as one edge. An isolated vehicle gets π^rr = 1.
 pub fn metropolis_weights(n: usize, edges: &[(usize, usize)]) -> Result<ConsensusWeights, TopologyError> {
+    let adjacency = adjacency(n, edges)?;
+    let degree: Vec<usize> = adjacency.iter().map(Vec::len).collect();
+    let neighbours: Vec<Vec<(usize, f64)>> = adjacency
+        .iter()
+        .enumerate()
+        .map(|(r, row)| row.iter().map(|&s| (s, 1.0 / (1.0 + degree[r].max(degree[s]) as f64))).collect())
+        .collect();
+    let own = neighbours.iter().map(|row| 1.0 - row.iter().map(|&(_, w)| w).sum::<f64>()).collect();
+    Ok(ConsensusWeights { own, neighbours })
+}
+
+/// The weights `Π = I − εΛ` \[65\] for the undirected graph on vehicles `0..n`: `π^rs = ε` for
+/// each edge (r, s) and `π^rr = 1 − ε d_r`. Duplicates and orientations count as one edge, as
+/// in [`metropolis_weights`].
+///
+/// # Errors
+/// As [`metropolis_weights`]; [`TopologyError::BadEpsilon`] unless `ε` is positive and finite;
+/// [`TopologyError::EpsilonTooLarge`] when `ε d_r ≥ 1` for some vehicle of this graph
+/// ([`WeightRule::validate`] rules that out for every graph of a team).
+pub fn laplacian_weights(n: usize, edges: &[(usize, usize)], epsilon: f64) -> Result<ConsensusWeights, TopologyError> {
+    if !(epsilon > 0.0 && epsilon.is_finite()) {
+        return Err(TopologyError::BadEpsilon { epsilon });
+    }
+    let adjacency = adjacency(n, edges)?;
+    if let Some((vertex, row)) = adjacency.iter().enumerate().find(|(_, row)| epsilon * row.len() as f64 >= 1.0) {
+        return Err(TopologyError::EpsilonTooLarge { vertex, degree: row.len(), epsilon });
+    }
+    let neighbours: Vec<Vec<(usize, f64)>> =
+        adjacency.iter().map(|row| row.iter().map(|&s| (s, epsilon)).collect()).collect();
+    let own = adjacency.iter().map(|row| 1.0 - epsilon * row.len() as f64).collect();
+    Ok(ConsensusWeights { own, neighbours })
+}
+
+/// The sorted, deduplicated neighbour list of every vehicle.
+fn adjacency(n: usize, edges: &[(usize, usize)]) -> Result<Vec<Vec<usize>>, TopologyError> {
     let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (index, &(a, b)) in edges.iter().enumerate() {
         for vertex in [a, b] {
@@ -79,14 +168,7 @@ pub fn metropolis_weights(n: usize, edges: &[(usize, usize)]) -> Result<Consensu
         row.sort_unstable();
         row.dedup();
     }
-    let degree: Vec<usize> = adjacency.iter().map(Vec::len).collect();
-    let neighbours: Vec<Vec<(usize, f64)>> = adjacency
-        .iter()
-        .enumerate()
-        .map(|(r, row)| row.iter().map(|&s| (s, 1.0 / (1.0 + degree[r].max(degree[s]) as f64))).collect())
-        .collect();
-    let own = neighbours.iter().map(|row| 1.0 - row.iter().map(|&(_, w)| w).sum::<f64>()).collect();
-    Ok(ConsensusWeights { own, neighbours })
+    Ok(adjacency)
 }
 
 #[cfg(test)]
@@ -127,31 +209,97 @@ mod tests {
         assert!(e.to_string().contains("vehicle 3"));
     }
 
-    proptest! {
-        /// Π is symmetric, non-negative with a positive diagonal, and doubly stochastic (rows
-        /// and columns sum to 1 within 1e-12) for random graphs with duplicate edges.
-        #[test]
-        #[allow(clippy::needless_range_loop)] // Π is indexed as a matrix on purpose
-        fn metropolis_is_doubly_stochastic(n in 1usize..12, raw in prop::collection::vec((0usize..12, 0usize..12), 0..40)) {
-            let edges: Vec<(usize, usize)> = raw.into_iter().map(|(a, b)| (a % n, b % n)).filter(|(a, b)| a != b).collect();
-            let w = metropolis_weights(n, &edges).unwrap();
-            let p = w.to_dense();
-            for r in 0..n {
-                prop_assert!(p[r][r] > 0.0);
-                prop_assert!((p[r].iter().sum::<f64>() - 1.0).abs() < 1e-12);
-                prop_assert!(((0..n).map(|q| p[q][r]).sum::<f64>() - 1.0).abs() < 1e-12);
-                for s in 0..n {
-                    prop_assert!(p[r][s] >= 0.0);
-                    prop_assert_eq!(p[r][s], p[s][r]);
-                    let linked = edges.contains(&(r, s)) || edges.contains(&(s, r));
-                    prop_assert_eq!(r != s && p[r][s] > 0.0, linked);
-                }
-                prop_assert!(w.neighbours[r].windows(2).all(|x| x[0].0 < x[1].0));
-            }
+    #[test]
+    fn laplacian_hand_values() {
+        // Path 0-1-2-3 with ε = 0.2: every edge 0.2; π^00 = π^33 = 0.8, π^11 = π^22 = 0.6.
+        let w = laplacian_weights(4, &[(0, 1), (2, 1), (1, 2), (3, 2), (1, 0)], 0.2).unwrap();
+        assert_eq!(w.neighbours[1], vec![(0, 0.2), (2, 0.2)]);
+        assert_eq!(w.neighbours[3], vec![(2, 0.2)]);
+        assert!((w.own[0] - 0.8).abs() < 1e-15 && (w.own[1] - 0.6).abs() < 1e-15);
+        // Through the rule, and Metropolis through it is metropolis_weights.
+        assert_eq!(WeightRule::Laplacian(0.2).weights(4, &[(0, 1), (1, 2), (2, 3)]).unwrap(), w);
+        let edges = [(0, 1), (0, 2), (0, 3)];
+        assert_eq!(WeightRule::Metropolis.weights(4, &edges), metropolis_weights(4, &edges));
+        // Star with centre 0 and ε = 1/3: the centre's own weight 1 − 3/3 = 0 is refused.
+        let e = laplacian_weights(4, &edges, 1.0 / 3.0).unwrap_err();
+        assert_eq!(e, TopologyError::EpsilonTooLarge { vertex: 0, degree: 3, epsilon: 1.0 / 3.0 });
+        assert!(e.to_string().contains("vehicle 0 has 3 neighbours"), "{e}");
+        assert_eq!(
+            laplacian_weights(3, &[(0, 3)], 0.1).unwrap_err(),
+            TopologyError::OutOfRange { index: 0, vertex: 3, n: 3 }
+        );
+        for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+            assert!(matches!(laplacian_weights(2, &[], bad), Err(TopologyError::BadEpsilon { .. })), "{bad}");
         }
     }
 
-    /// Repeated consensus (19) on a path of 4 vehicles with Metropolis weights converges to the
+    #[test]
+    fn laplacian_epsilon_is_validated_for_the_team_size() {
+        assert!(WeightRule::Metropolis.validate(8).is_ok());
+        assert!(WeightRule::Laplacian(0.3).validate(4).is_ok());
+        // 4 vehicles: a vehicle may have 3 neighbours, so ε < 1/3
+        let e = WeightRule::Laplacian(1.0 / 3.0).validate(4).unwrap_err();
+        assert!(e.contains("below 1 / (vehicles - 1) = 1 / 3"), "{e}");
+        for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+            assert!(WeightRule::Laplacian(bad).validate(4).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn weight_rule_serde_forms() {
+        #[derive(Deserialize)]
+        struct T {
+            w: WeightRule,
+        }
+        let t: T = toml::from_str("w = \"metropolis\"").unwrap();
+        assert_eq!(t.w, WeightRule::Metropolis);
+        let t: T = toml::from_str("w = { laplacian = 0.0625 }").unwrap();
+        assert_eq!(t.w, WeightRule::Laplacian(0.0625));
+        assert!(toml::from_str::<T>("w = \"laplace\"").is_err());
+    }
+
+    /// Π of either rule is symmetric, non-negative with a positive diagonal, and doubly
+    /// stochastic (rows and columns sum to 1 within 1e-12), with positive entries exactly on
+    /// the links.
+    #[allow(clippy::needless_range_loop)] // Π is indexed as a matrix on purpose
+    fn check_doubly_stochastic(w: &ConsensusWeights, n: usize, edges: &[(usize, usize)]) -> Result<(), TestCaseError> {
+        let p = w.to_dense();
+        for r in 0..n {
+            prop_assert!(p[r][r] > 0.0);
+            prop_assert!((p[r].iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            prop_assert!(((0..n).map(|q| p[q][r]).sum::<f64>() - 1.0).abs() < 1e-12);
+            for s in 0..n {
+                prop_assert!(p[r][s] >= 0.0);
+                prop_assert_eq!(p[r][s], p[s][r]);
+                let linked = edges.contains(&(r, s)) || edges.contains(&(s, r));
+                prop_assert_eq!(r != s && p[r][s] > 0.0, linked);
+            }
+            prop_assert!(w.neighbours[r].windows(2).all(|x| x[0].0 < x[1].0));
+        }
+        Ok(())
+    }
+
+    proptest! {
+        /// The Laplacian rule with any ε that [`WeightRule::validate`] accepts for n vehicles.
+        #[test]
+        fn laplacian_is_doubly_stochastic(n in 1usize..12, share in 0.01f64..0.99, raw in prop::collection::vec((0usize..12, 0usize..12), 0..40)) {
+            let edges: Vec<(usize, usize)> = raw.into_iter().map(|(a, b)| (a % n, b % n)).filter(|(a, b)| a != b).collect();
+            let epsilon = share / n.saturating_sub(1).max(1) as f64;
+            prop_assert!(WeightRule::Laplacian(epsilon).validate(n).is_ok());
+            let w = WeightRule::Laplacian(epsilon).weights(n, &edges).unwrap();
+            check_doubly_stochastic(&w, n, &edges)?;
+        }
+
+        /// Metropolis weights for random graphs with duplicate edges.
+        #[test]
+        fn metropolis_is_doubly_stochastic(n in 1usize..12, raw in prop::collection::vec((0usize..12, 0usize..12), 0..40)) {
+            let edges: Vec<(usize, usize)> = raw.into_iter().map(|(a, b)| (a % n, b % n)).filter(|(a, b)| a != b).collect();
+            let w = metropolis_weights(n, &edges).unwrap();
+            check_doubly_stochastic(&w, n, &edges)?;
+        }
+    }
+
+    /// Repeated consensus (19) on a path of 4 vehicles with either weight rule converges to the
     /// KLA (33). Each vehicle holds one component near the same point. For single Gaussians
     /// every step is exact (all pairs gated), and in natural parameters
     /// `α N(m; μ, P) = exp(c − ½ mᵀ Ω m + ηᵀ m)`, `Ω = P⁻¹`, `η = Ω μ`,
@@ -184,7 +332,15 @@ mod tests {
             Component::new(0.4, Vector2::new(9.8, 4.8), Matrix2::new(0.5, 0.0, 0.0, 0.5)),
             Component::new(1.1, Vector2::new(10.1, 5.2), Matrix2::new(3.0, 1.0, 1.0, 1.2)),
         ];
-        let weights = metropolis_weights(4, &[(0, 1), (1, 2), (2, 3)]).unwrap();
+        // Both rules (Laplacian ε = 0.25: Π's second eigenvalue 1 − 0.25 (2 − √2) ≈ 0.85,
+        // so 200 steps leave ~1e-14 of the spread) reach the same limit.
+        for rule in [WeightRule::Metropolis, WeightRule::Laplacian(0.25)] {
+            let maps = consensus_200(&cfg, &start, delta, &rule.weights(4, &[(0, 1), (1, 2), (2, 3)]).unwrap());
+            check_kla(&start, &maps);
+        }
+    }
+
+    fn consensus_200(cfg: &FusionConfig, start: &[Component], delta: f64, weights: &ConsensusWeights) -> Vec<GmMap> {
         let mut maps: Vec<GmMap> =
             start.iter().map(|c| GmMap { components: vec![*c], delta, viewpoint: None }).collect();
         for _ in 0..200 {
@@ -192,10 +348,15 @@ mod tests {
             maps = (0..4)
                 .map(|r| {
                     let nb: Vec<(f64, &GmMap)> = weights.neighbours[r].iter().map(|&(s, w)| (w, &prev[s])).collect();
-                    Neighbourhood::new(weights.own[r], &nb, cfg).fuse(&prev[r])
+                    Neighbourhood::new(weights.own[r], &nb, *cfg).fuse(&prev[r])
                 })
                 .collect();
         }
+        maps
+    }
+
+    /// The maps hold one component each, the KLA of `start` within 1e-9 relative.
+    fn check_kla(start: &[Component], maps: &[GmMap]) {
         // The KLA in natural parameters.
         let info: Vec<Matrix2<f64>> = start.iter().map(|c| c.cov.try_inverse().unwrap()).collect();
         let omega = info.iter().sum::<Matrix2<f64>>() / 4.0;

@@ -25,7 +25,7 @@ pub mod team;
 pub mod update;
 
 pub use config::{EstimateKind, FilterConfig, LikelihoodKind, VehicleModel};
-pub use consensus::{metropolis_weights, ConsensusWeights, TopologyError};
+pub use consensus::{laplacian_weights, metropolis_weights, ConsensusWeights, TopologyError, WeightRule};
 pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;
 pub use gm::{GmMap, ReducerConfig};

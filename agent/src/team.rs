@@ -4,8 +4,9 @@
 //! This is the reference execution that the multi-process runtime must match bit for bit. The
 //! order of operations is fixed: in iteration ℓ every vehicle first publishes its estimate of
 //! iteration ℓ − 1, then fuses with exactly its current neighbours' published maps, sorted by
-//! vehicle id, with Metropolis weights from the current adjacency; after the L iterations every
-//! vehicle takes its local step. Nothing depends on thread scheduling.
+//! vehicle id, with consensus weights from the current adjacency (the team's
+//! [`WeightRule`](crate::consensus::WeightRule), Metropolis by default); after the L
+//! iterations every vehicle takes its local step. Nothing depends on thread scheduling.
 
 use crate::baselines::team::DistributedTeam;
 use crate::baselines::Scan;
@@ -52,6 +53,17 @@ impl Team {
     #[must_use]
     pub fn new(vehicles: Vec<Vehicle>, consensus_steps: usize) -> Self {
         Self { inner: DistributedTeam::new(vehicles, consensus_steps) }
+    }
+
+    /// The same team with consensus weights by `rule` ([`DistributedTeam::with_weight_rule`]).
+    #[must_use]
+    pub fn with_weight_rule(self, rule: crate::consensus::WeightRule) -> Self {
+        Self { inner: self.inner.with_weight_rule(rule) }
+    }
+
+    #[must_use]
+    pub fn weight_rule(&self) -> crate::consensus::WeightRule {
+        self.inner.weight_rule()
     }
 
     #[must_use]

@@ -189,14 +189,17 @@ pub fn build_team(
     let poses: Vec<Pose> = s.vehicles.iter().map(|v| v.initial_pose).collect();
     let fastslam = |a: Association| -> Box<dyn TeamEstimator> {
         let members = (0..poses.len()).map(|i| fastslam_member(s, trial, i, a)).collect();
-        Box::new(DistributedTeam::new(members, consensus_steps))
+        Box::new(DistributedTeam::new(members, consensus_steps).with_weight_rule(s.consensus_weights))
     };
     let ekf = |a: Association| -> Box<dyn TeamEstimator> { Box::new(central_ekf(s, a)) };
     Ok(match algorithm {
-        Algorithm::DmvPhdSlam => Box::new(DistributedTeam::new(
-            poses.iter().enumerate().map(|(i, p)| build_vehicle(s, trial, i, *p, initial_scans)).collect(),
-            consensus_steps,
-        )),
+        Algorithm::DmvPhdSlam => Box::new(
+            DistributedTeam::new(
+                poses.iter().enumerate().map(|(i, p)| build_vehicle(s, trial, i, *p, initial_scans)).collect(),
+                consensus_steps,
+            )
+            .with_weight_rule(s.consensus_weights),
+        ),
         Algorithm::DFastSlam => fastslam(Association::Unknown),
         Algorithm::DFastSlamKa => fastslam(Association::Known),
         Algorithm::CEkfSlam => ekf(Association::Unknown),
@@ -205,7 +208,7 @@ pub fn build_team(
             let grid = std::sync::Arc::new(v1_grid(s)?);
             let members =
                 (0..poses.len()).map(|i| v1_member(s, trial, i, std::sync::Arc::clone(&grid), initial_scans)).collect();
-            Box::new(DistributedTeam::new(members, consensus_steps))
+            Box::new(DistributedTeam::new(members, consensus_steps).with_weight_rule(s.consensus_weights))
         }
     })
 }

@@ -141,6 +141,7 @@ fn bench_plan(vehicles: usize, size: usize) -> Plan {
         seed: 0,
         estimator: EstimatorSpec::StandIn { components: 0 },
         topology: TopologySpec::Complete,
+        weights: dmv_agent::WeightRule::Metropolis,
         limits: Limits { max_components: size, initial_slice_len: size, subscriber_buffer: 4 },
         deadlines: Deadlines::default(),
         record: false,

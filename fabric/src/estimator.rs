@@ -19,7 +19,7 @@ use crate::algorithms::{
 };
 use crate::codec::MapCodec;
 use crate::plan::{EstimatorSpec, Plan};
-use crate::topology::{metropolis_weights, restrict};
+use crate::topology::{consensus_weights, restrict};
 use crate::wire::{EncodeError, WireMap};
 use dmv_agent::baselines::config::Association;
 use dmv_agent::baselines::estimator::DistributedEstimator;
@@ -493,7 +493,7 @@ pub fn run_reference(plan: &Plan) -> Result<Vec<FinalState>, EstimatorError> {
     let alive = vec![true; n];
     for t in 0..plan.steps {
         let edges = restrict(&plan.topology.edges(t, n), &alive);
-        let w = metropolis_weights(n, &edges);
+        let w = consensus_weights(plan.weights, n, &edges);
         for _ in 0..plan.consensus_steps {
             let maps: Vec<WireMap> = est
                 .iter()
@@ -549,7 +549,7 @@ mod tests {
         p.consensus_steps = 200;
         let mut est: Vec<StandIn> = (0..4).map(|i| StandIn::new(i, 3, 1)).collect();
         let edges = p.topology.edges(0, 4);
-        let w = metropolis_weights(4, &edges);
+        let w = consensus_weights(dmv_agent::WeightRule::Metropolis, 4, &edges);
         for _ in 0..200 {
             let maps: Vec<WireMap> = est.iter().map(|e| e.publish().unwrap()).collect();
             for (i, e) in est.iter_mut().enumerate() {

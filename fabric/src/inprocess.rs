@@ -75,7 +75,7 @@ pub struct TrialResult {
 pub fn build_team(s: &Scenario, trial: u64, consensus_steps: usize, initial_scans: &[Vec<Measurement>]) -> Team {
     let vehicles =
         s.vehicles.iter().enumerate().map(|(i, v)| build_vehicle(s, trial, i, v.initial_pose, initial_scans));
-    Team::new(vehicles.collect(), consensus_steps)
+    Team::new(vehicles.collect(), consensus_steps).with_weight_rule(s.consensus_weights)
 }
 
 /// Vehicle `i` of [`build_team`] (the multi-process agents build theirs with it too).

@@ -13,7 +13,7 @@
 //! - [`wire`]: the map buffer on the wire, exact conversion and validation of untrusted buffers;
 //!   [`codec`]: every distributed algorithm's message (GM maps, labelled feature maps) in it.
 //! - [`plan`]: what every process of a launch agrees on; the run's iceoryx2 configuration.
-//! - [`topology`]: time-varying adjacency and Metropolis weights of a launch.
+//! - [`topology`]: time-varying adjacency and consensus weights of a launch.
 //! - [`estimator`]: the estimator seam of the agent process (any distributed algorithm of the
 //!   registry behind one adapter), the stand-in estimator and its in-process reference loop.
 //! - [`services`]: service names and QoS, command and status messages, liveness.

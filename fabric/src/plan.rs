@@ -94,6 +94,10 @@ pub struct Plan {
     pub seed: u64,
     pub estimator: EstimatorSpec,
     pub topology: TopologySpec,
+    /// How the supervisor turns each step's links into consensus weights (a scenario's
+    /// `consensus_weights`; Metropolis by default and for the stand-in).
+    #[serde(default)]
+    pub weights: dmv_agent::WeightRule,
     pub limits: Limits,
     pub deadlines: Deadlines,
     /// A recorder (`launch --record`, [`crate::recorder`]) takes part: the agents publish a
@@ -169,6 +173,7 @@ impl Plan {
                 return Err(PlanError::Limits(format!("stand-in maps of {components} exceed max_components")));
             }
         }
+        self.weights.validate(self.vehicles).map_err(|e| PlanError::Topology(format!("consensus weights: {e}")))?;
         self.topology.validate(self.vehicles).map_err(PlanError::Topology)
     }
 
@@ -276,6 +281,7 @@ pub(crate) mod tests {
             seed: 1,
             estimator: EstimatorSpec::StandIn { components: 5 },
             topology: TopologySpec::Ring,
+            weights: dmv_agent::WeightRule::Metropolis,
             limits: Limits::default(),
             deadlines: Deadlines::default(),
             record: false,

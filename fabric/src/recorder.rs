@@ -13,7 +13,7 @@
 //! - `map/<i>` of every vehicle: every map published in every consensus round (accepted only
 //!   from the map publisher the vehicle announced; the final maps are ignored);
 //! - `cmd/<i>`: the supervisor's commands, whose neighbour weights are the step's adjacency and
-//!   Metropolis weights (the topology command; every round command must repeat them);
+//!   consensus weights (the topology command; every round command must repeat them);
 //! - `rec/<i>` ([`crate::record_wire`]): each vehicle's inputs, pose estimate, particle-weight
 //!   summary, map estimate, wall times and broadcast count after its correction.
 //!
@@ -615,7 +615,7 @@ mod tests {
     /// The parts the recorder would receive for a step of the in-process team.
     fn parts_of(v: &StepView<'_>) -> StepParts {
         let n = v.team.vehicles().len();
-        let w = dmv_agent::metropolis_weights(n, v.edges).unwrap();
+        let w = v.team.weight_rule().weights(n, v.edges).unwrap();
         let mut p = StepParts::new(v.t, n, v.published.len());
         for i in 0..n {
             p.weights[i] = Some((w.own[i], w.neighbours[i].clone()));

@@ -1,7 +1,7 @@
 //! Run logs of the in-process team: `dmvslam run --record`, `replay` and `report`.
 //!
 //! [`record_trial`] runs trial 0 of a scenario and writes every step to a [`LogWriter`]: the
-//! inputs, the adjacency and its Metropolis weights, every map published in every consensus
+//! inputs, the adjacency and its consensus weights, every map published in every consensus
 //! round, the estimates, the scores and the truth. [`replay`] rebuilds the team from the
 //! recorded scenario text and re-runs it on the recorded inputs and adjacency (not the
 //! simulator, nor the dataset folder of a dataset run), building the same records with the same
@@ -19,7 +19,7 @@ use crate::inprocess::{build_team, run_trial_scripted, score, Scoring, StepView,
 use crate::replay_settings::{apply_filter_overrides, FilterOverride, OverrideError};
 use dmv_agent::metrics::paper_comm_bytes;
 use dmv_agent::team::{Team, TeamInputs, VehicleStepOutcome};
-use dmv_agent::{metropolis_weights, Control, GmMap, Measurement};
+use dmv_agent::{Control, GmMap, Measurement};
 use dmv_replay::{
     component_records, Adjacency, AsymmetricCovariance, ConsensusWeights, DatasetInfo, Estimate, LogSummary, LogWriter,
     MapMessage, Metrics, RecordError, RecordOptions, RunHeader, RunLog, RunMode, StepInputs, StepRecord, Truth,
@@ -107,7 +107,10 @@ pub struct StepResult<'a> {
 pub fn step_record(r: &StepResult<'_>) -> Result<StepRecord, RecordingError> {
     let t = r.t;
     let n = r.team.vehicles().len();
-    let w = metropolis_weights(n, r.edges)
+    let w = r
+        .team
+        .weight_rule()
+        .weights(n, r.edges)
         .map_err(|e| RecordingError::Unreplayable { file: "adjacency".into(), detail: format!("step {t}: {e}") })?;
     let asym = |vehicle| move |source| RecordingError::Asymmetric { t, vehicle, source };
     let mut maps = Vec::with_capacity(r.published.len() * n);
@@ -555,6 +558,44 @@ mod tests {
             assert_eq!(compare_steps(a, b), None);
         }
         let _ = std::fs::remove_file(&path);
+    }
+
+    /// A scenario's `consensus_weights` reach the fusion, the record and the replay: with the
+    /// Laplacian rule every recorded neighbour weight is ε and the own weight 1 − ε d, the maps
+    /// differ from Metropolis weights' (π^rs = 1/4 on the complete graph of 4), and the replay,
+    /// which reads the rule from the recorded scenario text, is bit-identical.
+    #[test]
+    fn the_scenarios_weight_rule_is_used_recorded_and_replayed() {
+        let with_rule =
+            |rule: &str, origin: &str| {
+                let text = dmv_scenarios::PAPER_SIM_TOML
+                    .replacen("comm_range = 300.0", "comm_range = 1e5", 1)
+                    .replacen("consensus_weights = { laplacian = 0.0625 }", &format!("consensus_weights = {rule}"), 1);
+                let mut s = dmv_scenarios::parse(&text, origin).unwrap();
+                s.steps = 6;
+                s
+            };
+        let laplacian = with_rule("{ laplacian = 0.1 }", "laplacian.toml");
+        assert_eq!(laplacian.consensus_weights, dmv_agent::WeightRule::Laplacian(0.1));
+        let metropolis = with_rule("\"metropolis\"", "metropolis.toml");
+        assert_eq!(metropolis.consensus_weights, dmv_agent::WeightRule::Metropolis);
+        let (path, result) = recorded_from(&laplacian, "laplacian", 1);
+        let (other, base) = recorded_from(&metropolis, "metropolis", 1);
+        assert_ne!(result.scored.final_maps, base.scored.final_maps);
+        let log = read_log(&path).unwrap();
+        for st in &log.steps {
+            assert_eq!((st.adjacency.edges.len(), st.adjacency.weights.len()), (6, 4), "step {}", st.t);
+            for w in &st.adjacency.weights {
+                assert!(w.neighbours.len() == 3 && w.neighbours.iter().all(|&(_, x)| x == 0.1), "{w:?}");
+                assert!((w.own - 0.7).abs() < 1e-15, "{w:?}");
+            }
+        }
+        let replayed = replay(&log, "log", 1).unwrap();
+        for (a, b) in log.steps.iter().zip(&replayed) {
+            assert_eq!(compare_steps(a, b), None);
+        }
+        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_file(&other);
     }
 
     #[test]

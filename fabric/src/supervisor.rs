@@ -11,7 +11,7 @@ use crate::launch_report::{AgentReport, Fault, MultiProcess, PhaseTiming, Report
 use crate::memory::{own_rss_kib, shm_usage, MemoryReport, ShmUsage};
 use crate::plan::Plan;
 use crate::services::*;
-use crate::topology::{metropolis_weights, neighbours, restrict};
+use crate::topology::{consensus_weights, neighbours, restrict};
 use crate::wire::{self, RejectReason, WireMap};
 use dmv_agent::Pose;
 use dmv_scenarios::{Scenario, SimRun};
@@ -265,7 +265,7 @@ impl Supervisor {
     fn command_all(&mut self, phase: Phase, step: usize, iteration: u32) -> Result<(), SupervisorError> {
         let n = self.plan.vehicles;
         let edges = restrict(&self.plan.topology.edges(step, n), &self.alive);
-        let w = metropolis_weights(n, &edges);
+        let w = consensus_weights(self.plan.weights, n, &edges);
         let centralised = self.centre.is_some();
         for i in self.alive_ids() {
             debug_assert_eq!(w[i].1.iter().map(|x| x.0).collect::<Vec<_>>(), neighbours(&edges, i));

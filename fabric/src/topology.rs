@@ -1,5 +1,5 @@
-//! Time-varying adjacency of the team, as injected by the supervisor, and the Metropolis
-//! consensus weights it sends with every round command.
+//! Time-varying adjacency of the team, as injected by the supervisor, and the consensus weights
+//! (the plan's rule: Metropolis, or the Laplacian rule) it sends with every round command.
 //!
 //! Until `dmv_scenarios::Topology` lands, the adjacency comes from a [`TopologySpec`]: fixed
 //! shapes, a switching shape, or a script (JSON: `[{"from_step": 0, "edges": [[0, 1], ...]}]`).
@@ -123,15 +123,21 @@ pub fn neighbours(edges: &[(usize, usize)], i: usize) -> Vec<usize> {
     v
 }
 
-/// Metropolis weights, exactly those of the in-process team
-/// (`dmv_agent::consensus::metropolis_weights`, the paper's \[64\]): `w_ij = 1 / (1 + max(d_i, d_j))`
-/// for each neighbour j, `w_ii = 1 − Σ_j w_ij`. Returns, per vehicle, `(w_ii, [(j, w_ij)] sorted
-/// by j)`. The edges must name vehicles of `0..n` (checked by [`TopologySpec::validate`]); any
-/// that do not are dropped.
+/// The consensus weights of `rule`, exactly those of the in-process team
+/// (`dmv_agent::WeightRule::weights`: Metropolis, the paper's \[64\], `w_ij = 1 / (1 + max(d_i,
+/// d_j))`, or the Laplacian rule `w_ij = ε`; `w_ii = 1 − Σ_j w_ij`). Returns, per vehicle,
+/// `(w_ii, [(j, w_ij)] sorted by j)`. The edges must name vehicles of `0..n` (checked by
+/// [`TopologySpec::validate`]); any that do not are dropped. A rule that cannot weight the graph
+/// (a Laplacian ε too large for a degree, which [`crate::plan::Plan::validate`] rules out) leaves
+/// every vehicle alone.
 #[must_use]
-pub fn metropolis_weights(n: usize, edges: &[(usize, usize)]) -> Vec<(f64, Vec<(usize, f64)>)> {
+pub fn consensus_weights(
+    rule: dmv_agent::WeightRule,
+    n: usize,
+    edges: &[(usize, usize)],
+) -> Vec<(f64, Vec<(usize, f64)>)> {
     let valid: Vec<(usize, usize)> = edges.iter().copied().filter(|&(a, b)| a < n && b < n && a != b).collect();
-    match dmv_agent::consensus::metropolis_weights(n, &valid) {
+    match rule.weights(n, &valid) {
         Ok(w) => w.own.into_iter().zip(w.neighbours).collect(),
         Err(_) => vec![(1.0, Vec::new()); n],
     }
@@ -168,14 +174,14 @@ mod tests {
     #[test]
     fn metropolis_hand_values() {
         // path 0 — 1 — 2: d = (1, 2, 1); w01 = w12 = 1/3; w00 = w22 = 2/3; w11 = 1/3
-        let w = metropolis_weights(3, &[(0, 1), (1, 2)]);
+        let w = consensus_weights(dmv_agent::WeightRule::Metropolis, 3, &[(0, 1), (1, 2)]);
         assert_eq!(w[0].1, vec![(1, 1.0 / 3.0)]);
         assert!((w[0].0 - 2.0 / 3.0).abs() < 1e-15);
         assert!((w[1].0 - 1.0 / 3.0).abs() < 1e-15);
         assert_eq!(w[1].1, vec![(0, 1.0 / 3.0), (2, 1.0 / 3.0)]);
         // rows sum to one and the matrix is symmetric
         let e = TopologySpec::Switching.edges(1, 7);
-        let w = metropolis_weights(7, &e);
+        let w = consensus_weights(dmv_agent::WeightRule::Metropolis, 7, &e);
         for (i, (own, row)) in w.iter().enumerate() {
             assert!((own + row.iter().map(|x| x.1).sum::<f64>() - 1.0).abs() < 1e-15);
             for &(j, wij) in row {

@@ -8,6 +8,8 @@
 //! dt = 1.0                    # sampling interval T [s]
 //! steps = 600                 # number of simulated steps
 //! comm_range = 300.0          # T_d [m]: link (a, b) iff distance < T_d
+//! consensus_weights = { laplacian = 0.0625 }  # optional: π^rs = ε (Π = I − εΛ, Remark 1);
+//!                             # default "metropolis" (π^rs = 1 / (1 + max(d_r, d_s)))
 //! area = { x = [0.0, 900.0], y = [0.0, 900.0] }
 //! landmarks = { count = 85, seed = 7 }      # or landmarks = [[x, y], ...]
 //! odometry = { sigma_speed = 0.025, sigma_turn = 0.02 }          # σ_δ [m/s], σ_Ω [rad/s]
@@ -159,6 +161,9 @@ pub struct Scenario {
     pub world: WorldModel,
     /// T_d (m).
     pub comm_range: f64,
+    /// How the consensus weights π^rs follow from each step's links (`consensus_weights`,
+    /// Metropolis by default); valid for the team's size.
+    pub consensus_weights: dmv_agent::WeightRule,
     /// OSPA cutoff c \[m\] for the map score (`ospa_cutoff`, default 20 as in Section VII-A).
     pub ospa_cutoff: f64,
     pub filter: FilterConfig,
@@ -403,6 +408,8 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario, inputs: Inputs<'_>) -> Result<
             (steps, run.landmarks.clone(), vehicles, Some(std::sync::Arc::new(src)))
         }
     };
+    let consensus_weights = raw.consensus_weights.unwrap_or_default();
+    consensus_weights.validate(vehicles.len()).map_err(|e| ctx.invalid("consensus_weights", e))?;
     let filter = crate::filter_table::filter_config(ctx, raw.filter.as_ref(), &raw, &world, landmarks.len(), &area)?;
     let name = raw.name.clone().unwrap_or_else(|| {
         let stem = ctx.origin.rsplit(['/', '\\']).next().unwrap_or(ctx.origin);
@@ -420,6 +427,7 @@ fn build(ctx: &Ctx, text: &str, raw: RawScenario, inputs: Inputs<'_>) -> Result<
         vehicles,
         world,
         comm_range: raw.comm_range,
+        consensus_weights,
         ospa_cutoff,
         filter,
         dataset,

@@ -114,6 +114,9 @@ fn paper_sim_filter_is_the_default_filter_but_delta_and_the_broadcast() {
     // and the MAP map as the broadcast estimate (the pose and the own map stay EAP)
     assert_eq!((f.broadcast_estimate, d.broadcast_estimate), (Some(dmv_agent::EstimateKind::Map), None));
     assert_eq!(f.estimate, d.estimate);
+    // the consensus weights of Remark 1's Laplacian rule (why: the file); shared-loop the same
+    assert_eq!(s.consensus_weights, dmv_agent::WeightRule::Laplacian(0.0625));
+    assert_eq!(load("shared-loop").unwrap().consensus_weights, dmv_agent::WeightRule::Laplacian(0.0625));
 }
 
 #[test]
@@ -224,6 +227,24 @@ fn vehicle_plan_errors() {
     expect_err(&with_line(13, "initial_pose = { x = 500.0, y = 10.0, theta = 0.0 }"), 13, "vehicles[0].initial_pose");
     let both = with_line(20, "speed = 2.0\ncontrols = [{ steps = 50 }]");
     expect_err(&both, 19, "vehicles[1].waypoints");
+}
+
+#[test]
+fn consensus_weights_rule_and_its_errors() {
+    assert_eq!(parse(BASE, "ok.toml").unwrap().consensus_weights, dmv_agent::WeightRule::Metropolis);
+    let lap = with_line(5, "comm_range = 100.0\nconsensus_weights = { laplacian = 0.25 }");
+    assert_eq!(parse(&lap, "ok.toml").unwrap().consensus_weights, dmv_agent::WeightRule::Laplacian(0.25));
+    let metro = with_line(5, "comm_range = 100.0\nconsensus_weights = \"metropolis\"");
+    assert_eq!(parse(&metro, "ok.toml").unwrap().consensus_weights, dmv_agent::WeightRule::Metropolis);
+    // two vehicles: a vehicle has at most one neighbour, so ε must stay below 1
+    let e = expect_err(
+        &with_line(5, "comm_range = 100.0\nconsensus_weights = { laplacian = 1.0 }"),
+        6,
+        "consensus_weights",
+    );
+    assert!(e.to_string().contains("below 1 / (vehicles - 1) = 1 / 1"), "{e}");
+    expect_err(&with_line(5, "comm_range = 100.0\nconsensus_weights = { laplacian = -0.1 }"), 6, "consensus_weights");
+    expect_err(&with_line(5, "comm_range = 100.0\nconsensus_weights = \"uniform\""), 6, "consensus_weights");
 }
 
 #[test]

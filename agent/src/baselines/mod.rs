@@ -35,7 +35,7 @@ mod drive_tests;
 use crate::models::Measurement;
 
 /// Bad input to a baseline estimator's step.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum BaselineError {
     /// A scan's label slice does not have one label per measurement.
     #[error("scan has {measurements} measurements but {labels} labels")]

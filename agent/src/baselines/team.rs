@@ -1,12 +1,13 @@
 //! The in-process team loop of [`crate::team::Team`] for any [`DistributedEstimator`]: per
-//! step, L consensus iterations with Metropolis weights over the step's links (every vehicle
-//! broadcasts, then fuses exactly the neighbours' messages of the same iteration), then every
-//! vehicle's local step. Vehicles run in parallel (rayon); the math of each is sequential and
-//! its inputs are fixed before the parallel part, so the result does not depend on scheduling.
+//! step, L consensus iterations with the team's consensus weights ([`WeightRule`], Metropolis
+//! by default) over the step's links (every vehicle broadcasts, then fuses exactly the
+//! neighbours' messages of the same iteration), then every vehicle's local step. Vehicles run in
+//! parallel (rayon); the math of each is sequential and its inputs are fixed before the parallel
+//! part, so the result does not depend on scheduling.
 
 use super::estimator::{DistributedEstimator, TeamEstimator};
 use super::{BaselineError, Scan};
-use crate::consensus::metropolis_weights;
+use crate::consensus::WeightRule;
 use crate::models::{Control, Pose};
 use crate::team::VehicleStepOutcome;
 use nalgebra::Vector2;
@@ -18,6 +19,7 @@ use std::time::Instant;
 pub struct DistributedTeam<E> {
     members: Vec<E>,
     consensus_steps: usize,
+    weight_rule: WeightRule,
 }
 
 impl<E: DistributedEstimator> DistributedTeam<E> {
@@ -25,7 +27,19 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
     #[must_use]
     pub fn new(members: Vec<E>, consensus_steps: usize) -> Self {
         debug_assert!(members.iter().enumerate().all(|(i, v)| v.id() == i));
-        Self { members, consensus_steps }
+        Self { members, consensus_steps, weight_rule: WeightRule::default() }
+    }
+
+    /// The same team with consensus weights by `rule` instead of Metropolis weights.
+    #[must_use]
+    pub fn with_weight_rule(mut self, rule: WeightRule) -> Self {
+        self.weight_rule = rule;
+        self
+    }
+
+    #[must_use]
+    pub fn weight_rule(&self) -> WeightRule {
+        self.weight_rule
     }
 
     #[must_use]
@@ -59,7 +73,7 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
                 return Err(BaselineError::TeamInputs { what, got, vehicles: n });
             }
         }
-        let weights = metropolis_weights(n, edges)?;
+        let weights = self.weight_rule.weights(n, edges)?;
         let mut fusion_seconds = vec![0.0; n];
         let mut sent = vec![0usize; n];
         for round in 0..self.consensus_steps {
