@@ -128,6 +128,10 @@
 //! | cells outside the pairing, β = 7.2 | | 4.62 / 15.43 (1.3 14.9 1.1 1.2) | |
 //! | Gaussian products, β = 7.2 | | 1.64 / 15.44 (1.2 2.1 1.0 2.2) | |
 //!
+//! All rows with Metropolis weights. With paper-sim's consensus weights since 2026-12-24 (the
+//! Laplacian rule, ε = 0.0625), L = 1, trials 0-1: 20.20 m / OSPA 12.91 m (26.7, 13.7), against
+//! 8.5 and 6.3 m in the bold row; not traced.
+//!
 //! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
 //! with.) So at the paper's β, under our reading of it, V1's consensus now lowers the OSPA
 //! (16.00 → 11.05 m at L = 1; the paper: 18.72 → 13.06), but its localization is still worse
