@@ -29,6 +29,9 @@ use dmv_agent::{Control, FieldOfView, Measurement, Pose};
 /// Seconds of GPS the initial-heading fit ([`fit_heading`]) uses.
 pub const HEADING_FIT_S: f64 = 20.0;
 
+/// The spacing of the control inputs \[s\] (40 Hz), the team's filter step.
+const INPUT_DT: f64 = 0.025;
+
 /// The initial heading at input `start` that best explains the GPS of the next `span` seconds:
 /// the car model (55)-(58) without noise is dead-reckoned from the start fix for every heading
 /// on a 0.005 rad grid, and the heading with the least mean distance to the fixes in the span
@@ -37,7 +40,7 @@ pub const HEADING_FIT_S: f64 = 20.0;
 pub fn fit_heading(vp: &VictoriaPark, start: usize, span: f64) -> Option<f64> {
     let t0 = vp.inputs.get(start)?.t;
     let from = vp.gps_near(t0, super::victoria::GPS_TOLERANCE)?;
-    let car = dmv_agent::ackermann::AckermannModel::victoria_park(0.025);
+    let car = dmv_agent::ackermann::AckermannModel::victoria_park(INPUT_DT);
     let end = vp.inputs.partition_point(|u| u.t < t0 + span).max(start + 1);
     let inputs = &vp.inputs[start..end];
     let fixes: Vec<(usize, f64, f64)> = vp
@@ -111,7 +114,7 @@ pub(crate) fn smoothed_track(vp: &VictoriaPark) -> Result<Vec<SmoothedState>, Te
     let t0 = vp.inputs.first().map_or(0.0, |u| u.t);
     let (x, y) = gps_position(vp, t0).ok_or_else(|| TeamError::Invalid("the dataset has no GPS fixes".into()))?;
     let theta = fit_heading(vp, 0, HEADING_FIT_S).unwrap_or(0.0);
-    let car = dmv_agent::ackermann::AckermannModel::victoria_park(0.025);
+    let car = dmv_agent::ackermann::AckermannModel::victoria_park(INPUT_DT);
     smooth_track(vp, &vp.gps, &car, Pose::new(x, y, theta), &SmootherConfig::default())
         .map_err(|e| TeamError::Invalid(format!("initial headings: {e}")))
 }
@@ -134,7 +137,7 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
     }
     let n = spec.steps.unwrap_or(spec.inputs_per_vehicle);
     if n == 0 || n > spec.inputs_per_vehicle {
-        return Err(TeamError::TooShort { available: spec.inputs_per_vehicle, asked: n, dt: 0.025 });
+        return Err(TeamError::TooShort { available: spec.inputs_per_vehicle, asked: n, dt: INPUT_DT });
     }
     let mut notes =
         vec!["Victoria Park: no landmark ground truth, OSPA not scored; localization error against GPS at the steps \
@@ -194,7 +197,7 @@ pub fn victoria_team(vp: &VictoriaPark, spec: &VictoriaSpec) -> Result<DatasetTe
         for (v, w) in cut.iter().enumerate() {
             let i = w.start_index + k;
             let input = vp.inputs[i];
-            let t1 = vp.inputs.get(i + 1).map_or(input.t + 0.025, |x| x.t);
+            let t1 = vp.inputs.get(i + 1).map_or(input.t + INPUT_DT, |x| x.t);
             let measurements: Vec<Measurement> = vp
                 .scans_between(input.t, t1)
                 .iter()
