@@ -158,6 +158,9 @@ pub struct FilterConfig {
     /// 0.5 threshold would report a landmark learnt through fusion only late or never; 0.02 sits
     /// above the clutter remnants (a birth of weight ~0.5 missed once keeps 0.5 (1 − P_D) = 0.01).
     pub extraction_threshold: f64,
+    /// How many landmarks each extracted component stands for: `round(w)` (Vo & Ma, the
+    /// default) or one ([`crate::gm::Extraction`]).
+    pub extraction: crate::gm::Extraction,
     /// The shape of DMV-PHD-SLAM-V1's grid prior (`[filter.v1_grid]`; V1 only).
     pub v1_grid: V1GridShape,
 }
@@ -194,6 +197,7 @@ impl Default for FilterConfig {
             empty_scan_is_no_scan: false,
             resample_fraction: 0.5,
             extraction_threshold: 0.02,
+            extraction: crate::gm::Extraction::Rounded,
             v1_grid: V1GridShape::default(),
         }
     }

@@ -59,13 +59,17 @@ impl GmMap {
         self.delta + self.components.iter().map(|c| c.eval(m)).sum::<f64>()
     }
 
-    /// Landmark estimates: the mean of every component with weight above `threshold`, repeated
-    /// `round(weight)` times (at least once), in the order of the components.
+    /// Landmark estimates (Algorithm 1, step 7): the mean of every component with weight above
+    /// `threshold`, in the order of the components, once or `round(weight)` times as `rule`
+    /// says.
     #[must_use]
-    pub fn extract(&self, threshold: f64) -> Vec<Vector2<f64>> {
+    pub fn extract(&self, threshold: f64, rule: Extraction) -> Vec<Vector2<f64>> {
         let mut out = Vec::new();
         for c in self.components.iter().filter(|c| c.weight > threshold) {
-            let n = (c.weight.round() as usize).max(1);
+            let n = match rule {
+                Extraction::Rounded => (c.weight.round() as usize).max(1),
+                Extraction::PerComponent => 1,
+            };
             out.extend(std::iter::repeat_n(c.mean, n));
         }
         out
@@ -77,6 +81,21 @@ impl GmMap {
     pub fn reduce(&mut self, cfg: &ReducerConfig) {
         reduce_components(&mut self.components, cfg);
     }
+}
+
+/// How many landmarks a component above the extraction threshold stands for
+/// ([`GmMap::extract`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Extraction {
+    /// `round(w)` copies of its mean, at least one (Vo & Ma 2006, Table III): the PHD's mass
+    /// near a peak is the expected number of landmarks there.
+    #[default]
+    Rounded,
+    /// One landmark per component (the map estimate of Mullane et al.'s PHD-SLAM). Where the
+    /// weights overshoot the count, as when the filter's P_D is below the sensor's detection
+    /// rate (a weight settles near rate / P_D), rounding reports a landmark twice.
+    PerComponent,
 }
 
 /// Moment-matched merge of a set of components: `w = Σ w_i`, `μ = Σ w_i μ_i / w`,
@@ -263,10 +282,33 @@ pub(crate) mod tests {
             delta: 1e-4,
             viewpoint: None,
         };
-        let e = m.extract(0.5);
+        let e = m.extract(0.5, Extraction::Rounded);
         assert_eq!(e.len(), 3);
         assert_eq!(e[0].x, 1.0);
         assert_eq!(e[1].x, 2.0);
+        assert_eq!(e[2].x, 2.0);
+    }
+
+    #[test]
+    fn per_component_extraction_takes_each_peak_once() {
+        // the same map: 0.4 is below the threshold, 0.7 and 2.2 give one landmark each; a
+        // weight of exactly the threshold is not above it
+        let m = GmMap {
+            components: vec![
+                comp(0.4, 0.0, 0.0, 1.0),
+                comp(0.7, 1.0, 0.0, 1.0),
+                comp(2.2, 2.0, 0.0, 1.0),
+                comp(0.5, 3.0, 0.0, 1.0),
+            ],
+            delta: 1e-4,
+            viewpoint: None,
+        };
+        let e = m.extract(0.5, Extraction::PerComponent);
+        assert_eq!(e, vec![Vector2::new(1.0, 0.0), Vector2::new(2.0, 0.0)]);
+        assert_eq!(m.extract(0.5, Extraction::Rounded).len(), 3);
+        assert!(GmMap { components: vec![], delta: 1e-4, viewpoint: None }
+            .extract(0.0, Extraction::PerComponent)
+            .is_empty());
     }
 
     #[test]

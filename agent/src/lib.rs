@@ -28,6 +28,6 @@ pub use config::{EstimateKind, FilterConfig, LikelihoodKind, VehicleModel};
 pub use consensus::{laplacian_weights, metropolis_weights, ConsensusWeights, TopologyError, WeightRule};
 pub use fusion::{fuse_pair, FusionConfig, Neighbourhood};
 pub use gaussian::Component;
-pub use gm::{GmMap, ReducerConfig};
+pub use gm::{Extraction, GmMap, ReducerConfig};
 pub use metrics::{ospa, ospa_breakdown, OspaBreakdown, OspaError};
 pub use models::{Control, FieldOfView, Measurement, Pose, RangeBearingModel, UnicycleModel};

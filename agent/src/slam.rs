@@ -277,7 +277,7 @@ impl Vehicle {
     /// covariances are tight), and extracting from it would count the landmark several times.
     #[must_use]
     pub fn landmarks(&self) -> Vec<nalgebra::Vector2<f64>> {
-        self.landmark_map().extract(self.cfg.extraction_threshold)
+        self.landmark_map().extract(self.cfg.extraction_threshold, self.cfg.extraction)
     }
 
     /// The map the landmark estimates are extracted from: the MAP particle's (12).

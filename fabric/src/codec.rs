@@ -12,7 +12,7 @@
 
 use crate::wire::{self, EncodeError, MapKind, WireComponent, WireMap, NO_LABEL};
 use dmv_agent::baselines::landmark_ekf::LandmarkEstimate;
-use dmv_agent::GmMap;
+use dmv_agent::{Extraction, GmMap};
 use nalgebra::{Matrix2, Vector2};
 
 /// A consensus message that crosses the wire.
@@ -91,12 +91,12 @@ impl MapCodec for Vec<LandmarkEstimate> {
 }
 
 /// The landmark positions of a final map of `kind` (the map RFS a report scores): for a
-/// Gaussian mixture those `GmMap::extract(threshold)` gives, for a feature map every landmark's
+/// Gaussian mixture those `GmMap::extract(threshold, rule)` gives, for a feature map every landmark's
 /// mean in order (what `FastSlam::landmarks` gives).
 #[must_use]
-pub fn final_landmarks(kind: MapKind, map: &WireMap, threshold: f64) -> Vec<Vector2<f64>> {
+pub fn final_landmarks(kind: MapKind, map: &WireMap, threshold: f64, rule: Extraction) -> Vec<Vector2<f64>> {
     match kind {
-        MapKind::Gaussian => GmMap::decode(map).extract(threshold),
+        MapKind::Gaussian => GmMap::decode(map).extract(threshold, rule),
         MapKind::Landmarks => map.components.iter().map(|c| Vector2::new(c.mean_x, c.mean_y)).collect(),
     }
 }
@@ -154,7 +154,7 @@ mod tests {
             }
         }
         // the final landmarks are the means in order, whatever the extraction threshold
-        let f = final_landmarks(MapKind::Landmarks, &w, 5.0);
+        let f = final_landmarks(MapKind::Landmarks, &w, 5.0, Extraction::Rounded);
         assert_eq!(f, ls.iter().map(|l| l.mean).collect::<Vec<_>>());
         // labels count in the digest of a feature map
         let mut relabelled = w.clone();
@@ -179,8 +179,11 @@ mod tests {
         let (h, c) = sent(&w, GM);
         assert_eq!(validate(&h, &c, &exp(GM)), Ok(()));
         // extraction: 0.7 > 0.5 once, 2.2 rounds to two
-        let f = final_landmarks(MapKind::Gaussian, &w, 0.5);
+        let f = final_landmarks(MapKind::Gaussian, &w, 0.5, Extraction::Rounded);
         assert_eq!(f, vec![Vector2::new(3.0, 4.0), Vector2::new(-1.0, 0.0), Vector2::new(-1.0, 0.0)]);
+        // one per component: 2.2 counts once
+        let f = final_landmarks(MapKind::Gaussian, &w, 0.5, Extraction::PerComponent);
+        assert_eq!(f, vec![Vector2::new(3.0, 4.0), Vector2::new(-1.0, 0.0)]);
     }
 
     #[test]

@@ -308,7 +308,7 @@ pub(crate) fn assemble(
             delta: r.map.delta,
             components: component_records(&r.map.components).map_err(asym(v))?,
         });
-        let landmarks = r.map.extract(s.filter.extraction_threshold);
+        let landmarks = r.map.extract(s.filter.extraction_threshold, s.filter.extraction);
         let sent = usize::try_from(r.components_sent).map_err(|_| format!("step {t}: broadcast count overflows"))?;
         let (position_error, ospa) = score(rules, truth.has_truth, &r.pose, &truth.true_pose, &landmarks, &truth_set);
         metrics.push(Metrics {

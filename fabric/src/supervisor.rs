@@ -436,8 +436,9 @@ impl Supervisor {
         let n = self.plan.vehicles;
         let thr = s.filter.extraction_threshold;
         let kind = self.plan.wire_format().kind;
-        let final_maps: Vec<_> =
-            (0..n).map(|i| finals.get(&i).map(|m| final_landmarks(kind, m, thr)).unwrap_or_default()).collect();
+        let final_maps: Vec<_> = (0..n)
+            .map(|i| finals.get(&i).map(|m| final_landmarks(kind, m, thr, s.filter.extraction)).unwrap_or_default())
+            .collect();
         let final_poses: Vec<Pose> = (0..n)
             .map(|i| {
                 self.last[i].map_or_else(|| s.vehicles[i].initial_pose, |x| Pose::new(x.pose[0], x.pose[1], x.pose[2]))

@@ -206,6 +206,7 @@ fn a_recorded_dataset_scenario_parses_without_its_folder() {
     // the [filter] table of the text, as when the dataset is read ([filter] sets delta)
     assert_eq!(s.filter.particles, 200);
     assert_eq!(s.filter.delta, 0.17);
+    assert_eq!(s.filter.extraction, dmv_agent::Extraction::PerComponent);
     assert_eq!(s.ospa_cutoff, 1.0);
     // Victoria Park: no landmark truth, so no map score
     let s = parse_recorded(VICTORIA_PARK_TOML, "log", &recorded(vec![])).unwrap();

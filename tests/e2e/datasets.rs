@@ -40,7 +40,7 @@ fn run_and_launch(scenario: &str, dataset: &str, steps: usize, l: usize, tag: u6
             let want = v["final_pose"][k].as_f64().unwrap();
             assert_eq!(p.to_bits(), want.to_bits(), "vehicle {} pose[{k}]: launch {p} run {want}", agent.id);
         }
-        let map = agent.final_map.as_ref().unwrap().extract(s.filter.extraction_threshold);
+        let map = agent.final_map.as_ref().unwrap().extract(s.filter.extraction_threshold, s.filter.extraction);
         let want: Vec<[f64; 2]> = serde_json::from_value(v["final_map"].clone()).unwrap();
         let got: Vec<[f64; 2]> = map.iter().map(|m| [m.x, m.y]).collect();
         assert_eq!(got, want, "vehicle {} map", agent.id);
