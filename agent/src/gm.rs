@@ -291,8 +291,8 @@ pub(crate) mod tests {
 
     #[test]
     fn per_component_extraction_takes_each_peak_once() {
-        // the same map: 0.4 is below the threshold, 0.7 and 2.2 give one landmark each; a
-        // weight of exactly the threshold is not above it
+        // the map above and a component of weight exactly the threshold, which is not above
+        // it: 0.4 is below, 0.7 and 2.2 give one landmark each
         let m = GmMap {
             components: vec![
                 comp(0.4, 0.0, 0.0, 1.0),
