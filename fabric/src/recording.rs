@@ -682,6 +682,34 @@ mod tests {
         let _ = std::fs::remove_file(&path);
     }
 
+    /// The extraction rule only scores: replayed under `--set extraction=per-component`, a log
+    /// has the same estimates, maps and position errors bit for bit, and the same OSPA wherever
+    /// every component weighs under 1.5 (rounding then gives one landmark per component too;
+    /// what the rule does to heavier ones is `dmv_agent::gm`'s and `crate::codec`'s tests).
+    #[test]
+    fn the_extraction_rule_changes_the_ospa_only() {
+        let linked = Scenario { comm_range: 1e5, ..small_scenario() };
+        let (path, _) = recorded_from(&linked, "extraction", 1);
+        let log = read_log(&path).unwrap();
+        let filter = vec![FilterOverride::parse_set("extraction=per-component").unwrap()];
+        let settings = ReplaySettings { filter, ..ReplaySettings::default() };
+        assert!(!settings.is_recorded_setting(&log));
+        let replayed = replay_with(&log, "log", &settings).unwrap();
+        let mut compared = 0;
+        for (a, b) in log.steps.iter().zip(&replayed) {
+            assert_eq!((&a.estimates, &a.maps), (&b.estimates, &b.maps), "step {}", a.t);
+            for ((m, n), e) in a.metrics.iter().zip(&b.metrics).zip(&a.estimates) {
+                assert_eq!(m.position_error.to_bits(), n.position_error.to_bits(), "step {}", a.t);
+                if e.components.iter().all(|c| c.w < 1.5) {
+                    assert_eq!(m.ospa.to_bits(), n.ospa.to_bits(), "step {} vehicle {}", a.t, e.vehicle);
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 0);
+        let _ = std::fs::remove_file(&path);
+    }
+
     #[test]
     fn unscored_steps_are_left_out_of_the_means() {
         let (path, _) = recorded("means", 1);
