@@ -5,7 +5,7 @@
 //! out) of its MAP particle within 150 m of its true position, and the untouched grid cells
 //! within 10 m of the point, with the weight there, before the fusion, after it and after the
 //! local step. What `agent/src/baselines/v1.rs` cites for trial 1:
-//! `cargo run --release -p dmv-fabric --example v1_trial_diag -- 1 0 470 422 200`
+//! `cargo run --release -p dmv-fabric --example v1_trial_diag -- 1 0 470 422 260`
 //! (TRIAL VEHICLE X Y [STEPS]).
 use dmv_agent::baselines::estimator::DistributedEstimator;
 use dmv_agent::baselines::v1::V1Vehicle;
@@ -27,11 +27,11 @@ fn cells_near(v: &V1Vehicle, point: &Vector2<f64>) -> (usize, f64) {
 /// The weight of the MAP particle's landmark components (not grid cells) within 150 m of `at`.
 fn landmark_weight_near(v: &V1Vehicle, at: &Pose) -> f64 {
     let inner = v.vehicle();
-    let cell_cov = v.grid().flat_prior().cov;
+    let flat = v.grid().flat_prior();
     inner.particles()[inner.best_particle()]
         .map
         .iter()
-        .filter(|c| c.cov != cell_cov && (c.mean - at.position()).norm() < 150.0)
+        .filter(|c| flat.level(c).is_none() && (c.mean - at.position()).norm() < 150.0)
         .map(|c| c.weight)
         .sum::<f64>()
         + 0.0

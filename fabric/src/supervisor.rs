@@ -458,7 +458,7 @@ impl Supervisor {
             truth_final_map: &truth_final_map,
         };
         let mut report = summarise_scores(s, self.plan.consensus_steps, crate::launch_report::MODE, &[scores]);
-        // the rule the supervisor applied (the scenario's, or Metropolis for the stand-in)
+        // the rule the supervisor applied (the plan's; the stand-in returned unscored above)
         report.consensus_weights = self.plan.weights;
         // named as `run --algorithm` names it (absent for DMV-PHD-SLAM), with its note
         let algorithm = self.plan.algorithm().filter(|a| *a != Algorithm::DmvPhdSlam);
