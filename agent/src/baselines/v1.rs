@@ -155,25 +155,6 @@
 //! change this (a throwaway build, trials 0-5: 4.6, 46.4, 4.2, 20.8, 14.2, 8.6 m, mean 16.5;
 //! the variance alone on trials 0-1 2.4 and 58.8, the MAP map alone 2.6 and 39.0).
 //!
-//! The pruning floor (2026-12-24, a throwaway build, not committed). With Δ = 0, where the
-//! neighbour has looked and holds nothing, (40)-(41) see the density 0, so one fusion removes
-//! the own grid cells and unmatched landmarks there for any π < 1 (`0^(1−π) = 0`), while with
-//! ε a neighbour's landmark arrives at a sixteenth of its weight. The neighbour's PHD there is
-//! not 0, though: its correction scaled the cells by (1 − P_D) at each scan and its reducer
-//! pruned them below T_P, so it is at most `T_P / b²` = 4·10⁻⁷ m⁻². Fused against that floor
-//! (the Δ of (40)-(41) only; the correction keeps Δ = 0), a paper-sim grid cell keeps 0.75 of
-//! its weight per fusion with π = 0.9375 (0.12 with π = ½), and an unmatched landmark of
-//! weight 1, P = 0.3 I, keeps 0.44. L = 1, ε weights, trials 0-5 (`V1_FLOOR=4e-7 dmvslam run
-//! --algorithm dmv-phd-slam-v1 -L 1 --trials 6`): 2.36, 16.45, 1.87, 5.14, 2.93, 3.28 m (mean
-//! 5.34, OSPA 10.02 m) against 26.7, 13.7, 2.6, 25.3, 13.4, 18.6 m without it (lower in 5 of
-//! 6), fusion 382 ms per vehicle-step (the kept cells are fused again at every link). Against
-//! L = 0 on the same trials (1.99, 1.92, 1.86, 1.64, 2.25, 2.44 m, mean 2.02, OSPA 16.01 m) it
-//! is still worse, +3.32 ± 2.30 m (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m
-//! (6 of 6). It changes what five unit tests here pin down (the grid removed where a neighbour
-//! explored; in the two-vehicle drive of `drive_tests` a remnant of weight 0.024, 0.28 m from the
-//! landmark, survives the fusion and is extracted), and it does not make V1's consensus help,
-//! so it is left for a change of its own.
-//!
 //! (β = 3.24 and 7.2 through `[filter.v1_grid] beta`, or the throwaway build they were measured
 //! with.) So at the paper's β, under our reading of it, V1's consensus now lowers the OSPA
 //! (16.00 → 11.05 m at L = 1; the paper: 18.72 → 13.06), but its localization is still worse
@@ -189,6 +170,26 @@
 //! particle), fewer than 1 % of the landmarks lose their weight in a fusion at either β (184 of
 //! 22 957 at 1.8, 233 of 45 598 at 7.2), but the maps at 1.8 hold half as many (18-22 landmarks
 //! per vehicle at the end against 44-49; 31-34 at L = 0).
+//!
+//! The pruning floor (2026-12-24, a throwaway build; its diff is on the branch
+//! `wip/v1-pruning-floor`, not on main). With Δ = 0, where the neighbour has looked and holds
+//! nothing, (40)-(41) see the density 0, so one fusion removes the own grid cells and unmatched
+//! landmarks there for any π < 1 (`0^(1−π) = 0`), while with ε a neighbour's landmark arrives
+//! at a sixteenth of its weight. The neighbour's PHD there is not 0, though: its correction
+//! scaled the cells by (1 − P_D) at each scan and its reducer pruned them below T_P, so it is
+//! at most `T_P / b²` = 4·10⁻⁷ m⁻². Fused against that floor (the Δ of (40)-(41) only; the
+//! correction keeps Δ = 0), a paper-sim grid cell keeps 0.75 of its weight per fusion with
+//! π = 0.9375 (0.12 with π = ½), and an unmatched landmark of weight 1, P = 0.3 I, keeps 0.44.
+//! L = 1, ε weights, trials 0-5 (`V1_FLOOR=4e-7 dmvslam run --algorithm dmv-phd-slam-v1 -L 1
+//! --trials 6`): 2.36, 16.45, 1.87, 5.14, 2.93, 3.28 m (mean 5.34, OSPA 10.02 m) against 26.7,
+//! 13.7, 2.6, 25.3, 13.4, 18.6 m without it (lower in 5 of 6), fusion 382 ms per vehicle-step
+//! (the kept cells are fused again at every link). Against L = 0 on the same trials (1.99,
+//! 1.92, 1.86, 1.64, 2.25, 2.44 m, mean 2.02, OSPA 16.01 m) it is still worse, +3.32 ± 2.30 m
+//! (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m (6 of 6). It changes what five
+//! unit tests pin down (four in `v1_tests`: the grid removed where a neighbour explored; one in
+//! `drive_tests`: in the two-vehicle drive a remnant of weight 0.024, 0.28 m from the landmark,
+//! survives the fusion and is extracted), and it does not make V1's consensus help, so it is
+//! left for a change of its own.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
