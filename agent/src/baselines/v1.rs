@@ -187,9 +187,13 @@
 //! 1.92, 1.86, 1.64, 2.25, 2.44 m, mean 2.02, OSPA 16.01 m) it is still worse, +3.32 ± 2.30 m
 //! (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m (6 of 6). It changes what five
 //! unit tests pin down (four in `v1_tests`: the grid removed where a neighbour explored; one in
-//! `drive_tests`: in the two-vehicle drive a remnant of weight 0.024, 0.28 m from the landmark,
-//! survives the fusion and is extracted), and it does not make V1's consensus help, so it is
-//! left for a change of its own.
+//! `drive_tests`: in the two-vehicle drive, vehicle 0's MAP particle ends with a second
+//! component of weight 0.040, 0.26 m from the landmark's (0.98), and it is extracted; vehicle
+//! 1's has one of 0.0197, just under the threshold), and it does not make V1's consensus help,
+//! so it is left for a change of its own. What we expect keeps that second component (not
+//! traced): once the floor no longer zeroes a neighbour's light component, it is gated with
+//! the own landmark, and the product (47) weighs about the geometric mean of the two weights,
+//! so a remnant passed back and forth is lifted instead of pruned.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
