@@ -185,7 +185,11 @@
 //! 13.7, 2.6, 25.3, 13.4, 18.6 m without it (lower in 5 of 6), fusion 382 ms per vehicle-step
 //! (the kept cells are fused again at every link). Against L = 0 on the same trials (1.99,
 //! 1.92, 1.86, 1.64, 2.25, 2.44 m, mean 2.02, OSPA 16.01 m) it is still worse, +3.32 ± 2.30 m
-//! (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m (6 of 6). It changes what five
+//! (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m (6 of 6). With Metropolis
+//! weights (a copy of paper-sim without `consensus_weights`) the floor gives 14.63, 14.93, 1.87,
+//! 2.46, 10.76, 17.46 m (mean 10.35, OSPA 9.78 m), on trials 0-3 8.47 m against 7.15 m without
+//! it (the bold row above): π = ½ leaves a grid cell 0.12 of its weight per fusion, not enough
+//! to keep the births. It changes what five
 //! unit tests pin down (four in `v1_tests`: the grid removed where a neighbour explored; one in
 //! `drive_tests`: in the two-vehicle drive, vehicle 0's MAP particle ends with a second
 //! component of weight 0.040, 0.26 m from the landmark's (0.98), and it is extracted; vehicle
