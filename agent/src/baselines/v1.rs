@@ -187,7 +187,7 @@
 //! 1.92, 1.86, 1.64, 2.25, 2.44 m, mean 2.02, OSPA 16.01 m) it is still worse, +3.32 ± 2.30 m
 //! (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m (6 of 6). With Metropolis
 //! weights (a copy of paper-sim without `consensus_weights`) the floor gives 14.63, 14.93, 1.87,
-//! 2.46, 10.76, 17.46 m (mean 10.35, OSPA 9.78 m), on trials 0-3 8.47 m against 7.15 m without
+//! 2.46, 10.76, 17.46 m (mean 10.35, OSPA 9.78 m), on trials 0-3 8.47 m against 7.17 m without
 //! it (the bold row above): π = ½ leaves a grid cell 0.12 of its weight per fusion, not enough
 //! to keep the births. It changes what five
 //! unit tests pin down (four in `v1_tests`: the grid removed where a neighbour explored; one in
