@@ -189,15 +189,15 @@
 //! weights (a copy of paper-sim without `consensus_weights`) the floor gives 14.63, 14.93, 1.87,
 //! 2.46, 10.76, 17.46 m (mean 10.35, OSPA 9.78 m), on trials 0-3 8.47 m against 7.17 m without
 //! it (the bold row above): π = ½ leaves a grid cell 0.12 of its weight per fusion, not enough
-//! to keep the births. It changes what five
-//! unit tests pin down (four in `v1_tests`: the grid removed where a neighbour explored; one in
-//! `drive_tests`: in the two-vehicle drive, vehicle 0's MAP particle ends with a second
-//! component of weight 0.040, 0.26 m from the landmark's (0.98), and it is extracted; vehicle
-//! 1's has one of 0.0197, just under the threshold), and it does not make V1's consensus help,
-//! so it is left for a change of its own. What we expect keeps that second component (not
-//! traced): once the floor no longer zeroes a neighbour's light component, it is gated with
-//! the own landmark, and the product (47) weighs about the geometric mean of the two weights,
-//! so a remnant passed back and forth is lifted instead of pruned.
+//! to keep the births. It changes what five unit tests pin down (four in `v1_tests`: the grid
+//! removed where a neighbour explored; one in `drive_tests`: in the two-vehicle drive, vehicle
+//! 0's MAP particle ends with a second component of weight 0.040, 0.26 m from the landmark's
+//! (0.98), and it is extracted; vehicle 1's has one of 0.0197, just under the threshold), and
+//! it does not make V1's consensus help, so it is left for a change of its own. What we expect
+//! keeps that second component (not traced): once the floor no longer zeroes a neighbour's
+//! light component, it is gated with the own landmark, and the product (47) weighs about the
+//! geometric mean of the two weights, so a remnant passed back and forth is lifted instead of
+//! pruned.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
