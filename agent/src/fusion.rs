@@ -57,6 +57,13 @@ pub struct FusionConfig {
 }
 
 impl FusionConfig {
+    /// (40)-(41) for the components of a map whose Δ is `delta` raised to `pi`, with this
+    /// configuration's flat prior if any ([`UnmatchedRule::new`]).
+    #[must_use]
+    fn unmatched_rule(&self, pi: f64, delta: f64) -> UnmatchedRule {
+        UnmatchedRule::new(pi, delta, self.flat.as_ref())
+    }
+
     /// The fused form of own component `c` that no neighbour component matches, `c_pow` being
     /// `c` raised to `pi` (43): (40) for [`OwnUnmatched::Scaled`] and for light components,
     /// `c` itself for [`OwnUnmatched::Kept`].
@@ -158,7 +165,7 @@ impl PoweredMap {
     fn new(map: &GmMap, exponent: f64, flat: Option<&FlatPrior>) -> Self {
         let powered: Vec<Component> = map.components.iter().map(|c| c.power(exponent)).collect();
         let index = XIndex::new(&powered);
-        let rule = UnmatchedRule::new(exponent, map.delta);
+        let rule = UnmatchedRule::new(exponent, map.delta, flat);
         let unmatched = map.components.iter().zip(&powered).map(|(c, p)| rule.apply(c, p)).collect();
         let flat_scale = flat.map_or_else(Vec::new, |f| f.scales(&map.components, exponent));
         Self { powered, unmatched, index, flat_scale }
@@ -207,7 +214,7 @@ impl XIndex {
 /// about `p_c` while their covariance grows by 1/π at every fusion, and never get pruned.
 #[must_use]
 pub fn unmatched(c: &Component, p: &Component, pi: f64, delta: f64) -> Component {
-    UnmatchedRule::new(pi, delta).apply(c, p)
+    UnmatchedRule::new(pi, delta, None).apply(c, p)
 }
 
 /// [`unmatched`] for one exponent and Δ, with the two `powf` that depend on them alone (the
@@ -218,15 +225,29 @@ struct UnmatchedRule {
     pi: f64,
     crossover: f64,
     scale: f64,
+    /// With a flat prior: it, and the Δ its components are fused against
+    /// ([`FlatPrior::fused_cell`]).
+    flat: Option<(FlatPrior, f64)>,
 }
 
 impl UnmatchedRule {
-    fn new(pi: f64, delta: f64) -> Self {
-        Self { pi, crossover: delta * pi.powf(-1.0 / (1.0 - pi)), scale: delta.powf(1.0 - pi) }
+    /// The rule for exponent `pi` and a map whose Δ is `delta`; with a flat prior, Δ is at least
+    /// its floor ([`FlatPrior::fusion_delta`]) and its components are fused as flat densities.
+    fn new(pi: f64, delta: f64, flat: Option<&FlatPrior>) -> Self {
+        let delta = flat.map_or(delta, |f| f.fusion_delta(delta));
+        Self {
+            pi,
+            crossover: delta * pi.powf(-1.0 / (1.0 - pi)),
+            scale: delta.powf(1.0 - pi),
+            flat: flat.map(|f| (*f, delta)),
+        }
     }
 
     #[must_use]
     fn apply(&self, c: &Component, p: &Component) -> Component {
+        if let Some(cell) = self.flat.and_then(|(f, delta)| f.fused_cell(c, self.pi, delta)) {
+            return cell;
+        }
         let peak = c.weight / (2.0 * std::f64::consts::PI * c.cov.determinant().max(0.0).sqrt());
         if peak > self.crossover {
             Component { weight: p.weight * self.scale, ..*p }
@@ -298,7 +319,7 @@ fn fuse_powered(own: &[Component], delta: f64, pi_own: f64, other: &PoweredMap, 
         gated_partners(c, pi_own, other, cfg.gate, &mut cand);
         pairs.extend(cand.iter().map(|&(n, t)| GatedPair { k, n, t, consensus: false }));
     }
-    let rule = UnmatchedRule::new(pi_own, delta);
+    let rule = cfg.unmatched_rule(pi_own, delta);
     // The weight's power (two `powf` and a determinant) is only taken for the components that
     // are not Remark 4 copies, which is the whole point of Remark 4.
     let components = assemble(
@@ -767,7 +788,8 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
         }
     }
     let d = own.delta;
-    let rule = UnmatchedRule::new(pi, d);
+    let rule = cfg.unmatched_rule(pi, d);
+    let other_rule = cfg.unmatched_rule(1.0 - pi, other.delta);
     for k in (0..a.len()).filter(|&k| !consumed_a[k] && !used_a[k]) {
         match flats.as_ref().and_then(|f| f.own_scale(k)) {
             Some(scale) => out.push(Component { weight: a[k].weight * scale, ..a[k] }),
@@ -777,7 +799,7 @@ pub fn fuse_pair_reference(own: &GmMap, pi: f64, other: &GmMap, cfg: &FusionConf
     for n in (0..b.len()).filter(|&n| !consumed_b[n] && !used_b[n]) {
         match flats.as_ref().and_then(|f| f.other_level(n)) {
             Some(level) => out.push(Component { weight: b[n].weight * level.powf(pi), ..b[n] }),
-            None => out.push(unmatched(&other.components[n], &b[n], 1.0 - pi, other.delta)),
+            None => out.push(other_rule.apply(&other.components[n], &b[n])),
         }
     }
     GmMap { components: out, delta: d, viewpoint: None }

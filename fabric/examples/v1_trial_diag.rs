@@ -27,7 +27,7 @@ fn cells_near(v: &V1Vehicle, point: &Vector2<f64>) -> (usize, f64) {
 /// The weight of the MAP particle's landmark components (not grid cells) within 150 m of `at`.
 fn landmark_weight_near(v: &V1Vehicle, at: &Pose) -> f64 {
     let inner = v.vehicle();
-    let flat = v.grid().flat_prior();
+    let flat = v.grid().flat_prior(inner.config().reducer.prune_threshold);
     inner.particles()[inner.best_particle()]
         .map
         .iter()

@@ -3,7 +3,8 @@
 //! motion model, pose proposal, GM-PHD correction (16), reweighting (6), estimates and
 //! resampling) with one difference, the map prior: every particle starts from an uninformative
 //! flat PHD represented by a grid of Gaussian components, and there is no uniform term Δ (no Δ
-//! birth (27), Δ = 0 in (48)-(51) and in the fusion (46)-(47)).
+//! birth (27), Δ = 0 in (48)-(51); in the fusion (40)-(41) a map's density where it holds no
+//! component is the floor its pruning leaves, "The pruning floor" below).
 //!
 //! # What the paper says
 //! - Section II (after \[47\]): V1 "initializ\[es\] each SLAM agent by an uninformative (flat) map
@@ -42,9 +43,10 @@
 //!   A reading in which β fixes the integral instead (1.8 landmarks in all) gives a flat level
 //!   of 2.2·10⁻⁶ m⁻², whose births (`P_D ρ r ≪ κ`) could not compete with the clutter;
 //!   [`GridConfig`] keeps ρ and β separate so either can be set.
-//! - **Δ = 0** everywhere: in the correction the Δ birth of (48 c) has weight 0 (dropped by the
-//!   pruning), and in fusion (40)-(41) give unmatched components weight `· 0^(1−π) = 0`: plain GCI
-//!   of the two mixtures. Where one vehicle has explored and the other has not, the explorer's
+//! - **Δ = 0** in the correction: the Δ birth of (48 c) has weight 0 (dropped by the pruning).
+//!   In the fusion, the Δ of (40)-(41) is the pruning floor `T_P / b²` (below, since 2026-12-24;
+//!   before, Δ = 0 there too, so (40)-(41) gave unmatched components weight `· 0^(1−π) = 0`, plain
+//!   GCI of the two mixtures). Where one vehicle has explored and the other has not, the explorer's
 //!   landmarks are matched with the other's grid components, whose flat density plays the part
 //!   of Δ in (40)-(41); where neither has looked, the two grids are identical and Remark 4
 //!   copies them (distance (45) exactly 0 ≤ `consensus_epsilon`). The other fusion settings
@@ -53,7 +55,9 @@
 //!   [`crate::fusion::FlatPrior`], set by [`v1_filter_config`]): grid cells are never multiplied
 //!   in (47); a landmark left unmatched that is gated with a grid cell of the other map takes
 //!   the cell's level ℓ = w / b² as the Δ of (40)-(41), whether or not that cell is also a
-//!   Remark 4 copy. Multiplied with that one Gaussian, the landmark moved towards the bin's centre
+//!   Remark 4 copy; a grid cell left unmatched meets the other map's floor as a flat density and
+//!   stays a cell ([`crate::fusion::FlatPrior::fused_cell`]). Multiplied with that one Gaussian,
+//!   the landmark moved towards the bin's centre
 //!   at every fusion (by up to ~0.3 m with 3.75 m² cells; [`crate::fusion`]'s `flat` module has
 //!   the arithmetic). A grid cell is told from a landmark by its covariance, which the correction
 //!   keeps for a missed cell and changes for a detected one.
@@ -352,10 +356,11 @@ impl Grid {
     }
 
     /// The grid as the fusion's flat prior: its components are fused as the density of their
-    /// cell ([`FlatPrior`]).
+    /// cell ([`FlatPrior`]), and where a map holds no component its density is taken as
+    /// `prune_threshold / b²`, the densest cell its pruning can have removed ([`FlatPrior::floor`]).
     #[must_use]
-    pub fn flat_prior(&self) -> FlatPrior {
-        FlatPrior { cov: self.cov, cell_area: self.cell_area() }
+    pub fn flat_prior(&self, prune_threshold: f64) -> FlatPrior {
+        FlatPrior { cov: self.cov, cell_area: self.cell_area(), floor: prune_threshold / self.cell_area() }
     }
 
     /// `∫ D₀ = Σ ρ b²`: the expected number of landmarks of the flat prior.
@@ -402,7 +407,8 @@ impl Grid {
 }
 
 /// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0, the grid
-/// as the fusion's flat prior ([`Grid::flat_prior`]), a component cap raised by the grid size,
+/// as the fusion's flat prior with the floor of the scenario's `T_P` ([`Grid::flat_prior`]), a
+/// component cap raised by the grid size,
 /// no broadcast frame variance and no
 /// `broadcast_estimate` of its own (V1 is the paper's earlier version and sends its estimate
 /// of the `estimate` kind as it is; widening its landmarks by paper-sim's 4 m² gave 44.5 m
@@ -413,7 +419,7 @@ pub fn v1_filter_config(dmv: &FilterConfig, grid: &Grid) -> FilterConfig {
     cfg.delta = 0.0;
     cfg.broadcast_frame_variance = 0.0;
     cfg.broadcast_estimate = None;
-    cfg.fusion_flat_prior = Some(grid.flat_prior());
+    cfg.fusion_flat_prior = Some(grid.flat_prior(dmv.reducer.prune_threshold));
     cfg.reducer.max_components = dmv.reducer.max_components.saturating_add(grid.len());
     cfg
 }

@@ -170,11 +170,19 @@ fn explorer_of_two_empty_scans(f: &FilterConfig, grid: &Arc<Grid>) -> V1Vehicle 
     explorer
 }
 
+/// The weight of a paper-sim grid cell (ρ b² = 85/900² · 25) fused once with π = ½ against
+/// the floor `f = T_P / b²` = 1e-5 / 25 = 4e-7 m⁻² of a neighbour that pruned its cell there
+/// ([`crate::fusion::FlatPrior::fused_cell`]): `b² f (√(1 + ρ/f) − 1)` = 1e-5 · (√263.345679 − 1)
+/// = 1.522793e-4, 0.058 of the cell.
+const CELL_AT_THE_FLOOR: f64 = 1.522_792_898_099_895_5e-4;
+
 /// After one vehicle has explored, fusion transfers the explored state: the other vehicle's
-/// grid components where only the explorer has looked are unmatched and vanish (Δ = 0 in
-/// (40)), while untouched grids elsewhere are copied.
+/// grid components where only the explorer has looked are unmatched, and the explorer's density
+/// there is at most the floor its pruning leaves (`T_P / b²`), so they are lowered to the
+/// geometric mean with it and stay flat cells (same mean and covariance); untouched grids
+/// elsewhere are copied.
 #[test]
-fn fusion_removes_the_grid_where_the_neighbour_has_explored() {
+fn fusion_lowers_the_grid_to_the_floor_where_the_neighbour_has_explored() {
     let (f, grid) = small();
     let explorer = explorer_of_two_empty_scans(&f, &grid);
     let mut other = V1Vehicle::new(1, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, std::f64::consts::PI), 2);
@@ -182,21 +190,31 @@ fn fusion_removes_the_grid_where_the_neighbour_has_explored() {
     other.fuse(0.5, &[(0.5, &explorer.broadcast_map())]);
     let after = other.untouched_grid();
     let lost = before - after;
-    assert!((1_300..1_550).contains(&lost), "{lost} grid components removed by fusion");
+    assert!((1_300..1_550).contains(&lost), "{lost} grid components changed by fusion");
     let best = &other.vehicle().particles()[other.vehicle().best_particle()].map;
-    assert!(best.iter().all(|c| (c.mean - Vector2::new(60.0, 0.0)).norm() > 5.0), "explored area emptied");
-    assert!(best.iter().any(|c| c.mean == Vector2::new(-52.5, 2.5)), "unexplored area copied");
+    let explored: Vec<&Component> = best.iter().filter(|c| (c.mean - Vector2::new(60.0, 0.0)).norm() < 5.0).collect();
+    assert_eq!(explored.len(), 4, "the four cells around (60, 0): {explored:?}");
+    for c in explored {
+        assert_eq!(c.cov, grid.cov(), "still a flat cell");
+        assert!(close(c.weight, CELL_AT_THE_FLOOR, 1e-12), "{}", c.weight);
+    }
+    assert!(
+        best.iter().any(|c| c.mean == Vector2::new(-52.5, 2.5) && c.weight == grid.weight()),
+        "unexplored area copied"
+    );
 }
 
-/// Where fusion removed the grid, V1 can no longer map a landmark: the grid is its only birth
-/// (Δ = 0, no (48 c)), so a detection there updates nothing: one way V1's maps empty
-/// at L ≥ 1 (module doc, "Measured", trial 1). The vehicle of the previous test turns
-/// round and detects a landmark 60 m ahead, in the area the explorer emptied: nothing near it
-/// reaches the extraction threshold. The same vehicle unfused births it from the grid with the
-/// weight `P_D ρ r / (κ + P_D ρ r)` = 0.98 · 85/900² · 60 / (0.0075 + 0.98 · 85/900² · 60) =
-/// 0.451 of a flat PHD at ρ (the grid sums to 0.80-1.22 ρ, see `paper_grid_is_flat_to_the_poisson_sum`).
+/// Where fusion lowered the grid, a landmark is born lighter: V1's births come from the grid
+/// (Δ = 0, no (48 c)), and a cell's share of a detection is `w P_D q / (κ + Σ w P_D q)`, so the
+/// odds `w / (1 − w)` of the birth are linear in the grid's level. The vehicle of the previous
+/// test turns round and detects a landmark 60 m ahead, in the area the explorer emptied. Unfused
+/// it births the landmark with about `P_D ρ r / (κ + P_D ρ r)` = 0.98 · 85/900² · 60 / (0.0075 +
+/// 0.98 · 85/900² · 60) = 0.456 (the grid smoothed by the measurement's spread is ~ρ there, see
+/// `paper_grid_is_flat_to_the_poisson_sum`); fused, the odds are 0.058 of that
+/// ([`CELL_AT_THE_FLOOR`]), 0.047, to within 1 % (the cells' missed parts and the particles'
+/// poses differ a little). A second detection makes it a landmark.
 #[test]
-fn a_landmark_where_fusion_removed_the_grid_is_never_born() {
+fn a_landmark_where_fusion_lowered_the_grid_is_born_lighter() {
     let (f, grid) = small();
     let explorer = explorer_of_two_empty_scans(&f, &grid);
     let fresh = || V1Vehicle::new(1, &f, Arc::clone(&grid), Pose::new(0.0, 0.0, std::f64::consts::PI), 2);
@@ -208,21 +226,28 @@ fn a_landmark_where_fusion_removed_the_grid_is_never_born() {
         let best = &v.vehicle().particles()[v.vehicle().best_particle()].map;
         best.iter().filter(|c| (c.mean - landmark).norm() < 5.0).map(|c| c.weight).sum()
     };
+    let z = [Measurement::new(60.0, 0.0)];
     for v in [&mut fused, &mut unfused] {
         // turn to face +x; the scan is taken at the new pose
-        v.local_step(&Control::new(0.0, std::f64::consts::PI), &Scan::unlabelled(&[Measurement::new(60.0, 0.0)]))
-            .unwrap();
+        v.local_step(&Control::new(0.0, std::f64::consts::PI), &Scan::unlabelled(&z)).unwrap();
     }
     let born = weight_near(&unfused);
     assert!((0.39..0.51).contains(&born), "unfused: {born}");
-    assert!(weight_near(&fused) < f.extraction_threshold, "fused: {}", weight_near(&fused));
-    assert!(fused.landmarks().iter().all(|l| (l - landmark).norm() > 5.0));
+    let odds = born / (1.0 - born) * CELL_AT_THE_FLOOR / grid.weight();
+    let expected = odds / (1.0 + odds);
+    let lighter = weight_near(&fused);
+    assert!(close(lighter, expected, 0.01), "fused: {lighter} against {expected}");
+    assert!(lighter < born / 8.0);
+    fused.local_step(&Control::new(0.0, 0.0), &Scan::unlabelled(&z)).unwrap();
+    assert!(weight_near(&fused) > 0.9, "seen twice: {}", weight_near(&fused));
+    assert!(fused.landmarks().iter().any(|l| (l - landmark).norm() < 2.0));
 }
 
 /// Remark 4 in V1's fusion (Section VII-A): the broadcast carries the sender's pose estimate,
 /// and an area the explorer emptied but neither vehicle sees now is outside their collective
-/// field of view, so the other vehicle's grid there is left untouched (the previous test,
-/// with the explorer still looking at it, removes it).
+/// field of view, so the other vehicle's grid there is left untouched, while the area both see
+/// now, which the explorer emptied, is lowered to the floor as in
+/// `fusion_lowers_the_grid_to_the_floor_where_the_neighbour_has_explored`.
 #[test]
 fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
     let (f, grid) = small();
@@ -237,21 +262,25 @@ fn remark4_scope_keeps_the_grid_outside_both_fields_of_view() {
     let best = &other.vehicle().particles()[other.vehicle().best_particle()].map;
     let kept = Component { weight: grid.weight(), mean: Vector2::new(62.5, 2.5), cov: grid.cov() };
     assert!(best.contains(&kept), "the grid outside both fields of view is kept");
-    assert!(
-        best.iter().all(|c| (c.mean - Vector2::new(-60.0, 0.0)).norm() > 5.0),
-        "the area both see now, which the explorer emptied, is emptied"
-    );
+    let lowered = Component { weight: CELL_AT_THE_FLOOR, mean: Vector2::new(-62.5, 2.5), cov: grid.cov() };
+    let near = best.iter().find(|c| c.mean == lowered.mean).expect("the cell is kept, lowered");
+    assert!(close(near.weight, lowered.weight, 1e-12) && near.cov == lowered.cov, "{near:?}");
 }
 
 /// A landmark only the explorer holds, fused into a vehicle that still holds the flat grid
 /// there, is the explorer's landmark powered to 1 − π and scaled by the grid's level to the
 /// power π ((41) with Δ = ρ, [`crate::fusion::FlatPrior`]): the same mean bit for bit, not
-/// moved towards the centre of the bin it lies in, covariance P/(1 − π).
+/// moved towards the centre of the bin it lies in, covariance P/(1 − π). The other vehicle's
+/// cells meet nothing but the floor in the one-landmark message and are lowered
+/// ([`CELL_AT_THE_FLOOR`]), not moved either.
 #[test]
 fn a_transferred_landmark_keeps_its_mean_against_the_flat_grid() {
     let (f, grid) = small();
     let pose = Pose::new(0.0, 0.0, 0.0);
-    let z = [Measurement::new(40.0, 0.2)];
+    // a landmark at the bin corner (40, 10): every cell centre is 3.54 m from it, beyond the
+    // merge threshold T_M = 2.5 of a cell (3.06 m), so the reducer leaves it alone (a lowered
+    // cell within reach would be merged in, moving the mean by the cell's ~1 % share)
+    let z = [Measurement::new(1700f64.sqrt(), 0.25f64.atan())];
     let mut explorer = V1Vehicle::new(0, &f, Arc::clone(&grid), pose, 1);
     explorer.observe_initial(&z);
     explorer.local_step(&Control::new(0.0, 0.0), &Scan::unlabelled(&z)).unwrap();
@@ -269,7 +298,8 @@ fn a_transferred_landmark_keeps_its_mean_against_the_flat_grid() {
     let powered = lm.power(0.5);
     let level = grid.weight() / grid.cell_area();
     for p in other.vehicle().particles() {
-        let got: Vec<&Component> = p.map.iter().filter(|c| (c.mean - lm.mean).norm() < 5.0).collect();
+        let (cells, got): (Vec<&Component>, Vec<&Component>) =
+            p.map.iter().filter(|c| (c.mean - lm.mean).norm() < 5.0).partition(|c| c.cov == grid.cov());
         assert_eq!(got.len(), 1, "{got:?}");
         assert_eq!(got[0].mean, lm.mean, "not pulled towards a bin centre");
         assert!(
@@ -279,6 +309,7 @@ fn a_transferred_landmark_keeps_its_mean_against_the_flat_grid() {
             powered.weight * level.sqrt()
         );
         assert!((got[0].cov - lm.cov * 2.0).abs().max() < 1e-12);
+        assert!(!cells.is_empty() && cells.iter().all(|c| close(c.weight, CELL_AT_THE_FLOOR, 1e-12)), "{cells:?}");
     }
 }
 

@@ -11,9 +11,12 @@
 //! constant `ℓ` is `[w N]^π ℓ^(1−π)`, which is (40) with Δ = ℓ: the powered component, unmoved,
 //! scaled by `ℓ^(1−π)`. That is what a landmark left unmatched gives here when it is gated with
 //! a flat component of the other map ([`FlatSides`]). Flat components are never multiplied: they
-//! are Remark 4 copies (identical cells: neither vehicle has looked) or unmatched, and then (40)-
-//! (41) with V1's Δ = 0 drop them (the other vehicle has looked there: its density is its
-//! landmarks, which come across by the rule above).
+//! are Remark 4 copies (identical cells: neither vehicle has looked) or unmatched. An unmatched
+//! cell meets the other map where it holds no component (the other vehicle has looked there;
+//! its landmarks come across by the rule above), whose density is its Δ or, for V1 (Δ = 0), the
+//! floor its pruning leaves, `T_P / b²` ([`FlatPrior::floor`]): two flat densities, whose
+//! geometric mean is again a flat cell ([`FlatPrior::fused_cell`]). With a floor of 0 the cell
+//! is dropped, as plain (40)-(41) with Δ = 0 drop it.
 //!
 //! A first version paired landmarks with flat cells in the one-to-one selection of (47), so a
 //! cell served one landmark and a cell taken by a Remark 4 copy served none (the landmark then
@@ -37,6 +40,10 @@ pub struct FlatPrior {
     /// The area of the cell one component stands for \[m²\]: a flat component of weight `w`
     /// stands for the density `w / cell_area`.
     pub cell_area: f64,
+    /// The density \[m⁻²\] of a map where it holds no component, taken as the Δ of (40)-(41)
+    /// when the map's own Δ is lower ([`Self::fusion_delta`]): V1's `T_P / b²`, the densest
+    /// cell the pruning can have removed. 0 keeps V1's Δ = 0.
+    pub floor: f64,
 }
 
 impl FlatPrior {
@@ -44,6 +51,27 @@ impl FlatPrior {
     #[must_use]
     pub fn level(&self, c: &Component) -> Option<f64> {
         (c.cov == self.cov).then(|| c.weight / self.cell_area)
+    }
+
+    /// The Δ of (40)-(41) for a map whose Δ is `delta`: at least [`Self::floor`].
+    #[must_use]
+    pub fn fusion_delta(&self, delta: f64) -> f64 {
+        delta.max(self.floor)
+    }
+
+    /// (40)-(41) for a flat component `c` of level ℓ that meets nothing but the other map's
+    /// density `delta` (at least [`Self::floor`], [`Self::fusion_delta`]): both sides are flat
+    /// there, so the geometric mean (35) of the affine forms is exact, `(ℓ + Δ)^π Δ^(1−π) − Δ`
+    /// with `π = exponent`, computed as `Δ · expm1(π · ln1p(ℓ/Δ))`. The result is a flat
+    /// component again: same mean and covariance, weight `level · b²`. For ℓ ≫ Δ it is
+    /// `ℓ^π Δ^(1−π)`, the weight (40) gives a landmark, for ℓ ≪ Δ it is `π ℓ` (the linear limit of
+    /// [`super::unmatched`]), so a cell fused again and again against the floor decays to 0 and
+    /// is pruned. Δ = 0 gives 0: the cell is removed. `None` if `c` is not flat.
+    #[must_use]
+    pub fn fused_cell(&self, c: &Component, exponent: f64, delta: f64) -> Option<Component> {
+        let level = self.level(c)?;
+        let fused = if delta > 0.0 { delta * (exponent * (level / delta).ln_1p()).exp_m1() } else { 0.0 };
+        Some(Component { weight: fused * self.cell_area, ..*c })
     }
 
     /// `ℓ^exponent` for each component of level ℓ ([`Self::level`]), `None` for the others: the
@@ -134,7 +162,7 @@ mod tests {
         Matrix2::identity() * (1.8 * 25.0 / 12.0)
     }
     fn flat() -> FlatPrior {
-        FlatPrior { cov: grid_cov(), cell_area: 25.0 }
+        FlatPrior { cov: grid_cov(), cell_area: 25.0, floor: 0.0 }
     }
     fn cfg(flat: Option<FlatPrior>) -> FusionConfig {
         FusionConfig {
@@ -189,6 +217,89 @@ mod tests {
         assert_eq!(f.level(&landmark(2.5, 2.5)), None);
         let nearly = Component { cov: grid_cov() * (1.0 + 1e-15), ..cell(2.5, 2.5) };
         assert_eq!(f.level(&nearly), None);
+    }
+
+    /// The floor `T_P / b²` = 1e-5 / 25 = 4e-7 m⁻² of the configuration above.
+    const FLOOR: f64 = 4e-7;
+    fn floored() -> FlatPrior {
+        FlatPrior { floor: FLOOR, ..flat() }
+    }
+
+    /// A cell at ρ = 1e-4 meets the floor Δ = 4e-7: `(ρ + Δ)^π Δ^(1−π) − Δ`, times b² = 25.
+    /// Hand-worked: π = ½ gives `Δ (√(1 + ρ/Δ) − 1) b²` = 4e-7 · (√251 − 1) · 25 = 1.484298e-4;
+    /// π = 0.9375 (paper-sim's ε rule) 1.767027e-3, 0.707 of the cell. The cell keeps its mean
+    /// and covariance (it is still flat); Δ = 0 removes it; a landmark is not a cell.
+    #[test]
+    fn a_cell_against_the_floor_is_the_geometric_mean_of_two_flat_densities() {
+        let f = floored();
+        let c = cell(7.5, 2.5);
+        for (pi, w) in
+            [(0.5, 1.484_297_951_775_486e-4), (0.9375, 1.767_027_357_615_049e-3), (0.3, 4.246_891_897_356_06e-5)]
+        {
+            let fused = f.fused_cell(&c, pi, FLOOR).unwrap();
+            assert!((fused.weight - w).abs() < 1e-15, "π = {pi}: {}", fused.weight);
+            assert_eq!((fused.mean, fused.cov), (c.mean, c.cov));
+            assert!(f.level(&fused).is_some());
+        }
+        assert_eq!(f.fused_cell(&c, 0.5, 0.0).unwrap().weight, 0.0);
+        assert_eq!(f.fused_cell(&landmark(0.0, 0.0), 0.5, FLOOR), None);
+        assert_eq!(f.fusion_delta(0.0), FLOOR);
+        assert_eq!(f.fusion_delta(1e-3), 1e-3);
+    }
+
+    /// Fused again and again against the floor, a cell's level falls at every fusion, and by π
+    /// per fusion once it is well below Δ (the linear limit `π ℓ` for ℓ ≪ Δ, to 1e-3 relative
+    /// at ℓ = 1e-3 Δ), so it drops below T_P and is pruned: a cell at ρ = 1e-4 after 3
+    /// fusions with π = ½ (1.484e-4, 2.980e-5, 9.951e-6) and after 33 with π = 0.9375.
+    #[test]
+    fn a_cell_fused_against_the_floor_again_and_again_decays_to_zero() {
+        let f = floored();
+        let tiny = Component { weight: 1e-3 * FLOOR * 25.0, ..cell(2.5, 2.5) };
+        let once = f.fused_cell(&tiny, 0.5, FLOOR).unwrap();
+        assert!((once.weight / tiny.weight - 0.5).abs() < 1e-3 * 0.5, "{}", once.weight / tiny.weight);
+        for (pi, expected) in [(0.5, 3), (0.9375, 33)] {
+            let mut c = cell(2.5, 2.5);
+            let mut fusions = 0;
+            while c.weight >= 1e-5 {
+                let next = f.fused_cell(&c, pi, FLOOR).unwrap();
+                assert!(next.weight < c.weight);
+                c = next;
+                fusions += 1;
+            }
+            assert_eq!(fusions, expected, "π = {pi}");
+        }
+    }
+
+    /// Through the fusion: a lone cell of either map where the other holds nothing is the cell
+    /// against the floor, (40) with the own exponent π for an own cell and (41) with 1 − π for
+    /// the neighbour's; a landmark there takes the floor as its Δ, (40) `[N]^π Δ^(1−π)`:
+    /// `(2π)^½ / ½ · 4e-7^½` = 3.170700e-3 for w = 1, P = I, π = ½.
+    #[test]
+    fn lone_components_meet_the_floor_in_the_fusion() {
+        let c = cfg(Some(floored()));
+        let (lone, empty) = (gm(vec![cell(2.5, 2.5)]), gm(vec![]));
+        for pi in [0.3, 0.5] {
+            let own = f_cells(&c, &lone, pi, &empty);
+            let other = f_cells(&c, &empty, pi, &lone);
+            for (f, exponent) in [(own, pi), (other, 1.0 - pi)] {
+                let expected = floored().fused_cell(&cell(2.5, 2.5), exponent, FLOOR).unwrap();
+                assert_eq!(f, vec![expected]);
+            }
+        }
+        let w = (2.0 * PI).sqrt() / 0.5 * FLOOR.sqrt();
+        for m in [
+            fuse_pair(&gm(vec![landmark(0.0, 0.0)]), 0.5, &empty, &c),
+            fuse_pair_reference(&gm(vec![landmark(0.0, 0.0)]), 0.5, &empty, &c),
+        ] {
+            assert_one_unmoved_landmark(&m, w, Matrix2::identity() * 2.0);
+        }
+    }
+    /// `fuse_pair` and `fuse_pair_reference` of `own` against `other`, which must agree bit for
+    /// bit; the common result's components.
+    fn f_cells(c: &FusionConfig, own: &GmMap, pi: f64, other: &GmMap) -> Vec<Component> {
+        let (a, b) = (fuse_pair(own, pi, other, c), fuse_pair_reference(own, pi, other, c));
+        assert_eq!(a.components, b.components);
+        a.components
     }
 
     /// A landmark w = 1 at (0, 0), P = I, against a neighbour that holds only its flat prior

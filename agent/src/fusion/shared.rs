@@ -22,9 +22,7 @@
 //!
 //! The result is therefore bit-identical to [`Neighbourhood::fuse`] map by map (tested).
 
-use super::{
-    assemble, gated_partners, AssembleScratch, ChainStep, FusionConfig, GatedPair, Neighbourhood, UnmatchedRule,
-};
+use super::{assemble, gated_partners, AssembleScratch, ChainStep, FusionConfig, GatedPair, Neighbourhood};
 use crate::component_key::{key, KeyMap};
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
@@ -63,7 +61,7 @@ impl StepCache {
         if pi.is_nan() || pi <= 0.0 {
             return GmMap { components: step.other.powered.clone(), delta, viewpoint: None };
         }
-        let rule = UnmatchedRule::new(pi, delta);
+        let rule = cfg.unmatched_rule(pi, delta);
         let (ids, pairs) = (&mut self.ids, &mut self.pairs);
         ids.clear();
         pairs.clear();

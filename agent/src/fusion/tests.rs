@@ -175,7 +175,14 @@ fn arb_map(max: usize) -> impl Strategy<Value = GmMap> {
 
 /// The flat prior of the property tests ([`FlatPrior`]).
 fn flat_prior() -> FlatPrior {
-    FlatPrior { cov: Matrix2::identity() * 1.2, cell_area: 2.25 }
+    FlatPrior { cov: Matrix2::identity() * 1.2, cell_area: 2.25, floor: 0.0 }
+}
+
+/// The property tests' choices of flat prior: none, or [`flat_prior`] with a floor of 0 or with
+/// one above the test maps' Δ = 1e-4, so that it is the Δ of (40)-(41).
+fn arb_flat() -> impl Strategy<Value = Option<FlatPrior>> {
+    prop::sample::select(vec![None, Some(0.0), Some(1e-3)])
+        .prop_map(|f| f.map(|floor| FlatPrior { floor, ..flat_prior() }))
 }
 
 /// `m` with every third component turned into a flat one (the flat prior's covariance).
@@ -204,17 +211,14 @@ fn arb_separated_map() -> impl Strategy<Value = GmMap> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(1024))]
     /// The x-windowed gate gives exactly (bit for bit) the result of the full double loop, with
-    /// and without flat components.
+    /// and without flat components (and a floor).
     #[test]
     fn windowed_equals_quadratic(own in arb_map(30), other in arb_map(30), pi in 0.05..0.95f64,
                                  gate in 0.5..12.0f64, eps in prop::sample::select(vec![-1.0, 1e-9, 0.3]),
                                  pairing in prop::sample::select(vec![Pairing::AllGated, Pairing::OneToOne]),
-                                 flat in any::<bool>()) {
-        let mut cfg = FusionConfig { gate, consensus_epsilon: eps, pairing, ..CFG };
-        let (own, other) = if flat { (flatten(&own), flatten(&other)) } else { (own, other) };
-        if flat {
-            cfg.flat = Some(flat_prior());
-        }
+                                 flat in arb_flat()) {
+        let cfg = FusionConfig { gate, consensus_epsilon: eps, pairing, flat, ..CFG };
+        let (own, other) = if flat.is_some() { (flatten(&own), flatten(&other)) } else { (own, other) };
         prop_assert_eq!(fuse_pair(&own, pi, &other, &cfg), fuse_pair_reference(&own, pi, &other, &cfg));
     }
 
@@ -473,7 +477,7 @@ proptest! {
     /// bit, and both equal the chain computed step by step on the whole map: with Remark 4
     /// copies (the neighbours hold some of the pool's components exactly), both pairings, both
     /// fates of own unmatched components, chains of one to three neighbours, scoped, unscoped
-    /// and partly scoped, with and without flat components.
+    /// and partly scoped, with and without flat components (and a floor).
     #[test]
     fn fuse_many_equals_fuse_map_by_map(maps in arb_particle_maps(), extra in arb_map(12),
                                         shared in prop::collection::vec(0usize..6, 0..12),
@@ -482,8 +486,8 @@ proptest! {
                                         pairing in prop::sample::select(vec![Pairing::AllGated, Pairing::OneToOne]),
                                         own_unmatched in prop::sample::select(vec![OwnUnmatched::Scaled, OwnUnmatched::Kept]),
                                         views in prop::option::of(prop::collection::vec((-9.0..9.0f64, -4.0..4.0f64, -PI..PI), 4)),
-                                        all_scoped in any::<bool>(), flat in any::<bool>()) {
-        let (maps, extra) = if flat { (maps.iter().map(flatten).collect(), flatten(&extra)) } else { (maps, extra) };
+                                        all_scoped in any::<bool>(), flat in arb_flat()) {
+        let (maps, extra) = if flat.is_some() { (maps.iter().map(flatten).collect(), flatten(&extra)) } else { (maps, extra) };
         // Neighbour maps: some components copied from the particle maps (Remark 4 pairs) and
         // some of their own.
         let mut nb_comps: Vec<Component> = extra.components.clone();
@@ -507,7 +511,6 @@ proptest! {
         let total: f64 = weights.iter().sum();
         let nb: Vec<(f64, &GmMap)> = weights[1..].iter().zip(&nb_maps).map(|(&w, m)| (w / total, m)).collect();
         let scope = views.as_ref().map(|_| small_sight());
-        let flat = flat.then(flat_prior);
         let cfg = FusionConfig { consensus_epsilon: eps, pairing, own_unmatched, keep_min_weight: 0.5, scope, flat, ..CFG };
         let n = Neighbourhood::viewed_from(views.as_ref().map(|v| pose(&v[0])), weights[0] / total, &nb, cfg);
         let slices: Vec<&[Component]> = maps.iter().map(|m| &m.components[..]).collect();
