@@ -57,8 +57,8 @@ pub struct FusionConfig {
 }
 
 impl FusionConfig {
-    /// (40)-(41) for the components of a map whose Δ is `delta` raised to `pi`, with this
-    /// configuration's flat prior if any ([`UnmatchedRule::new`]).
+    /// (40)-(41) with exponent `pi` for the unmatched components of a map whose Δ is `delta`,
+    /// with this configuration's flat prior if any ([`UnmatchedRule::new`]).
     #[must_use]
     fn unmatched_rule(&self, pi: f64, delta: f64) -> UnmatchedRule {
         UnmatchedRule::new(pi, delta, self.flat.as_ref())

@@ -82,8 +82,9 @@
 //! the per-step work on the untouched grid is a distance test and a copy per component; grid
 //! components in the FoV drop to `(1 − P_D)² ρ b² < T_P` after two scans that miss them and are
 //! pruned, so explored areas hold only landmark components. Particles share their maps (`Arc`)
-//! until their first correction. The EAP estimate (9) sums the untouched grid components of all
-//! particles cell by cell before pruning and merging (a sum of identical Gaussians is that
+//! until their first correction. The EAP estimate (9) sums the grid components of all particles
+//! (untouched, missed or lowered by fusion: a cell's mean and covariance, any weight) cell by
+//! cell before pruning and merging (a sum of identical Gaussians is that
 //! Gaussian with the summed weight: exact), instead of handing M × 32 400 components to the
 //! reducer. [`super::team::DistributedTeam`] has every vehicle with a neighbour broadcast in
 //! every consensus iteration (one nobody hears sends the empty `unheard` map), so at L ≥ 1 this
@@ -99,7 +100,8 @@
 //! neighbour does not match, which includes a landmark both vehicles hold further apart than
 //! the gate (45) allows after their pose errors, and an area explored by either vehicle has no
 //! grid left to birth it again (the loss Section II describes for V1). The paper's V1 (L = 1:
-//! 2.78 m, OSPA 13.06 m) does not show it; we have not found what \[47\] does differently.
+//! 2.78 m, OSPA 13.06 m) does not show it; we have not found what \[47\] does, but the pruning
+//! floor (at the end of this section) is a reading that does not collapse.
 //! A second effect: without Δ, the other's grid component alone scales a transferred landmark,
 //! to ~0.013-0.027 depending on its offset from the bin centre (a hand estimate for a landmark
 //! of weight 1, P = 0.3 I, π = ½, with the one-to-one pairing), around the extraction
@@ -126,16 +128,18 @@
 //! | Gaussian products (before), β = 1.8 | 1.85 / 16.00 | 27.19 / 17.10 (42.5 30.7 33.9 1.7) | |
 //! | cells paired one to one (first version), β = 1.8 | | 15.13 / 16.84 (6.4 45.0 2.6 6.6) | 13.96 / 17.08 (9.1 21.8 23.1 1.9) |
 //! | cells outside the pairing, β = 1.8 | 1.85 (no fusion) | 5.22 / 16.52 (8.4 4.4 2.0 6.1) | 19.21 / 17.16 (11.4 33.6 21.4 10.4) |
-//! | **the same, cells no longer holding off imports (now)**, β = 1.8 | 1.85 / 16.00 | **7.17 / 11.05** (8.5 6.3 12.2 1.6) | **9.57 / 11.36** (3.2 31.8 1.6 1.7) |
+//! | **the same, cells no longer holding off imports (2026-12-22)**, β = 1.8 | 1.85 / 16.00 | **7.17 / 11.05** (8.5 6.3 12.2 1.6) | **9.57 / 11.36** (3.2 31.8 1.6 1.7) |
 //! | cells paired one to one, β = 3.24 | | 7.25 / 15.89 (2.6 0.9 23.7 1.8) | |
 //! | cells paired one to one, β = 7.2 | 1.70 / 15.99 | 1.95 / 15.50 (1.3 2.2 2.3 2.0) | |
 //! | cells outside the pairing, β = 7.2 | | 4.62 / 15.43 (1.3 14.9 1.1 1.2) | |
 //! | Gaussian products, β = 7.2 | | 1.64 / 15.44 (1.2 2.1 1.0 2.2) | |
 //!
-//! All rows with Metropolis weights. With paper-sim's consensus weights since 2026-12-24 (the
-//! Laplacian rule, ε = 0.0625), L = 1, trials 0-5 (`dmvslam run --algorithm dmv-phd-slam-v1 -L 1
-//! [--first-trial 2] --trials 2|4`): 26.7, 13.7, 2.6, 25.3, 13.4, 18.6 m (mean 16.7, OSPA 10.7-
-//! 12.9 m), against 8.5, 6.3, 12.2, 1.6 m in the bold row (trials 0-3) and 1.85 m at L = 0.
+//! All rows with Metropolis weights and Δ = 0 in the fusion. With paper-sim's consensus weights
+//! since 2026-12-24 (the Laplacian rule, ε = 0.0625), L = 1, trials 0-5 (`dmvslam run --algorithm
+//! dmv-phd-slam-v1 -L 1 [--first-trial 2] --trials 2|4`): 26.7, 13.7, 2.6, 25.3, 13.4, 18.6 m
+//! (mean 16.7, OSPA 10.7-12.9 m), against 8.5, 6.3, 12.2, 1.6 m in the bold row (trials 0-3) and
+//! 1.85 m at L = 0. Fused against the pruning floor (now, at the end of this section): 2.68 m,
+//! OSPA 9.14 m over trials 0-11.
 //!
 //! Traced on trial 1 (2026-12-24, `cargo run --release -p dmv-fabric --example v1_trial_diag
 //! -- 1 0 470 422 260`, vehicle 0, ε weights): at t = 127-130, with links to vehicles 1 and 3,
@@ -146,8 +150,9 @@
 //! the MAP particle within 150 m of the vehicle falls from 7.7-12.7 over t = 119-141 to
 //! 0.2-4.0 (mean 1.6) over t = 149-198, the heading error grows from −0.02 rad at t = 182 to
 //! −0.14 rad at t = 194, and with no links from t = 201 the vehicle drifts on that heading
-//! (18.2 m at t = 229, 58.7 m at the end). `a_landmark_where_fusion_removed_the_grid_is_never_born`
-//! pins the loss down. It is not the whole failure: a throwaway build that gives V1
+//! (18.2 m at t = 229, 58.7 m at the end). A unit test pinned that loss down until the pruning
+//! floor below (now `a_landmark_where_fusion_lowered_the_grid_is_born_lighter`). It is not the
+//! whole failure: a throwaway build that gives V1
 //! DMV-PHD-SLAM's measurement births at paper-sim's Δ = 3.8e-6 in the correction (48 c), the
 //! fusion keeping Δ = 0, gave at L = 1, trials 0-3, 22.4, 4.2, 34.5, 1.4 m (mean 15.6; L = 0 1.90), no
 //! better than without births. Why the Laplacian weights make it worse, by (41) for one neighbour, a
@@ -175,33 +180,37 @@
 //! 22 957 at 1.8, 233 of 45 598 at 7.2), but the maps at 1.8 hold half as many (18-22 landmarks
 //! per vehicle at the end against 44-49; 31-34 at L = 0).
 //!
-//! The pruning floor (2026-12-24, a throwaway build; its diff is on the branch
-//! `wip/v1-pruning-floor`, not on main). With Δ = 0, where the neighbour has looked and holds
-//! nothing, (40)-(41) see the density 0, so one fusion removes the own grid cells and unmatched
-//! landmarks there for any π < 1 (`0^(1−π) = 0`), while with ε a neighbour's landmark arrives
-//! at a sixteenth of its weight. The neighbour's PHD there is not 0, though: its correction
-//! scaled the cells by (1 − P_D) at each scan and its reducer pruned them below T_P, so it is
-//! at most `T_P / b²` = 4·10⁻⁷ m⁻². Fused against that floor (the Δ of (40)-(41) only; the
-//! correction keeps Δ = 0), a paper-sim grid cell keeps 0.75 of its weight per fusion with
-//! π = 0.9375 (0.12 with π = ½), and an unmatched landmark of weight 1, P = 0.3 I, keeps 0.44.
-//! L = 1, ε weights, trials 0-5 (`V1_FLOOR=4e-7 dmvslam run --algorithm dmv-phd-slam-v1 -L 1
-//! --trials 6`): 2.36, 16.45, 1.87, 5.14, 2.93, 3.28 m (mean 5.34, OSPA 10.02 m) against 26.7,
-//! 13.7, 2.6, 25.3, 13.4, 18.6 m without it (lower in 5 of 6), fusion 382 ms per vehicle-step
-//! (the kept cells are fused again at every link). Against L = 0 on the same trials (1.99,
-//! 1.92, 1.86, 1.64, 2.25, 2.44 m, mean 2.02, OSPA 16.01 m) it is still worse, +3.32 ± 2.30 m
-//! (lower in 0 of 6), while the OSPA is lower by 5.99 ± 0.32 m (6 of 6). With Metropolis
-//! weights (a copy of paper-sim without `consensus_weights`) the floor gives 14.63, 14.93, 1.87,
-//! 2.46, 10.76, 17.46 m (mean 10.35, OSPA 9.78 m), on trials 0-3 8.47 m against 7.17 m without
-//! it (the bold row above): π = ½ leaves a grid cell 0.12 of its weight per fusion, not enough
-//! to keep the births. It changes what five unit tests pin down (four in `v1_tests`: the grid
-//! removed where a neighbour explored; one in `drive_tests`: in the two-vehicle drive, vehicle
-//! 0's MAP particle ends with a second component of weight 0.040, 0.26 m from the landmark's
-//! (0.98), and it is extracted; vehicle 1's has one of 0.0197, just under the threshold), and
-//! it does not make V1's consensus help, so it is left for a change of its own. What we expect
-//! keeps that second component (not traced): once the floor no longer zeroes a neighbour's
-//! light component, it is gated with the own landmark, and the product (47) weighs about the
-//! geometric mean of the two weights, so a remnant passed back and forth is lifted instead of
-//! pruned.
+//! The pruning floor (2026-12-24, [`crate::fusion::FlatPrior::floor`], set by
+//! [`v1_filter_config`]). With Δ = 0, where the neighbour has looked and holds nothing, (40)-(41)
+//! saw the density 0, so one fusion removed the own grid cells and unmatched landmarks there for
+//! any π < 1 (`0^(1−π) = 0`), while with ε a neighbour's landmark arrives at a sixteenth of its
+//! weight. The neighbour's PHD there is not 0, though: its correction scaled the cells by
+//! (1 − P_D) at each scan and its reducer pruned them below T_P, so it is at most `T_P / b²` =
+//! 4·10⁻⁷ m⁻². The fusion takes that floor as the Δ of (40)-(41) (the correction keeps Δ = 0). A
+//! grid cell left unmatched meets it as a flat density, `(ℓ + Δ)^π Δ^(1−π) − Δ`, and stays a cell
+//! ([`crate::fusion::FlatPrior::fused_cell`]): a paper-sim cell keeps 0.70 of its weight at the
+//! first fusion with π = 0.9375 and drops below T_P after 33 (with π = ½: 0.058, and after 3); an
+//! unmatched landmark of weight 1, P = 0.3 I, keeps 0.44 with π = 0.9375. A lowered cell still
+//! births a landmark, at odds lowered in proportion (two detections make it one, tested).
+//! L = 1, ε weights, trials 0-11 (`dmvslam run --algorithm dmv-phd-slam-v1 -L N --trials 6
+//! [--first-trial 6]`, release, seed 1):
+//!
+//! | | L = 0 | L = 1, Δ = 0 in the fusion | L = 1, the floor (now) |
+//! |---|---|---|---|
+//! | trials 0-5 | 1.99 1.92 1.86 1.64 2.25 2.44 (2.02) | 26.7 13.7 2.6 25.3 13.4 18.6 (16.7) | 2.90 2.74 1.97 1.33 2.66 8.77 (3.40) |
+//! | trials 6-11 | 1.58 1.91 1.30 2.61 1.24 2.43 (1.84) | | 1.31 3.58 0.95 2.49 0.82 2.62 (1.96) |
+//! | mean, OSPA | 1.93 m, 16.01 m | 16.7 m, 10.7-12.9 m (0-5) | 2.68 m, 9.14 m |
+//!
+//! Against L = 0 on the same 12 trials: +0.75 ± 0.54 m (lower in 5 of 12; medians 2.55 against
+//! 1.92 m), not a measurable difference, and the OSPA lower by 6.87 ± 0.42 m (12 of 12). The
+//! paper: 4.37 → 2.78 m, OSPA 18.72 → 13.06 m. Fusion 52 ms and local 38 ms per vehicle-step
+//! on trials 0-5 (the run alone on the 2 cores; 94 and 67 ms on trials 6-11, beside a second
+//! run). A first, throwaway build took the floor as the
+//! Δ of (40) for the cells too, raising them to π like landmarks: their covariance became P/π,
+//! so they were no longer cells (fused by products, never summed per cell in the estimate).
+//! It gave 5.34 m on trials 0-5, 382 ms of fusion per vehicle-step, and in the two-vehicle drive
+//! a second component 0.26 m from the landmark, of weight 0.040, extracted as a duplicate (the
+//! drive test failed); with the flat rule the drive test passes.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
@@ -387,7 +396,18 @@ impl Grid {
     /// component: never corrected nor fused).
     #[must_use]
     pub fn untouched_index(&self, c: &Component) -> Option<usize> {
-        if c.weight != self.weight || c.cov != self.cov {
+        if c.weight != self.weight {
+            return None;
+        }
+        self.cell_index(c)
+    }
+
+    /// The index of the cell `c` stands for, if it is a grid component of any weight: the
+    /// grid's covariance and a bin centre, bit for bit (untouched, missed by a correction, which
+    /// only scales it, or fused against the floor, [`FlatPrior::fused_cell`]).
+    #[must_use]
+    pub fn cell_index(&self, c: &Component) -> Option<usize> {
+        if c.cov != self.cov {
             return None;
         }
         let fi = ((c.mean.x - self.min_x) / self.bin).floor();
@@ -396,7 +416,7 @@ impl Grid {
             return None;
         }
         let k = fi as usize * self.ny + fj as usize;
-        (self.component(k) == *c).then_some(k)
+        (self.component(k).mean == c.mean).then_some(k)
     }
 
     /// The PHD of the grid alone at `m`, summed over the components within `radius` of `m`.
@@ -458,7 +478,8 @@ impl V1Vehicle {
     }
 
     /// The unconditional map PHD `D̂`: MAP (12) as [`Vehicle::map_estimate`]; EAP (9) with the
-    /// untouched grid components of all particles summed per cell before the reducer.
+    /// grid components of all particles ([`Grid::cell_index`]) summed per cell before the
+    /// reducer (they are one Gaussian per cell, so the sum is exact).
     #[must_use]
     pub fn map_estimate(&self) -> GmMap {
         let cfg = self.inner.config();
@@ -479,7 +500,7 @@ impl V1Vehicle {
                 i += 1;
             }
             for c in map.iter() {
-                match self.grid.untouched_index(c) {
+                match self.grid.cell_index(c) {
                     Some(k) => cell[k] += c.weight * w,
                     None => rest.push(Component { weight: c.weight * w, ..*c }),
                 }

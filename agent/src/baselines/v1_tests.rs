@@ -67,7 +67,7 @@ fn partial_bins_and_bad_parameters() {
 }
 
 #[test]
-fn untouched_index_recognises_only_exact_grid_components() {
+fn untouched_and_cell_index_recognise_only_grid_components() {
     let g = Grid::new(&PAPER_AREA, &GridConfig::of_filter(&FilterConfig::default())).unwrap();
     for k in [0, 181, 32_399] {
         assert_eq!(g.untouched_index(&g.component(k)), Some(k));
@@ -75,9 +75,15 @@ fn untouched_index_recognises_only_exact_grid_components() {
     let mut c = g.component(181);
     c.weight *= 0.02;
     assert_eq!(g.untouched_index(&c), None);
+    assert_eq!(g.cell_index(&c), Some(181), "a scaled cell is still the cell");
     let mut c = g.component(181);
     c.mean.x += 1e-9;
     assert_eq!(g.untouched_index(&c), None);
+    assert_eq!(g.cell_index(&c), None);
+    let mut c = g.component(181);
+    c.cov[(0, 1)] = 1e-12;
+    c.cov[(1, 0)] = 1e-12;
+    assert_eq!(g.cell_index(&c), None);
 }
 
 /// A small world around the origin, for vehicles in the tests.
@@ -202,6 +208,13 @@ fn fusion_lowers_the_grid_to_the_floor_where_the_neighbour_has_explored() {
         best.iter().any(|c| c.mean == Vector2::new(-52.5, 2.5) && c.weight == grid.weight()),
         "unexplored area copied"
     );
+    // every particle holds the lowered cell; the EAP estimate sums them per cell (one component,
+    // weights summing to 1 over the particles)
+    let estimate = other.map_estimate();
+    let at = Vector2::new(62.5, 2.5);
+    let cells: Vec<&Component> = estimate.components.iter().filter(|c| c.mean == at).collect();
+    assert_eq!(cells.len(), 1, "{cells:?}");
+    assert!(close(cells[0].weight, CELL_AT_THE_FLOOR, 1e-12) && cells[0].cov == grid.cov(), "{:?}", cells[0]);
 }
 
 /// Where fusion lowered the grid, a landmark is born lighter: V1's births come from the grid
