@@ -203,7 +203,10 @@
 //!
 //! Against L = 0 on the same 12 trials: +0.75 ± 0.54 m (lower in 5 of 12; medians 2.55 against
 //! 1.92 m), not a measurable difference, and the OSPA lower by 6.87 ± 0.42 m (12 of 12). The
-//! paper: 4.37 → 2.78 m, OSPA 18.72 → 13.06 m. Fusion 52 ms and local 38 ms per vehicle-step
+//! paper: 4.37 → 2.78 m, OSPA 18.72 → 13.06 m. L = 2, trials 0-5 (`-L 2 --trials 6`, 31 min
+//! wall beside other runs): 2.8, 2.4, 2.0, 1.6, 2.6, 9.1 m (mean 3.42, OSPA 8.94 m; fusion 146
+//! ms per vehicle-step), against L = 1 +0.02 ± 0.10 m and OSPA −0.68 ± 0.39 m (the paper: 2.64
+//! m, 12.86 m). Trial 5 is the one that consensus loses at both L (L = 0: 2.44 m), not traced. Fusion 52 ms and local 38 ms per vehicle-step
 //! on trials 0-5 (the run alone on the 2 cores; 94 and 67 ms on trials 6-11, beside a second
 //! run). A first, throwaway build took the floor as the
 //! Δ of (40) for the cells too, raising them to π like landmarks: their covariance became P/π,

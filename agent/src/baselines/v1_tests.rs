@@ -222,7 +222,7 @@ fn fusion_lowers_the_grid_to_the_floor_where_the_neighbour_has_explored() {
 /// odds `w / (1 − w)` of the birth are linear in the grid's level. The vehicle of the previous
 /// test turns round and detects a landmark 60 m ahead, in the area the explorer emptied. Unfused
 /// it births the landmark with about `P_D ρ r / (κ + P_D ρ r)` = 0.98 · 85/900² · 60 / (0.0075 +
-/// 0.98 · 85/900² · 60) = 0.456 (the grid smoothed by the measurement's spread is ~ρ there, see
+/// 0.98 · 85/900² · 60) = 0.451 (the grid smoothed by the measurement's spread is ~ρ there, see
 /// `paper_grid_is_flat_to_the_poisson_sum`); fused, the odds are 0.058 of that
 /// ([`CELL_AT_THE_FLOOR`]), 0.047, to within 1 % (the cells' missed parts and the particles'
 /// poses differ a little). A second detection makes it a landmark.

@@ -64,7 +64,7 @@ impl FlatPrior {
     /// there, so the geometric mean (35) of the affine forms is exact, `(ℓ + Δ)^π Δ^(1−π) − Δ`
     /// with `π = exponent`, computed as `Δ · expm1(π · ln1p(ℓ/Δ))`. The result is a flat
     /// component again: same mean and covariance, weight `level · b²`. For ℓ ≫ Δ it is
-    /// `ℓ^π Δ^(1−π)`, the weight (40) gives a landmark, for ℓ ≪ Δ it is `π ℓ` (the linear limit of
+    /// `ℓ^π Δ^(1−π)`, (40) taken point by point, for ℓ ≪ Δ it is `π ℓ` (the linear limit of
     /// [`super::unmatched`]), so a cell fused again and again against the floor decays to 0 and
     /// is pruned. Δ = 0 gives 0: the cell is removed. `None` if `c` is not flat.
     #[must_use]
