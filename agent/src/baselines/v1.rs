@@ -206,7 +206,13 @@
 //! paper: 4.37 → 2.78 m, OSPA 18.72 → 13.06 m. L = 2, trials 0-5 (`-L 2 --trials 6`, 31 min
 //! wall beside other runs): 2.8, 2.4, 2.0, 1.6, 2.6, 9.1 m (mean 3.42, OSPA 8.94 m; fusion 146
 //! ms per vehicle-step), against L = 1 +0.02 ± 0.10 m and OSPA −0.68 ± 0.39 m (the paper: 2.64
-//! m, 12.86 m). Trial 5 is the one that consensus loses at both L (L = 0: 2.44 m), not traced. Fusion 52 ms and local 38 ms per vehicle-step
+//! m, 12.86 m). Trial 5 is the one that consensus loses at both L (L = 0: 2.44 m): at L = 1
+//! vehicle 2 ends 27.2 m off against 3.7 m at L = 0, its error growing from step ~320 and
+//! through the links of steps 360-440 (8.7 → 30 m); not traced further. With Metropolis
+//! weights the floor does not help (a copy of paper-sim without `consensus_weights`, `-L 1
+//! --trials 4`): 13.8, 14.9, 1.7, 2.5 m (mean 8.23, OSPA 9.97 m) against 7.17 m in the bold row
+//! above; with π = ½ a lowered cell drops below T_P after 3 fusions, so the grid is gone about
+//! as soon as with Δ = 0. Fusion 52 ms and local 38 ms per vehicle-step
 //! on trials 0-5 (the run alone on the 2 cores; 94 and 67 ms on trials 6-11, beside a second
 //! run). A first, throwaway build took the floor as the
 //! Δ of (40) for the cells too, raising them to π like landmarks: their covariance became P/π,
