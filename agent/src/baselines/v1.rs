@@ -203,23 +203,24 @@
 //!
 //! Against L = 0 on the same 12 trials: +0.75 ± 0.54 m (lower in 5 of 12; medians 2.55 against
 //! 1.92 m), not a measurable difference, and the OSPA lower by 6.87 ± 0.42 m (12 of 12). The
-//! paper: 4.37 → 2.78 m, OSPA 18.72 → 13.06 m. L = 2, trials 0-5 (`-L 2 --trials 6`, 31 min
-//! wall beside other runs): 2.8, 2.4, 2.0, 1.6, 2.6, 9.1 m (mean 3.42, OSPA 8.94 m; fusion 146
-//! ms per vehicle-step), against L = 1 +0.02 ± 0.10 m and OSPA −0.68 ± 0.39 m (the paper: 2.64
-//! m, 12.86 m). Trial 5 is the one that consensus loses at both L (L = 0: 2.44 m): at L = 1
-//! vehicle 2 ends 27.2 m off against 3.7 m at L = 0, its error growing from step ~320 and
-//! through the links of steps 360-440 (8.7 → 30 m); not traced further. With Metropolis
-//! weights the floor does not help (a copy of paper-sim without `consensus_weights`, `-L 1
-//! --trials 4`): 13.8, 14.9, 1.7, 2.5 m (mean 8.23, OSPA 9.97 m) against 7.17 m in the bold row
-//! above; with π = ½ a lowered cell drops below T_P after 3 fusions, so the grid is gone about
-//! as soon as with Δ = 0. Fusion 52 ms and local 38 ms per vehicle-step
-//! on trials 0-5 (the run alone on the 2 cores; 94 and 67 ms on trials 6-11, beside a second
-//! run). A first, throwaway build took the floor as the
-//! Δ of (40) for the cells too, raising them to π like landmarks: their covariance became P/π,
-//! so they were no longer cells (fused by products, never summed per cell in the estimate).
-//! It gave 5.34 m on trials 0-5, 382 ms of fusion per vehicle-step, and in the two-vehicle drive
-//! a second component 0.26 m from the landmark, of weight 0.040, extracted as a duplicate (the
-//! drive test failed); with the flat rule the drive test passes.
+//! paper: 4.37 → 2.78 m, OSPA 18.72 → 13.06 m. Fusion 52 ms and local 38 ms per vehicle-step on
+//! trials 0-5 (the run alone on the 2 cores; 94 and 67 ms on trials 6-11, beside a second run).
+//! L = 2, trials 0-5 (`-L 2 --trials 6`, 31 min wall beside other runs): 2.8, 2.4, 2.0, 1.6, 2.6,
+//! 9.1 m (mean 3.42, OSPA 8.94 m; fusion 146 ms per vehicle-step), against L = 1 +0.02 ± 0.10 m
+//! and OSPA −0.68 ± 0.39 m (the paper: 2.64 m, 12.86 m). Trial 5 is the one that consensus
+//! loses at both L (L = 0: 2.44 m): at L = 1 vehicle 2's error averages 27.2 m against 3.7 m
+//! at L = 0, growing from step ~320 and through the links of steps 360-440 (8.7 → 30 m) to
+//! 70-80 m at the end (`--first-trial 5 --trials 1`, the report's series); not traced further. With Metropolis weights the floor does not help (a copy of paper-sim without
+//! `consensus_weights`, `-L 1 --trials 4`): 13.8, 14.9, 1.7, 2.5 m (mean 8.23, OSPA 9.97 m)
+//! against 7.17 m in the bold row above; with π = ½ a lowered cell drops below T_P after 3
+//! fusions, so the grid is gone about as soon as with Δ = 0. On shared-loop the floor makes V1's
+//! consensus help (its file has the figures: 13.15 m at L = 1 against 32.27 m at L = 0).
+//! A first, throwaway build took the floor as the Δ of (40) for the cells too, raising them to
+//! π like landmarks: their covariance became P/π, so they were no longer cells (fused by
+//! products, never summed per cell in the estimate). It gave 5.34 m on trials 0-5, 382 ms of
+//! fusion per vehicle-step, and in the two-vehicle drive a second component 0.26 m from the
+//! landmark, of weight 0.040, extracted as a duplicate (the drive test failed); with the flat
+//! rule the drive test passes.
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
