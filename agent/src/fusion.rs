@@ -52,7 +52,7 @@ pub struct FusionConfig {
     /// ([`Neighbourhood::imports`], [`ImportConfig`]).
     pub import_min_weight: Option<f64>,
     /// With `Some`, the components of this flat prior (DMV-PHD-SLAM-V1's grid) are fused as
-    /// the density they stand for, not as Gaussians ([`flat`]); `None` for DMV-PHD-SLAM.
+    /// the density they stand for, not as Gaussians ([`FlatPrior`]); `None` for DMV-PHD-SLAM.
     pub flat: Option<FlatPrior>,
 }
 

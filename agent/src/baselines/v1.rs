@@ -61,7 +61,7 @@
 //!   at every fusion (by up to ~0.3 m with 3.75 m² cells; [`crate::fusion`]'s `flat` module has
 //!   the arithmetic). A grid cell is told from a landmark by its covariance, which the correction
 //!   keeps for a missed cell and changes for a detected one.
-//! - **A grid cell does not hold off an import** (2026-12-22, [`crate::fusion::import`]): the
+//! - **A grid cell does not hold off an import** (2026-12-22, [`crate::fusion::ImportConfig`]): the
 //!   neighbour's confirmed landmarks outside the collective field of view are imported where the
 //!   vehicle holds no landmark, and a grid cell is the prior, not a landmark. Before, every such
 //!   landmark was gated with some cell (a cell's 3.75 m² reaches the whole bin), so V1 imported
