@@ -27,11 +27,11 @@ fn cells_near(v: &V1Vehicle, point: &Vector2<f64>) -> (usize, f64) {
 /// The weight of the MAP particle's landmark components (not grid cells) within 150 m of `at`.
 fn landmark_weight_near(v: &V1Vehicle, at: &Pose) -> f64 {
     let inner = v.vehicle();
-    let flat = v.grid().flat_prior(inner.config().reducer.prune_threshold);
+    let cell_cov = v.grid().cov();
     inner.particles()[inner.best_particle()]
         .map
         .iter()
-        .filter(|c| flat.level(c).is_none() && (c.mean - at.position()).norm() < 150.0)
+        .filter(|c| c.cov != cell_cov && (c.mean - at.position()).norm() < 150.0)
         .map(|c| c.weight)
         .sum::<f64>()
         + 0.0

@@ -185,7 +185,11 @@ mod tests {
     }
     /// `fuse_pair` and `fuse_pair_reference` with the flat prior: every case is checked on both.
     fn with_flat_prior(own: &GmMap, pi: f64, other: &GmMap) -> [GmMap; 2] {
-        let c = cfg(Some(flat()));
+        with(flat(), own, pi, other)
+    }
+    /// [`with_flat_prior`] for the flat prior `f`.
+    fn with(f: FlatPrior, own: &GmMap, pi: f64, other: &GmMap) -> [GmMap; 2] {
+        let c = cfg(Some(f));
         [fuse_pair(own, pi, other, &c), fuse_pair_reference(own, pi, other, &c)]
     }
     /// The components the fusion kept with a positive weight (those at weight 0, (40)-(41) with
@@ -276,30 +280,21 @@ mod tests {
     /// `(2π)^½ / ½ · 4e-7^½` = 3.170700e-3 for w = 1, P = I, π = ½.
     #[test]
     fn lone_components_meet_the_floor_in_the_fusion() {
-        let c = cfg(Some(floored()));
         let (lone, empty) = (gm(vec![cell(2.5, 2.5)]), gm(vec![]));
         for pi in [0.3, 0.5] {
-            let own = f_cells(&c, &lone, pi, &empty);
-            let other = f_cells(&c, &empty, pi, &lone);
-            for (f, exponent) in [(own, pi), (other, 1.0 - pi)] {
+            let own = with(floored(), &lone, pi, &empty);
+            let other = with(floored(), &empty, pi, &lone);
+            for (fused, exponent) in [(own, pi), (other, 1.0 - pi)] {
                 let expected = floored().fused_cell(&cell(2.5, 2.5), exponent, FLOOR).unwrap();
-                assert_eq!(f, vec![expected]);
+                for f in fused {
+                    assert_eq!(f.components, vec![expected]);
+                }
             }
         }
         let w = (2.0 * PI).sqrt() / 0.5 * FLOOR.sqrt();
-        for m in [
-            fuse_pair(&gm(vec![landmark(0.0, 0.0)]), 0.5, &empty, &c),
-            fuse_pair_reference(&gm(vec![landmark(0.0, 0.0)]), 0.5, &empty, &c),
-        ] {
+        for m in with(floored(), &gm(vec![landmark(0.0, 0.0)]), 0.5, &empty) {
             assert_one_unmoved_landmark(&m, w, Matrix2::identity() * 2.0);
         }
-    }
-    /// `fuse_pair` and `fuse_pair_reference` of `own` against `other`, which must agree bit for
-    /// bit; the common result's components.
-    fn f_cells(c: &FusionConfig, own: &GmMap, pi: f64, other: &GmMap) -> Vec<Component> {
-        let (a, b) = (fuse_pair(own, pi, other, c), fuse_pair_reference(own, pi, other, c));
-        assert_eq!(a.components, b.components);
-        a.components
     }
 
     /// A landmark w = 1 at (0, 0), P = I, against a neighbour that holds only its flat prior
