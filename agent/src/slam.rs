@@ -81,6 +81,17 @@ pub struct Vehicle {
     steps: usize,
 }
 
+/// Adds the broadcast frame variance ([`FilterConfig::broadcast_frame_variance`]) to the
+/// diagonal of each covariance (0: unchanged).
+pub(crate) fn widen_by_frame<'a>(components: impl Iterator<Item = &'a mut Component>, variance: f64) {
+    if variance > 0.0 {
+        for c in components {
+            c.cov[(0, 0)] += variance;
+            c.cov[(1, 1)] += variance;
+        }
+    }
+}
+
 impl Vehicle {
     /// A vehicle whose particles all start at the known `initial_pose` with the empty map (the
     /// initial PHD is the uniform Δ, (27) at t = 0).
@@ -221,13 +232,7 @@ impl Vehicle {
     pub fn broadcast_map(&self) -> GmMap {
         let mut m = self.estimate_of(self.broadcast_kind());
         m.components.retain(|c| c.weight >= self.cfg.broadcast_threshold);
-        let frame = self.cfg.broadcast_frame_variance;
-        if frame > 0.0 {
-            for c in &mut m.components {
-                c.cov[(0, 0)] += frame;
-                c.cov[(1, 1)] += frame;
-            }
-        }
+        widen_by_frame(m.components.iter_mut(), self.cfg.broadcast_frame_variance);
         m.viewpoint = Some(self.pose_estimate());
         m
     }

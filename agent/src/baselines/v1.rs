@@ -76,6 +76,12 @@
 //!   not say how the receiver then tells "not sent" from "explored and empty" (which GCI turns into
 //!   zero). We broadcast the estimate by DMV-PHD-SLAM's rule (components at or above
 //!   `broadcast_threshold`), grid included, so our V1 messages are large.
+//! - **The broadcast frame variance** (not in the paper, DMV-PHD-SLAM's
+//!   `broadcast_frame_variance`; since 2026-12-24): V1 widens the landmarks it sends by the
+//!   scenario's variance, as DMV-PHD-SLAM does, and sends its grid cells as they are (they stand
+//!   for the flat prior, which a frame error does not move, and the receiver tells them by their
+//!   covariance). It does not take a scenario's `broadcast_estimate` ("The broadcast frame
+//!   variance" at the end of this section has both measured).
 //!
 //! # Cost
 //! A component outside a particle's field of view is copied unchanged by the correction (16), so
@@ -138,8 +144,9 @@
 //! since 2026-12-24 (the Laplacian rule, ε = 0.0625), L = 1, trials 0-5 (`dmvslam run --algorithm
 //! dmv-phd-slam-v1 -L 1 [--first-trial 2] --trials 2|4`): 26.7, 13.7, 2.6, 25.3, 13.4, 18.6 m
 //! (mean 16.7, OSPA 10.7-12.9 m), against 8.5, 6.3, 12.2, 1.6 m in the bold row (trials 0-3) and
-//! 1.85 m at L = 0. Fused against the pruning floor (now, at the end of this section): 2.68 m,
-//! OSPA 9.14 m over trials 0-11.
+//! 1.85 m at L = 0. Fused against the pruning floor (at the end of this section): 2.68 m,
+//! OSPA 9.14 m over trials 0-11; with the broadcast frame variance as well (now): 2.01 m, OSPA
+//! 7.30 m.
 //!
 //! Traced on trial 1 (2026-12-24, `cargo run --release -p dmv-fabric --example v1_trial_diag
 //! -- 1 0 470 422 260`, vehicle 0, ε weights): at t = 127-130, with links to vehicles 1 and 3,
@@ -195,7 +202,7 @@
 //! L = 1, ε weights, trials 0-11 (`dmvslam run --algorithm dmv-phd-slam-v1 -L N --trials 6
 //! [--first-trial 6]`, release, seed 1):
 //!
-//! | | L = 0 | L = 1, Δ = 0 in the fusion | L = 1, the floor (now) |
+//! | | L = 0 | L = 1, Δ = 0 in the fusion | L = 1, the floor |
 //! |---|---|---|---|
 //! | trials 0-5 | 1.99 1.92 1.86 1.64 2.25 2.44 (2.02) | 26.7 13.7 2.6 25.3 13.4 18.6 (16.7) | 2.90 2.74 1.97 1.33 2.66 8.77 (3.40) |
 //! | trials 6-11 | 1.58 1.91 1.30 2.61 1.24 2.43 (1.84) | | 1.31 3.58 0.95 2.49 0.82 2.62 (1.96) |
@@ -221,6 +228,31 @@
 //! fusion per vehicle-step, and in the two-vehicle drive a second component 0.26 m from the
 //! landmark, of weight 0.040, extracted as a duplicate (the drive test failed); with the flat
 //! rule the drive test passes.
+//!
+//! The broadcast frame variance (2026-12-24, [`V1Vehicle::broadcast_map`]). With the floor, the
+//! trial that consensus lost (trial 5 above) looked like the frame error that paper-sim's
+//! `broadcast_frame_variance = 4` cured for DMV-PHD-SLAM, so V1 now takes that variance too
+//! (its landmarks widened, the grid cells not). Same command, ε weights:
+//!
+//! | | L = 0 | L = 1, the floor | L = 1, the floor and the variance (now) |
+//! |---|---|---|---|
+//! | trials 0-5 | 2.02 | 3.40 | 2.0 2.8 1.5 1.5 1.8 3.0 (2.11, OSPA 7.43 m) |
+//! | trials 6-11 | 1.84 | 1.96 | 1.3 2.7 1.2 2.3 1.0 2.9 (1.90, OSPA 7.17 m) |
+//! | trials 0-11 | 1.93 m, OSPA 16.01 m | 2.68 m, OSPA 9.14 m | **2.01 m, OSPA 7.30 m** |
+//!
+//! Against the floor alone: −0.67 ± 0.48 m (lower in 6 of 12; trial 5 8.8 → 3.0 m), OSPA
+//! −1.84 ± 0.28 m (12 of 12). Against L = 0: +0.08 ± 0.14 m (lower in 7 of 12, medians 1.92
+//! both), no measurable difference, and the OSPA lower by 8.71 ± 0.18 m (12 of 12). The paper:
+//! 4.37 → 2.78 m. Fusion 83 ms and local 48 ms per vehicle-step on trials 0-5 (two runs side by
+//! side). Sending the MAP particle's map as well (paper-sim's `broadcast_estimate = "map"`,
+//! trials 0-5): 2.0 2.3 2.0 3.2 7.0 2.9 m (3.21, OSPA 8.07 m), so V1 keeps its EAP estimate.
+//! At L = 2 (trials 0-5, `-L 2 --trials 6`): 3.1 2.3 2.1 1.6 24.0 2.8 m (5.99, OSPA 7.89 m;
+//! fusion 144 ms per vehicle-step), against L = 1 +3.88 ± 3.67 m: trial 4 diverges (vehicle 1,
+//! not traced), the other five are within 0.8 m of L = 1. Each consensus iteration widens the
+//! sent landmarks again, so L = 2 fuses them at twice the variance per step; DMV-PHD-SLAM's L = 2
+//! is also worse than its L = 1 (paper-sim's file). The floor alone gave 3.42 m at L = 2.
+//! On shared-loop (its file has the figures) L = 1 gives 8.96 m against 13.15 m with the floor
+//! alone and 32.27 m at L = 0 (−23.31 ± 2.46 m, lower in 12 of 12).
 
 use super::estimator::DistributedEstimator;
 use super::{BaselineError, Scan};
@@ -229,7 +261,7 @@ use crate::fusion::FlatPrior;
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
 use crate::models::{Control, Measurement, Pose};
-use crate::slam::{StepReport, Vehicle};
+use crate::slam::{widen_by_frame, StepReport, Vehicle};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -438,16 +470,15 @@ impl Grid {
 
 /// The filter configuration of V1 for a scenario's DMV-PHD-SLAM configuration: Δ = 0, the grid
 /// as the fusion's flat prior with the floor of the scenario's `T_P` ([`Grid::flat_prior`]), a
-/// component cap raised by the grid size,
-/// no broadcast frame variance and no
-/// `broadcast_estimate` of its own (V1 is the paper's earlier version and sends its estimate
-/// of the `estimate` kind as it is; widening its landmarks by paper-sim's 4 m² gave 44.5 m
-/// against 42.5 m at L = 1, trial 0); everything else is DMV-PHD-SLAM's.
+/// component cap raised by the grid size, and no `broadcast_estimate` of its own: V1 sends its
+/// estimate of the `estimate` kind (paper-sim's MAP map gave 3.21 m against 2.11 m with the
+/// EAP, "The broadcast frame variance" in the module doc). Everything else is DMV-PHD-SLAM's,
+/// the broadcast frame variance included ([`V1Vehicle::broadcast_map`] widens only the
+/// landmarks).
 #[must_use]
 pub fn v1_filter_config(dmv: &FilterConfig, grid: &Grid) -> FilterConfig {
     let mut cfg = dmv.clone();
     cfg.delta = 0.0;
-    cfg.broadcast_frame_variance = 0.0;
     cfg.broadcast_estimate = None;
     cfg.fusion_flat_prior = Some(grid.flat_prior(dmv.reducer.prune_threshold));
     cfg.reducer.max_components = dmv.reducer.max_components.saturating_add(grid.len());
@@ -527,12 +558,18 @@ impl V1Vehicle {
         GmMap { components: all, delta: cfg.delta, viewpoint: None }
     }
 
-    /// What V1 broadcasts: `D̂` without the components lighter than the broadcast threshold (the
-    /// rule of [`Vehicle::broadcast_map`], whose frame variance [`v1_filter_config`] sets to 0).
+    /// What V1 broadcasts: `D̂` without the components lighter than the broadcast threshold, its
+    /// landmarks widened by the broadcast frame variance (the rule of
+    /// [`Vehicle::broadcast_map`]). The grid cells go as they are: they stand for the flat prior,
+    /// which no frame error moves, and the receiver's fusion tells them by their covariance
+    /// ([`FlatPrior::fused_cell`]).
     #[must_use]
     pub fn broadcast_map(&self) -> GmMap {
+        let cfg = self.inner.config();
         let mut m = self.map_estimate();
-        m.components.retain(|c| c.weight >= self.inner.config().broadcast_threshold);
+        m.components.retain(|c| c.weight >= cfg.broadcast_threshold);
+        let cell = self.grid.cov();
+        widen_by_frame(m.components.iter_mut().filter(|c| c.cov != cell), cfg.broadcast_frame_variance);
         m.viewpoint = Some(self.inner.pose_estimate());
         m
     }

@@ -93,15 +93,17 @@ fn small() -> (FilterConfig, Arc<Grid>) {
     (f.clone(), Arc::new(Grid::new(&area, &GridConfig::of_filter(&f)).unwrap()))
 }
 
-/// V1 sends its estimate as it is, whatever frame variance and broadcast estimate the
-/// scenario's DMV-PHD-SLAM filter sets (paper-sim: 4 m², the MAP map): `v1_filter_config`
-/// clears both, so the broadcast of a V1 vehicle built from such a configuration equals that of
-/// one built from the plain one.
+/// V1 takes the scenario's broadcast frame variance but not its broadcast estimate (paper-sim:
+/// 4 m², the MAP map): against a vehicle built from the plain configuration, on the same seed
+/// and scan, its broadcast holds the same components (same EAP estimate), each landmark's
+/// covariance 4 I wider and each grid cell's unchanged.
 #[test]
-fn v1_broadcast_takes_no_frame_variance_nor_broadcast_estimate() {
+fn v1_broadcast_widens_its_landmarks_not_its_grid_cells() {
     let (f, grid) = small();
     let wide = FilterConfig { broadcast_frame_variance: 4.0, broadcast_estimate: Some(EstimateKind::Map), ..f.clone() };
-    assert_eq!(v1_filter_config(&wide, &grid), v1_filter_config(&f, &grid));
+    let cfg = v1_filter_config(&wide, &grid);
+    assert_eq!((cfg.broadcast_frame_variance, cfg.broadcast_estimate), (4.0, None));
+    assert_eq!(FilterConfig { broadcast_frame_variance: 0.0, ..cfg }, v1_filter_config(&f, &grid));
     let pose = Pose::new(0.0, 0.0, 0.0);
     let mut a = V1Vehicle::new(0, &f, Arc::clone(&grid), pose, 3);
     let mut b = V1Vehicle::new(0, &wide, Arc::clone(&grid), pose, 3);
@@ -109,8 +111,19 @@ fn v1_broadcast_takes_no_frame_variance_nor_broadcast_estimate() {
     a.observe_initial(&z);
     b.observe_initial(&z);
     let (sa, sb) = (a.broadcast_map(), b.broadcast_map());
-    assert!(sa.components.iter().any(|c| grid.untouched_index(c).is_none()), "a landmark is sent");
-    assert_eq!(sa, sb);
+    assert_eq!((sa.components.len(), sa.viewpoint, sa.delta), (sb.components.len(), sb.viewpoint, sb.delta));
+    let (mut cells, mut landmarks) = (0, 0);
+    for (ca, cb) in sa.components.iter().zip(&sb.components) {
+        assert_eq!((ca.weight, ca.mean), (cb.weight, cb.mean));
+        if ca.cov == grid.cov() {
+            cells += 1;
+            assert_eq!(cb.cov, grid.cov());
+        } else {
+            landmarks += 1;
+            assert_eq!(cb.cov, ca.cov + Matrix2::identity() * 4.0);
+        }
+    }
+    assert!(cells > 0 && landmarks > 0, "{cells} cells, {landmarks} landmarks");
 }
 
 /// One step with an empty scan: every particle's grid component 50 m ahead (in view) becomes
