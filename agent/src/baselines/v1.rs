@@ -248,9 +248,10 @@
 //! trials 0-5): 2.0 2.3 2.0 3.2 7.0 2.9 m (3.21, OSPA 8.07 m), so V1 keeps its EAP estimate.
 //! At L = 2 (trials 0-5, `-L 2 --trials 6`): 3.1 2.3 2.1 1.6 24.0 2.8 m (5.99, OSPA 7.89 m;
 //! fusion 144 ms per vehicle-step), against L = 1 +3.88 ± 3.67 m: trial 4 diverges (vehicle 1,
-//! not traced), the other five are within 0.8 m of L = 1. Each consensus iteration widens the
-//! sent landmarks again, so L = 2 fuses them at twice the variance per step; DMV-PHD-SLAM's L = 2
-//! is also worse than its L = 1 (paper-sim's file). The floor alone gave 3.42 m at L = 2.
+//! not traced); the other five average 2.39 m against 2.17 m at L = 1 (within 1.1 m trial by
+//! trial). The floor alone gave 3.42 m at L = 2; DMV-PHD-SLAM's L = 2 is also worse than its
+//! L = 1 (paper-sim's file). Each consensus iteration widens what it sends again, which may be
+//! why (not tested).
 //! On shared-loop (its file has the figures) L = 1 gives 8.96 m against 13.15 m with the floor
 //! alone and 32.27 m at L = 0 (−23.31 ± 2.46 m, lower in 12 of 12).
 
