@@ -247,11 +247,16 @@
 //! side). Sending the MAP particle's map as well (paper-sim's `broadcast_estimate = "map"`,
 //! trials 0-5): 2.0 2.3 2.0 3.2 7.0 2.9 m (3.21, OSPA 8.07 m), so V1 keeps its EAP estimate.
 //! At L = 2 (trials 0-5, `-L 2 --trials 6`): 3.1 2.3 2.1 1.6 24.0 2.8 m (5.99, OSPA 7.89 m;
-//! fusion 144 ms per vehicle-step), against L = 1 +3.88 ± 3.67 m: trial 4 diverges (vehicle 1,
-//! not traced); the other five average 2.39 m against 2.17 m at L = 1 (within 1.1 m trial by
-//! trial). The floor alone gave 3.42 m at L = 2; DMV-PHD-SLAM's L = 2 is also worse than its
-//! L = 1 (paper-sim's file). Each consensus iteration widens what it sends again, which may be
-//! why (not tested).
+//! fusion 144 ms per vehicle-step), against L = 1 +3.88 ± 3.67 m: trial 4 diverges; the other
+//! five average 2.39 m against 2.17 m at L = 1 (within 1.1 m trial by trial). The floor alone
+//! gave 3.42 m at L = 2; DMV-PHD-SLAM's L = 2 is also worse than its L = 1 (paper-sim's file).
+//! Trial 4 (`--first-trial 4 --trials 1`, the report's series, L = 2 against L = 1): vehicle 0
+//! has drifted 10-11 m by step 120, before any link, at both L. In the linked steps 120-200 (4-6
+//! links per step) vehicle 1's error falls from 2.5 to 0.5 m at L = 1 but rises from 1.5 m at
+//! step 140 to 8.3 m at step 200 at L = 2, towards vehicle 0's 8.5-9.7 m: what the second
+//! iteration carrying vehicle 0's frame into vehicle 1's would give (not isolated further). With
+//! no links after step 200, vehicle 1 stays at 6.7-11.2 m until step 310, then diverges (29 m at
+//! step 320, 103 m at 360, 187 m at 680).
 //! On shared-loop (its file has the figures) L = 1 gives 8.96 m against 13.15 m with the floor
 //! alone and 32.27 m at L = 0 (−23.31 ± 2.46 m, lower in 12 of 12).
 
