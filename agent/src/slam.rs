@@ -81,17 +81,6 @@ pub struct Vehicle {
     steps: usize,
 }
 
-/// Adds the broadcast frame variance ([`FilterConfig::broadcast_frame_variance`]) to the
-/// diagonal of each covariance (0: unchanged).
-pub(crate) fn widen_by_frame<'a>(components: impl Iterator<Item = &'a mut Component>, variance: f64) {
-    if variance > 0.0 {
-        for c in components {
-            c.cov[(0, 0)] += variance;
-            c.cov[(1, 1)] += variance;
-        }
-    }
-}
-
 impl Vehicle {
     /// A vehicle whose particles all start at the known `initial_pose` with the empty map (the
     /// initial PHD is the uniform Δ, (27) at t = 0).
@@ -225,14 +214,29 @@ impl Vehicle {
     }
 
     /// The map the vehicle broadcasts to its neighbours: `D̂` (of the kind
-    /// [`FilterConfig::broadcast_estimate`] names) without the components lighter than the
-    /// broadcast threshold, each covariance widened by the frame variance
-    /// ([`FilterConfig::broadcast_frame_variance`]; weights and means as they are).
+    /// [`FilterConfig::broadcast_estimate`] names) as [`Self::broadcast_of`] sends it.
     #[must_use]
     pub fn broadcast_map(&self) -> GmMap {
-        let mut m = self.estimate_of(self.broadcast_kind());
+        self.broadcast_of(self.estimate_of(self.broadcast_kind()))
+    }
+
+    /// The estimate `m` as it is sent: without the components lighter than the broadcast
+    /// threshold, each covariance widened by the frame variance
+    /// ([`FilterConfig::broadcast_frame_variance`]; weights and means as they are) except those
+    /// of the flat prior's components ([`FilterConfig::fusion_flat_prior`], V1's grid cells: they
+    /// stand for the flat density, which no frame error moves, and the receiver's fusion tells
+    /// them by their covariance), with the pose estimate as the viewpoint.
+    #[must_use]
+    pub fn broadcast_of(&self, mut m: GmMap) -> GmMap {
         m.components.retain(|c| c.weight >= self.cfg.broadcast_threshold);
-        widen_by_frame(m.components.iter_mut(), self.cfg.broadcast_frame_variance);
+        let frame = self.cfg.broadcast_frame_variance;
+        if frame > 0.0 {
+            let flat = self.cfg.fusion_flat_prior.as_ref();
+            for c in m.components.iter_mut().filter(|c| flat.is_none_or(|f| f.level(c).is_none())) {
+                c.cov[(0, 0)] += frame;
+                c.cov[(1, 1)] += frame;
+            }
+        }
         m.viewpoint = Some(self.pose_estimate());
         m
     }

@@ -267,7 +267,7 @@ use crate::fusion::FlatPrior;
 use crate::gaussian::Component;
 use crate::gm::{reduce_components, GmMap};
 use crate::models::{Control, Measurement, Pose};
-use crate::slam::{widen_by_frame, StepReport, Vehicle};
+use crate::slam::{StepReport, Vehicle};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -479,7 +479,7 @@ impl Grid {
 /// component cap raised by the grid size, and no `broadcast_estimate` of its own: V1 sends its
 /// estimate of the `estimate` kind (paper-sim's MAP map gave 3.21 m against 2.11 m with the
 /// EAP, "The broadcast frame variance" in the module doc). Everything else is DMV-PHD-SLAM's,
-/// the broadcast frame variance included ([`V1Vehicle::broadcast_map`] widens only the
+/// the broadcast frame variance included ([`Vehicle::broadcast_of`] widens only the
 /// landmarks).
 #[must_use]
 pub fn v1_filter_config(dmv: &FilterConfig, grid: &Grid) -> FilterConfig {
@@ -564,20 +564,12 @@ impl V1Vehicle {
         GmMap { components: all, delta: cfg.delta, viewpoint: None }
     }
 
-    /// What V1 broadcasts: `D̂` without the components lighter than the broadcast threshold, its
-    /// landmarks widened by the broadcast frame variance (the rule of
-    /// [`Vehicle::broadcast_map`]). The grid cells go as they are: they stand for the flat prior,
-    /// which no frame error moves, and the receiver's fusion tells them by their covariance
-    /// ([`FlatPrior::fused_cell`]).
+    /// What V1 broadcasts: its estimate `D̂` ([`Self::map_estimate`]) as
+    /// [`Vehicle::broadcast_of`] sends it: its landmarks widened by the broadcast frame variance,
+    /// its grid cells (the configuration's flat prior) as they are.
     #[must_use]
     pub fn broadcast_map(&self) -> GmMap {
-        let cfg = self.inner.config();
-        let mut m = self.map_estimate();
-        m.components.retain(|c| c.weight >= cfg.broadcast_threshold);
-        let cell = self.grid.cov();
-        widen_by_frame(m.components.iter_mut().filter(|c| c.cov != cell), cfg.broadcast_frame_variance);
-        m.viewpoint = Some(self.inner.pose_estimate());
-        m
+        self.inner.broadcast_of(self.map_estimate())
     }
 
     /// Grid components still untouched in the MAP particle's map (a diagnostic: the part of the
