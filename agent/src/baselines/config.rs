@@ -13,7 +13,10 @@ pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 
 /// The default gate radius of inter-vehicle landmark association \[m\]: a choice (the paper gives
 /// none), a few times the range noise σ_d = 1 m and a quarter of the OSPA cutoff c = 20 m, so
-/// that landmarks closer than this are taken as one.
+/// that landmarks closer than this are taken as one. A wider gate, to let consensus act on
+/// frames further apart, did not help: 10 m on paper-sim (D-FastSLAM, L = 1, trials 0-29,
+/// 2026-12-24, a throwaway build) gave 9.39 m / OSPA 14.22 m against 8.52 / 14.16 (paired
+/// +0.88 ± 0.56 m, lower in 10 of 30).
 pub const FUSION_RADIUS: f64 = 5.0;
 
 /// The default import exclusion radius of map fusion \[m\]: four fusion radii. A neighbour's
