@@ -257,6 +257,13 @@
 //! iteration carrying vehicle 0's frame into vehicle 1's would give (not isolated further). With
 //! no links after step 200, vehicle 1 stays at 6.7-11.2 m until step 310, then diverges (29 m at
 //! step 320, 103 m at 360, 187 m at 680).
+//! Widening only the first iteration's message (2026-12-24, a throwaway build: no frame variance
+//! on what a vehicle sends after it has fused in that time step) does not cure it; it moves it.
+//! Trials 0, 1, 2, 4 at L = 2: 2.83, 22.33, 1.63, 2.47 m (OSPA 12.13, 12.62, 9.89, 11.15 m)
+//! against 3.11, 2.28, 2.10, 23.99 m (OSPA 8.65, 7.33, 7.11, 10.18 m). Now trial 1 diverges:
+//! vehicle 3 is at 4.0 m at step 100, 14.2 m at step 200 and 117 m at step 300. The OSPA is
+//! worse in all four. DMV-PHD-SLAM at L = 2 with the same build is worse as well (paper-sim's
+//! file), so every iteration stays widened.
 //! On shared-loop (its file has the figures) L = 1 gives 8.96 m against 13.15 m with the floor
 //! alone and 32.27 m at L = 0 (−23.31 ± 2.46 m, lower in 12 of 12).
 
