@@ -25,9 +25,10 @@ pub enum TopologyError {
 }
 
 /// How the consensus weights follow from the links (Remark 1). In a scenario file:
-/// `consensus_weights = "metropolis"` (the default) or `consensus_weights = { laplacian = ε }`.
+/// `consensus_weights = "metropolis"` (the default), `consensus_weights = { laplacian = ε }` or
+/// `consensus_weights = { laplacian_per_step = ε }`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+#[serde(rename_all = "snake_case")]
 pub enum WeightRule {
     /// Metropolis weights \[64\]: `π^rs = 1 / (1 + max(d_r, d_s))` ([`metropolis_weights`]).
     #[default]
@@ -36,6 +37,14 @@ pub enum WeightRule {
     /// `π^rr = 1 − ε d_r` ([`laplacian_weights`]). A small ε pulls a vehicle's map less far
     /// towards a neighbour's per consensus iteration.
     Laplacian(f64),
+    /// The Laplacian rule with ε given per time step rather than per iteration (not in the
+    /// paper): each of a step's L consensus iterations takes `Π = I − (ε/L)Λ`
+    /// ([`Self::per_iteration`]), so that to first order in ε the step's product
+    /// `Π^L ≈ I − εΛ` pulls a vehicle's map as far towards its neighbours whatever L, and a
+    /// larger L carries information further (more hops) instead of pulling harder. A team
+    /// resolves it with its L before it computes weights; [`Self::weights`] alone gives the
+    /// weights of a step of one iteration.
+    LaplacianPerStep(f64),
 }
 
 /// "Metropolis weights" or "Laplacian weights, ε = 0.0625", as reports name the rule.
@@ -44,6 +53,7 @@ impl std::fmt::Display for WeightRule {
         match self {
             Self::Metropolis => write!(f, "Metropolis weights"),
             Self::Laplacian(eps) => write!(f, "Laplacian weights, ε = {eps}"),
+            Self::LaplacianPerStep(eps) => write!(f, "Laplacian weights, ε = {eps} per step"),
         }
     }
 }
@@ -56,7 +66,18 @@ impl WeightRule {
     pub fn weights(&self, n: usize, edges: &[(usize, usize)]) -> Result<ConsensusWeights, TopologyError> {
         match *self {
             Self::Metropolis => metropolis_weights(n, edges),
-            Self::Laplacian(epsilon) => laplacian_weights(n, edges, epsilon),
+            Self::Laplacian(epsilon) | Self::LaplacianPerStep(epsilon) => laplacian_weights(n, edges, epsilon),
+        }
+    }
+
+    /// The rule of each of a step's `consensus_steps` iterations: [`Self::LaplacianPerStep`]
+    /// becomes `Laplacian(ε / L)` (unchanged for L ≤ 1); the per-iteration rules are returned
+    /// as they are.
+    #[must_use]
+    pub fn per_iteration(self, consensus_steps: usize) -> Self {
+        match self {
+            Self::LaplacianPerStep(epsilon) => Self::Laplacian(epsilon / consensus_steps.max(1) as f64),
+            rule => rule,
         }
     }
 
@@ -69,11 +90,13 @@ impl WeightRule {
     pub fn validate(&self, n: usize) -> Result<(), String> {
         match *self {
             Self::Metropolis => Ok(()),
-            Self::Laplacian(e) if !(e > 0.0 && e * (n.saturating_sub(1) as f64) < 1.0) => Err(format!(
-                "laplacian epsilon must be above 0 and below 1 / (vehicles - 1) = 1 / {} for {n} vehicles, got {e}",
-                n.saturating_sub(1)
-            )),
-            Self::Laplacian(_) => Ok(()),
+            Self::Laplacian(e) | Self::LaplacianPerStep(e) if !(e > 0.0 && e * (n.saturating_sub(1) as f64) < 1.0) => {
+                Err(format!(
+                    "laplacian epsilon must be above 0 and below 1 / (vehicles - 1) = 1 / {} for {n} vehicles, got {e}",
+                    n.saturating_sub(1)
+                ))
+            }
+            Self::Laplacian(_) | Self::LaplacianPerStep(_) => Ok(()),
         }
     }
 }
@@ -265,10 +288,38 @@ mod tests {
         assert_eq!(t.w, WeightRule::Metropolis);
         let t: T = toml::from_str("w = { laplacian = 0.0625 }").unwrap();
         assert_eq!(t.w, WeightRule::Laplacian(0.0625));
+        let t: T = toml::from_str("w = { laplacian_per_step = 0.0625 }").unwrap();
+        assert_eq!(t.w, WeightRule::LaplacianPerStep(0.0625));
         assert!(toml::from_str::<T>("w = \"laplace\"").is_err());
         // and as reports name them
         assert_eq!(WeightRule::Metropolis.to_string(), "Metropolis weights");
         assert_eq!(WeightRule::Laplacian(0.0625).to_string(), "Laplacian weights, ε = 0.0625");
+        assert_eq!(WeightRule::LaplacianPerStep(0.0625).to_string(), "Laplacian weights, ε = 0.0625 per step");
+    }
+
+    /// ε per step, split over the L iterations: ε = 0.0625 at L = 2 is 0.03125 per iteration,
+    /// L = 0 and 1 keep ε; the per-iteration rules ignore L. On the path 0-1-2 with ε = 0.2
+    /// per step and L = 2, one iteration is Π = I − 0.1 Λ, and the step's Π² is I − 0.2 Λ +
+    /// 0.01 Λ²: π^02 = 0.01 Λ²_02 = 0.01, π^01 = 0.2 + 0.01 Λ²_01 = 0.2 − 0.03 = 0.17 and
+    /// π^00 = 1 − 0.2 + 0.02 = 0.82, the one-iteration step's weights to first order.
+    #[test]
+    fn per_step_laplacian_splits_epsilon_over_the_iterations() {
+        let rule = WeightRule::LaplacianPerStep(0.0625);
+        assert_eq!(rule.per_iteration(2), WeightRule::Laplacian(0.03125));
+        assert_eq!(rule.per_iteration(1), WeightRule::Laplacian(0.0625));
+        assert_eq!(rule.per_iteration(0), WeightRule::Laplacian(0.0625));
+        assert_eq!(WeightRule::Laplacian(0.0625).per_iteration(4), WeightRule::Laplacian(0.0625));
+        assert_eq!(WeightRule::Metropolis.per_iteration(3), WeightRule::Metropolis);
+        let edges = [(0, 1), (1, 2)];
+        assert_eq!(rule.weights(3, &edges), WeightRule::Laplacian(0.0625).weights(3, &edges));
+        let pi = WeightRule::LaplacianPerStep(0.2).per_iteration(2).weights(3, &edges).unwrap().to_dense();
+        let square: Vec<Vec<f64>> =
+            (0..3).map(|r| (0..3).map(|s| (0..3).map(|k| pi[r][k] * pi[k][s]).sum()).collect()).collect();
+        assert!((square[0][2] - 0.01).abs() < 1e-15, "{square:?}");
+        assert!((square[0][1] - 0.17).abs() < 1e-15, "{square:?}");
+        assert!((square[0][0] - 0.82).abs() < 1e-15, "{square:?}");
+        assert!(WeightRule::LaplacianPerStep(0.5).validate(4).is_err());
+        assert!(WeightRule::LaplacianPerStep(0.3).validate(4).is_ok());
     }
 
     /// Π of either rule is symmetric, non-negative with a positive diagonal, and doubly

@@ -464,7 +464,7 @@ pub fn summarise_scores(s: &Scenario, consensus_steps: usize, mode: &str, trials
             .collect(),
         series,
         notes: dataset_notes(s, trials),
-        consensus_weights: s.consensus_weights,
+        consensus_weights: s.consensus_weights.per_iteration(consensus_steps),
         algorithm: None,
     }
 }

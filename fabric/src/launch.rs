@@ -209,7 +209,7 @@ pub fn plan_of(opts: &LaunchOptions) -> Result<Plan, LaunchError> {
                 algorithm: opts.algorithm,
             },
             topology: TopologySpec::PerStep(edges),
-            weights: s.consensus_weights,
+            weights: s.consensus_weights.per_iteration(opts.consensus_steps),
             limits,
             deadlines: opts.deadlines.clone(),
             record: opts.record.is_some(),

@@ -262,7 +262,12 @@ impl ReplaySettings {
         self.topology.is_none()
             && self.filter.is_empty()
             && self.consensus_steps.is_none_or(|l| Some(l) == recorded_l)
-            && self.consensus_weights.is_none_or(|w| Some(w) == recorded_weight_rule(log))
+            && self.consensus_weights.is_none_or(|w| {
+                // the rules as the iterations apply them: `laplacian=ε` and `laplacian_per_step=ε`
+                // are the same setting at L = 1
+                let l = recorded_l.unwrap_or(1);
+                Some(w.per_iteration(l)) == recorded_weight_rule(log).map(|r| r.per_iteration(l))
+            })
     }
 }
 
@@ -585,15 +590,16 @@ mod tests {
     /// which reads the rule from the recorded scenario text, is bit-identical.
     #[test]
     fn the_scenarios_weight_rule_is_used_recorded_and_replayed() {
-        let with_rule =
-            |rule: &str, origin: &str| {
-                let text = dmv_scenarios::PAPER_SIM_TOML
-                    .replacen("comm_range = 300.0", "comm_range = 1e5", 1)
-                    .replacen("consensus_weights = { laplacian = 0.0625 }", &format!("consensus_weights = {rule}"), 1);
-                let mut s = dmv_scenarios::parse(&text, origin).unwrap();
-                s.steps = 6;
-                s
-            };
+        let with_rule = |rule: &str, origin: &str| {
+            let text = dmv_scenarios::PAPER_SIM_TOML.replacen("comm_range = 300.0", "comm_range = 1e5", 1).replacen(
+                "consensus_weights = { laplacian_per_step = 0.0625 }",
+                &format!("consensus_weights = {rule}"),
+                1,
+            );
+            let mut s = dmv_scenarios::parse(&text, origin).unwrap();
+            s.steps = 6;
+            s
+        };
         let laplacian = with_rule("{ laplacian = 0.1 }", "laplacian.toml");
         assert_eq!(laplacian.consensus_weights, dmv_agent::WeightRule::Laplacian(0.1));
         let metropolis = with_rule("\"metropolis\"", "metropolis.toml");
@@ -626,8 +632,25 @@ mod tests {
         // ε too large for 4 vehicles: refused, naming the flag
         let e = replay_with(&log, "log", &under(dmv_agent::WeightRule::Laplacian(0.5))).unwrap_err().to_string();
         assert!(e.contains("--weights") && e.contains("1 / 3"), "{e}");
+        // ε per step at L = 2: each iteration's recorded weights are ε / 2, and the replay,
+        // which resolves the recorded rule with the recorded L, is bit-identical
+        let per_step = with_rule("{ laplacian_per_step = 0.2 }", "per-step.toml");
+        let (per_step_path, _) = recorded_from(&per_step, "per-step", 2);
+        let per_step_log = read_log(&per_step_path).unwrap();
+        for st in &per_step_log.steps {
+            for w in &st.adjacency.weights {
+                assert!(w.neighbours.len() == 3 && w.neighbours.iter().all(|&(_, x)| x == 0.1), "{w:?}");
+                assert!((w.own - 0.7).abs() < 1e-15, "{w:?}");
+            }
+        }
+        for (a, b) in per_step_log.steps.iter().zip(&replay(&per_step_log, "log", 2).unwrap()) {
+            assert_eq!(compare_steps(a, b), None);
+        }
+        assert!(under(dmv_agent::WeightRule::Laplacian(0.1)).is_recorded_setting(&per_step_log), "0.2 / L");
+        assert!(!under(dmv_agent::WeightRule::Laplacian(0.2)).is_recorded_setting(&per_step_log));
         let _ = std::fs::remove_file(&path);
         let _ = std::fs::remove_file(&other);
+        let _ = std::fs::remove_file(&per_step_path);
     }
 
     #[test]

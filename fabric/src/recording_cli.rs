@@ -24,8 +24,8 @@ pub struct ReplayArgs {
     /// `proposal.kind=motion-prior`); repeatable, applied after `--filter`; compares the metrics.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Replays under another consensus weight rule (`metropolis` or `laplacian=EPS`, as a
-    /// scenario's `consensus_weights`) and compares the metrics.
+    /// Replays under another consensus weight rule (`metropolis`, `laplacian=EPS` or
+    /// `laplacian_per_step=EPS`, as a scenario's `consensus_weights`) and compares the metrics.
     #[arg(long, value_name = "RULE", value_parser = parse_weight_rule)]
     weights: Option<dmv_agent::WeightRule>,
     /// A TOML file of `[filter]` keys merged over the recorded scenario's `[filter]` table.
@@ -46,18 +46,23 @@ pub struct ReportArgs {
     out: PathBuf,
 }
 
-/// `--weights metropolis` or `--weights laplacian=EPS`: the syntax only; the value of ε is
-/// checked against the log's team size by `WeightRule::validate` when the replay starts.
+/// `--weights metropolis`, `--weights laplacian=EPS` or `--weights laplacian_per_step=EPS`:
+/// the syntax only; the value of ε is checked against the log's team size by
+/// `WeightRule::validate` when the replay starts.
 fn parse_weight_rule(arg: &str) -> Result<dmv_agent::WeightRule, String> {
-    match arg.trim().split_once('=') {
-        None if arg.trim() == "metropolis" => Ok(dmv_agent::WeightRule::Metropolis),
-        Some(("laplacian", eps)) => eps
-            .trim()
-            .parse::<f64>()
-            .map(dmv_agent::WeightRule::Laplacian)
-            .map_err(|_| format!("laplacian={eps}: ε must be a number")),
-        _ => Err(format!("{arg}: expected `metropolis` or `laplacian=EPS`")),
+    use dmv_agent::WeightRule;
+    let arg = arg.trim();
+    if arg == "metropolis" {
+        return Ok(WeightRule::Metropolis);
     }
+    let expected = || format!("{arg}: expected `metropolis`, `laplacian=EPS` or `laplacian_per_step=EPS`");
+    let (name, eps) = arg.split_once('=').ok_or_else(expected)?;
+    let make: fn(f64) -> WeightRule = match name.trim() {
+        "laplacian" => WeightRule::Laplacian,
+        "laplacian_per_step" => WeightRule::LaplacianPerStep,
+        _ => return Err(expected()),
+    };
+    eps.trim().parse::<f64>().map(make).map_err(|_| format!("{}={eps}: ε must be a number", name.trim()))
 }
 
 /// `dmvslam replay`.

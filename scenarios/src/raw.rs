@@ -57,7 +57,7 @@ pub(crate) struct RawScenario {
     /// Required in simulation; from a dataset, at most what it holds (default: all of it).
     pub steps: Option<usize>,
     pub comm_range: f64,
-    /// `"metropolis"` (default) or `{ laplacian = ε }`.
+    /// `"metropolis"` (default), `{ laplacian = ε }` or `{ laplacian_per_step = ε }`.
     pub consensus_weights: Option<dmv_agent::WeightRule>,
     /// OSPA cutoff c [m] of the map score (default 20, the paper's Section VII-A).
     pub ospa_cutoff: Option<f64>,

@@ -9,7 +9,8 @@
 //! steps = 600                 # number of simulated steps
 //! comm_range = 300.0          # T_d [m]: link (a, b) iff distance < T_d
 //! consensus_weights = { laplacian = 0.0625 }  # optional: π^rs = ε (Π = I − εΛ, Remark 1);
-//!                             # default "metropolis" (π^rs = 1 / (1 + max(d_r, d_s)))
+//!                             # default "metropolis" (π^rs = 1 / (1 + max(d_r, d_s))); or
+//!                             # { laplacian_per_step = ε }: ε / L in each of L iterations
 //! area = { x = [0.0, 900.0], y = [0.0, 900.0] }
 //! landmarks = { count = 85, seed = 7 }      # or landmarks = [[x, y], ...]
 //! odometry = { sigma_speed = 0.025, sigma_turn = 0.02 }          # σ_δ [m/s], σ_Ω [rad/s]

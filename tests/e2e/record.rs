@@ -47,7 +47,9 @@ fn replay_under_another_l_compares_the_summary_metrics() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
     assert!(
-        stdout.contains("recorded L = 1, Laplacian weights, ε = 0.0625; replayed L = 2, Laplacian weights, ε = 0.0625"),
+        stdout.contains(
+            "recorded L = 1, Laplacian weights, ε = 0.0625 per step; replayed L = 2, Laplacian weights, ε = 0.0625 per step"
+        ),
         "{stdout}"
     );
     assert!(stdout.contains("mean localization error [m]") && stdout.contains("mean OSPA [m]"), "{stdout}");
@@ -67,20 +69,23 @@ fn replay_under_another_weight_rule_names_both_rules() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
     assert!(
-        stdout.contains("recorded L = 1, Laplacian weights, ε = 0.0625; replayed L = 1, Metropolis weights"),
+        stdout.contains("recorded L = 1, Laplacian weights, ε = 0.0625 per step; replayed L = 1, Metropolis weights"),
         "{stdout}"
     );
     let j = json_of(&report);
-    assert_eq!(j["recorded"]["consensus_weights"], serde_json::json!({ "laplacian": 0.0625 }));
+    assert_eq!(j["recorded"]["consensus_weights"], serde_json::json!({ "laplacian_per_step": 0.0625 }));
     assert_eq!(j["replayed"]["consensus_weights"], "metropolis");
     assert!(j["bit_identical"].is_null(), "{j}");
-    let out = replay(&path, &["--weights", "laplacian=0.0625"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(text(&out.stdout).contains("replay: 20 steps bit-identical"), "{}", text(&out.stdout));
+    // at the recorded L = 1, ε per step and ε per iteration are the recorded setting
+    for rule in ["laplacian=0.0625", "laplacian_per_step=0.0625"] {
+        let out = replay(&path, &["--weights", rule]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!(text(&out.stdout).contains("replay: 20 steps bit-identical"), "{rule}: {}", text(&out.stdout));
+    }
     let err = replay_refused(&path, &["--weights", "laplacian=0.5"]);
     assert!(err.contains("--weights") && err.contains("1 / 3 for 4 vehicles"), "{err}");
     let err = replay_refused(&path, &["--weights", "uniform"]);
-    assert!(err.contains("expected `metropolis` or `laplacian=EPS`"), "{err}");
+    assert!(err.contains("expected `metropolis`, `laplacian=EPS` or `laplacian_per_step=EPS`"), "{err}");
     let _ = std::fs::remove_file(&path);
 }
 

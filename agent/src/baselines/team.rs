@@ -30,13 +30,16 @@ impl<E: DistributedEstimator> DistributedTeam<E> {
         Self { members, consensus_steps, weight_rule: WeightRule::default() }
     }
 
-    /// The same team with consensus weights by `rule` instead of Metropolis weights.
+    /// The same team with consensus weights by `rule` instead of Metropolis weights, resolved
+    /// for the team's L ([`WeightRule::per_iteration`]: a per-step ε is split over the
+    /// iterations).
     #[must_use]
     pub fn with_weight_rule(mut self, rule: WeightRule) -> Self {
-        self.weight_rule = rule;
+        self.weight_rule = rule.per_iteration(self.consensus_steps);
         self
     }
 
+    /// The rule of each consensus iteration (a per-step rule already resolved for L).
     #[must_use]
     pub fn weight_rule(&self) -> WeightRule {
         self.weight_rule
