@@ -1,6 +1,7 @@
 //! Consensus weights π^rs for the consensus steps (19) and (30) on an undirected communication
 //! graph, by one of the two rules of Remark 1 ([`WeightRule`]): Metropolis weights \[64\] (the
-//! default) or `Π = I − εΛ` \[65\]. Both make the weight matrix Π symmetric and doubly
+//! default) or `Π = I − εΛ` \[65\], the latter also with ε given per time step and split over
+//! the L iterations (not in the paper). All make the weight matrix Π symmetric and doubly
 //! stochastic, so that on a connected graph Π is primitive and repeated consensus converges to
 //! the unweighted KLA (20), (32)-(33).
 
@@ -47,7 +48,8 @@ pub enum WeightRule {
     LaplacianPerStep(f64),
 }
 
-/// "Metropolis weights" or "Laplacian weights, ε = 0.0625", as reports name the rule.
+/// "Metropolis weights", "Laplacian weights, ε = 0.0625" or "Laplacian weights, ε = 0.0625 per
+/// step", as reports name the rule.
 impl std::fmt::Display for WeightRule {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

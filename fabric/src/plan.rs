@@ -94,8 +94,10 @@ pub struct Plan {
     pub seed: u64,
     pub estimator: EstimatorSpec,
     pub topology: TopologySpec,
-    /// How the supervisor turns each step's links into consensus weights (a scenario's
-    /// `consensus_weights`; Metropolis by default and for the stand-in).
+    /// How the supervisor turns each step's links into the weights of every consensus
+    /// iteration: a scenario's `consensus_weights` already resolved for L
+    /// (`WeightRule::per_iteration`, as `plan_of` does; the supervisor applies it as it is to
+    /// each of the L iterations); Metropolis by default and for the stand-in.
     #[serde(default)]
     pub weights: dmv_agent::WeightRule,
     pub limits: Limits,

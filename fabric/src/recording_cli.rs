@@ -90,13 +90,18 @@ pub fn cmd_replay(a: ReplayArgs) -> Result<()> {
         consensus_steps: header.consensus_steps,
         topology: header.topology_text.clone(),
         filter_overrides: vec![],
-        consensus_weights: recorded_weights,
+        // the rules as each iteration applied them (a per-step ε split over L), as `run`'s
+        // report names them
+        consensus_weights: recorded_weights.per_iteration(header.consensus_steps),
     };
     let replay = Setting {
         consensus_steps: a.consensus_steps.unwrap_or(header.consensus_steps),
         topology: a.topology.as_ref().map(|p| p.display().to_string()),
         filter_overrides: settings.filter.iter().map(|o| o.origin.clone()).collect(),
-        consensus_weights: a.weights.unwrap_or(recorded_weights),
+        consensus_weights: a
+            .weights
+            .unwrap_or(recorded_weights)
+            .per_iteration(a.consensus_steps.unwrap_or(header.consensus_steps)),
     };
     let report = compare(&log, &file, &replayed, identity, recorded, replay);
     if let Some(p) = &a.report {

@@ -118,8 +118,9 @@ pub struct Report {
     /// Free-form notes (e.g. agents that died in a multi-process run).
     #[serde(default)]
     pub notes: Vec<String>,
-    /// How the links became consensus weights (the scenario's `consensus_weights`; reports
-    /// written before the key existed were all Metropolis, the default).
+    /// How the links became the weights of each consensus iteration (the scenario's
+    /// `consensus_weights` resolved for L, `WeightRule::per_iteration`; reports written before
+    /// the key existed were all Metropolis, the default).
     #[serde(default)]
     pub consensus_weights: dmv_agent::WeightRule,
     /// The estimator when it is not DMV-PHD-SLAM (`run --algorithm`, see

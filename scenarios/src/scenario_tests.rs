@@ -114,7 +114,7 @@ fn paper_sim_filter_is_the_default_filter_but_delta_and_the_broadcast() {
     // and the MAP map as the broadcast estimate (the pose and the own map stay EAP)
     assert_eq!((f.broadcast_estimate, d.broadcast_estimate), (Some(dmv_agent::EstimateKind::Map), None));
     assert_eq!(f.estimate, d.estimate);
-    // the consensus weights of Remark 1's Laplacian rule (why: the file); shared-loop the same
+    // Remark 1's Laplacian rule with ε per step (why: the file); shared-loop the same
     assert_eq!(s.consensus_weights, dmv_agent::WeightRule::LaplacianPerStep(0.0625));
     assert_eq!(load("shared-loop").unwrap().consensus_weights, dmv_agent::WeightRule::LaplacianPerStep(0.0625));
 }

@@ -47,9 +47,9 @@ fn replay_under_another_l_compares_the_summary_metrics() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
     assert!(
-        stdout.contains(
-            "recorded L = 1, Laplacian weights, ε = 0.0625 per step; replayed L = 2, Laplacian weights, ε = 0.0625 per step"
-        ),
+        // paper-sim's ε is per step: at L = 2 each iteration takes half of it
+        stdout
+            .contains("recorded L = 1, Laplacian weights, ε = 0.0625; replayed L = 2, Laplacian weights, ε = 0.03125"),
         "{stdout}"
     );
     assert!(stdout.contains("mean localization error [m]") && stdout.contains("mean OSPA [m]"), "{stdout}");
@@ -69,11 +69,11 @@ fn replay_under_another_weight_rule_names_both_rules() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
     assert!(
-        stdout.contains("recorded L = 1, Laplacian weights, ε = 0.0625 per step; replayed L = 1, Metropolis weights"),
+        stdout.contains("recorded L = 1, Laplacian weights, ε = 0.0625; replayed L = 1, Metropolis weights"),
         "{stdout}"
     );
     let j = json_of(&report);
-    assert_eq!(j["recorded"]["consensus_weights"], serde_json::json!({ "laplacian_per_step": 0.0625 }));
+    assert_eq!(j["recorded"]["consensus_weights"], serde_json::json!({ "laplacian": 0.0625 }));
     assert_eq!(j["replayed"]["consensus_weights"], "metropolis");
     assert!(j["bit_identical"].is_null(), "{j}");
     // at the recorded L = 1, ε per step and ε per iteration are the recorded setting

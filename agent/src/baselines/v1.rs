@@ -249,7 +249,8 @@
 //! At L = 2 (trials 0-5, `-L 2 --trials 6`): 3.1 2.3 2.1 1.6 24.0 2.8 m (5.99, OSPA 7.89 m;
 //! fusion 144 ms per vehicle-step), against L = 1 +3.88 ± 3.67 m: trial 4 diverges; the other
 //! five average 2.39 m against 2.17 m at L = 1 (within 1.1 m trial by trial). The floor alone
-//! gave 3.42 m at L = 2; DMV-PHD-SLAM's L = 2 is also worse than its L = 1 (paper-sim's file).
+//! gave 3.42 m at L = 2; DMV-PHD-SLAM's L = 2 was also worse than its L = 1 (paper-sim's file),
+//! with the same ε in each iteration (below: ε per step).
 //! Trial 4 (`--first-trial 4 --trials 1`, the report's series, L = 2 against L = 1): vehicle 0
 //! has drifted 10-11 m by step 120, before any link, at both L. In the linked steps 120-200 (4-6
 //! links per step) vehicle 1's error falls from 2.5 to 0.5 m at L = 1 but rises from 1.5 m at
@@ -264,7 +265,7 @@
 //! vehicle 3 is at 4.0 m at step 100, 14.2 m at step 200 and 117 m at step 300. The OSPA is
 //! worse in all four. DMV-PHD-SLAM at L = 2 with the same build is worse as well (paper-sim's
 //! file), so every iteration stays widened.
-//! What does cure it is paper-sim's ε per time step (`consensus_weights = { laplacian_per_step
+//! What takes it away on trial 4 is paper-sim's ε per time step (`consensus_weights = { laplacian_per_step
 //! = 0.0625 }`, since 2026-12-24): at L = 2 each iteration pulls by 0.03125, so two iterations
 //! pull a vehicle towards a neighbour's frame about as far as L = 1's one. Trial 4 at L = 2
 //! (`--first-trial 4 --trials 1`): 2.91 m / OSPA 10.06 m against 23.99 / 10.18; local 51 ms,
