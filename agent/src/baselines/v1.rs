@@ -265,11 +265,14 @@
 //! vehicle 3 is at 4.0 m at step 100, 14.2 m at step 200 and 117 m at step 300. The OSPA is
 //! worse in all four. DMV-PHD-SLAM at L = 2 with the same build is worse as well (paper-sim's
 //! file), so every iteration stays widened.
-//! What takes it away on trial 4 is paper-sim's ε per time step (`consensus_weights = { laplacian_per_step
-//! = 0.0625 }`, since 2026-12-24): at L = 2 each iteration pulls by 0.03125, so two iterations
-//! pull a vehicle towards a neighbour's frame about as far as L = 1's one. Trial 4 at L = 2
-//! (`--first-trial 4 --trials 1`): 2.91 m / OSPA 10.06 m against 23.99 / 10.18; local 51 ms,
-//! fusion 230 ms per vehicle-step (beside a build).
+//! Paper-sim's ε per time step (`consensus_weights = { laplacian_per_step = 0.0625 }`, since
+//! 2026-12-24: at L = 2 each iteration pulls by 0.03125, so two iterations pull a vehicle
+//! towards a neighbour's frame about as far as L = 1's one) does not cure it either; like the
+//! widening of the first iteration only, it moves it. Trial 4 at L = 2 (`--first-trial 4
+//! --trials 1`): 2.91 m / OSPA 10.06 m against 23.99 / 10.18; trials 0-2 (`-L 2 --trials 3`):
+//! 8.21, **21.36**, 2.06 m (OSPA 10.86, 11.17, 8.48 m) against 3.11, 2.28, 2.10 m. So over
+//! trials 0-2 and 4, 8.64 m against 7.87 m, with trial 1 now the divergent one. Local 51-97 ms,
+//! fusion 230-442 ms per vehicle-step (beside builds and other runs).
 //! On shared-loop (its file has the figures) L = 1 gives 8.96 m against 13.15 m with the floor
 //! alone and 32.27 m at L = 0 (−23.31 ± 2.46 m, lower in 12 of 12).
 
