@@ -94,14 +94,12 @@ pub fn cmd_replay(a: ReplayArgs) -> Result<()> {
         // report names them
         consensus_weights: recorded_weights.per_iteration(header.consensus_steps),
     };
+    let replay_l = a.consensus_steps.unwrap_or(header.consensus_steps);
     let replay = Setting {
-        consensus_steps: a.consensus_steps.unwrap_or(header.consensus_steps),
+        consensus_steps: replay_l,
         topology: a.topology.as_ref().map(|p| p.display().to_string()),
         filter_overrides: settings.filter.iter().map(|o| o.origin.clone()).collect(),
-        consensus_weights: a
-            .weights
-            .unwrap_or(recorded_weights)
-            .per_iteration(a.consensus_steps.unwrap_or(header.consensus_steps)),
+        consensus_weights: a.weights.unwrap_or(recorded_weights).per_iteration(replay_l),
     };
     let report = compare(&log, &file, &replayed, identity, recorded, replay);
     if let Some(p) = &a.report {
