@@ -45,6 +45,24 @@ impl Control {
     }
 }
 
+/// The weighted mean of particle poses (7): `parts` are `(pose, w)` with normalised weights;
+/// the heading is the circular mean `atan2(Σ w sin θ, Σ w cos θ)`. Particles of weight 0 are
+/// skipped, so that one with a non-finite pose cannot turn the mean into NaN.
+#[must_use]
+pub fn weighted_mean_pose<'a>(parts: impl IntoIterator<Item = (&'a Pose, f64)>) -> Pose {
+    let (mut x, mut y, mut s, mut c) = (0.0, 0.0, 0.0, 0.0);
+    for (p, w) in parts {
+        if w == 0.0 {
+            continue;
+        }
+        x += w * p.x;
+        y += w * p.y;
+        s += w * p.theta.sin();
+        c += w * p.theta.cos();
+    }
+    Pose::new(x, y, s.atan2(c))
+}
+
 /// Wraps an angle into `[-π, π)` without loops.
 #[must_use]
 pub fn wrap_angle(a: f64) -> f64 {
@@ -199,6 +217,24 @@ impl FieldOfView {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// Weights ¾ and ¼ on (0, 0, 0.1) and (2, 4, −0.1): (0.5, 1, atan(½ tan 0.1)), since
+    /// Σ w sin θ = ½ sin 0.1 and Σ w cos θ = cos 0.1; headings either side of ±π average to π
+    /// (wrapped), not 0; a zero-weight particle at NaN is ignored.
+    #[test]
+    fn weighted_mean_pose_by_hand() {
+        let a = Pose::new(0.0, 0.0, 0.1);
+        let b = Pose::new(2.0, 4.0, -0.1);
+        let m = weighted_mean_pose([(&a, 0.75), (&b, 0.25)]);
+        assert!((m.x - 0.5).abs() < 1e-12 && (m.y - 1.0).abs() < 1e-12, "{m:?}");
+        assert!((m.theta - (0.5 * 0.1f64.tan()).atan()).abs() < 1e-12, "{m:?}");
+        let (c, d) = (Pose::new(0.0, 0.0, PI - 0.1), Pose::new(0.0, 0.0, -PI + 0.1));
+        let m = weighted_mean_pose([(&c, 0.5), (&d, 0.5)]);
+        assert!((wrap_angle(m.theta) + PI).abs() < 1e-12, "{m:?}");
+        let nan = Pose::new(f64::NAN, f64::NAN, f64::NAN);
+        let m = weighted_mean_pose([(&a, 1.0), (&nan, 0.0)]);
+        assert!(m.x == 0.0 && m.y == 0.0 && (m.theta - 0.1).abs() < 1e-15, "{m:?}");
+    }
 
     #[test]
     fn wrap_angle_hand_values() {

@@ -13,7 +13,7 @@ use crate::config::{EstimateKind, FilterConfig, VehicleModel};
 use crate::fusion::{FusionConfig, Neighbourhood};
 use crate::gaussian::Component;
 use crate::gm::{eap_mixture, reduce_components, GmMap};
-use crate::models::{wrap_angle, Control, Measurement, Pose};
+use crate::models::{weighted_mean_pose, wrap_angle, Control, Measurement, Pose};
 use crate::proposal;
 use crate::resample::{effective_sample_size, resample_if_degenerate, reweight};
 use crate::update::correct;
@@ -157,15 +157,7 @@ impl Vehicle {
         match self.cfg.estimate {
             EstimateKind::Map => self.particles[self.best].pose,
             EstimateKind::Eap => {
-                let (mut x, mut y, mut s, mut c) = (0.0, 0.0, 0.0, 0.0);
-                for (p, lw) in self.particles.iter().zip(&self.log_weights) {
-                    let w = lw.exp();
-                    x += w * p.pose.x;
-                    y += w * p.pose.y;
-                    s += w * p.pose.theta.sin();
-                    c += w * p.pose.theta.cos();
-                }
-                Pose::new(x, y, s.atan2(c))
+                weighted_mean_pose(self.particles.iter().zip(&self.log_weights).map(|(p, lw)| (&p.pose, lw.exp())))
             }
         }
     }

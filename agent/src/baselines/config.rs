@@ -2,7 +2,7 @@
 //! count and resampling rule come from the DMV-PHD-SLAM [`FilterConfig`] of the same scenario,
 //! so that every algorithm is run on the same world model.
 
-use crate::config::{validate_particle_filter, ConfigError, FilterConfig};
+use crate::config::{validate_particle_filter, ConfigError, EstimateKind, FilterConfig};
 use crate::models::{FieldOfView, Measurement, RangeBearingModel, UnicycleModel};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -79,6 +79,11 @@ pub struct BaselineConfig {
     /// opportunities per 5 s period against a handful of frames, and the false-landmark rule
     /// would delete true landmarks at almost every period end.
     pub empty_scan_is_no_scan: bool,
+    /// How FastSLAM's pose estimate is taken from its particles: the filter's
+    /// [`FilterConfig::estimate`], so that every algorithm of a scenario takes its pose estimate
+    /// the same way (the weighted mean (7) by default, or the highest-weight particle (11)).
+    /// FastSLAM's map, broadcast and scored, stays the highest-weight particle's (Appendix C).
+    pub estimate: EstimateKind,
 }
 
 impl BaselineConfig {
@@ -101,6 +106,7 @@ impl BaselineConfig {
             removal_period: period,
             max_false_detections: 2,
             empty_scan_is_no_scan: cfg.empty_scan_is_no_scan,
+            estimate: cfg.estimate,
         }
     }
 
@@ -161,6 +167,9 @@ mod tests {
         assert_eq!(c.removal_period, 5);
         assert_eq!(c.max_false_detections, 2);
         assert_eq!(c.sensor, f.sensor);
+        assert_eq!(c.estimate, EstimateKind::Eap);
+        let map = FilterConfig { estimate: EstimateKind::Map, ..f.clone() };
+        assert_eq!(BaselineConfig::from_filter(&map, Association::Known).estimate, EstimateKind::Map);
         assert!(c.validate().is_ok());
         // χ²(2) quantile: P(χ² > g) = exp(−g/2) = 0.01
         assert!(((-0.5 * CHI2_2DOF_99).exp() - 0.01).abs() < 1e-15);

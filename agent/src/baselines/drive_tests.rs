@@ -8,7 +8,7 @@ use super::fastslam::FastSlam;
 use super::team::DistributedTeam;
 use super::v1::{Grid, GridArea, GridConfig, V1Vehicle};
 use super::Scan;
-use crate::config::FilterConfig;
+use crate::config::{EstimateKind, FilterConfig};
 use crate::models::{wrap_angle, Control, Measurement, Pose};
 use nalgebra::Vector2;
 use rand::{Rng, SeedableRng};
@@ -82,9 +82,22 @@ fn drive(team: &mut dyn TeamEstimator, starts: &[Pose], seed: u64, clutter: f64)
     }
 }
 
+/// `check_single` compares the map with the pose it was built from: the best particle's. With one
+/// landmark the absolute position is unobservable, and the particles' mean pose can sit metres
+/// from the best particle's (`fastslam_mean_pose_stays_near_the_truth` checks the mean).
 fn fastslam_team(association: Association, starts: &[Pose], l: usize) -> DistributedTeam<FastSlam> {
+    fastslam_team_estimating(association, starts, l, EstimateKind::Map)
+}
+
+fn fastslam_team_estimating(
+    association: Association,
+    starts: &[Pose],
+    l: usize,
+    estimate: EstimateKind,
+) -> DistributedTeam<FastSlam> {
     let mut cfg = BaselineConfig::from_filter(&FilterConfig::default(), association);
     cfg.particles = 30;
+    cfg.estimate = estimate;
     DistributedTeam::new(
         starts.iter().enumerate().map(|(i, p)| FastSlam::new(i, cfg.clone(), *p, 11 + i as u64)).collect(),
         l,
@@ -134,6 +147,20 @@ fn fastslam_tracks_a_single_landmark() {
     let starts = [Pose::new(0.0, 0.0, 0.0)];
     for seed in 0..3 {
         check_single(&drive(&mut fastslam_team(Association::Unknown, &starts, 0), &starts, seed, 0.0), "D-FastSLAM");
+    }
+}
+
+/// The default pose estimate, the particles' mean, on the same drive: within the dead-reckoning
+/// bound of `check_single` (3σ ≈ 9 m).
+#[test]
+fn fastslam_mean_pose_stays_near_the_truth() {
+    let starts = [Pose::new(0.0, 0.0, 0.0)];
+    for association in [Association::Unknown, Association::Known] {
+        for seed in 0..3 {
+            let o =
+                drive(&mut fastslam_team_estimating(association, &starts, 0, EstimateKind::Eap), &starts, seed, 0.0);
+            assert!(o.pose_errors[0] < 9.0, "{association:?}, seed {seed}: pose {} m off", o.pose_errors[0]);
+        }
     }
 }
 

@@ -14,8 +14,20 @@
 //! 3. proposal (the FastSLAM 2.0 step): starting from `N(x̂, R_x)`, an EKF update of the pose
 //!    with each associated measurement in scan order, `S = H_x Σ_x H_xᵀ + Q`,
 //!    `Q = H_m Σ_k H_mᵀ + R`, `K = Σ_x H_xᵀ S⁻¹`; the pose is drawn from the result;
-//! 4. weight: `Π_j N(ν_j; 0, L_j)` over the associated measurements times `p₀` per new
-//!    landmark ([`super::config::BaselineConfig::new_landmark_log_likelihood`]);
+//! 4. weight: `Π_j N(ν_j; 0, S_j)` with `ν_j` and `S_j` those of the proposal's update in
+//!    (3), i.e. the joint likelihood of the associated measurements by the chain rule (exact for
+//!    a linear model and distinct landmarks), times `p₀` per new landmark
+//!    ([`super::config::BaselineConfig::new_landmark_log_likelihood`]). Thrun et al.'s table
+//!    has one measurement per step, where this is their `N(ν; 0, L)`; the product of the
+//!    measurements' marginals at `x̂` (as before 2026-12-24) counts the pose error once per
+//!    measurement, and so sharpens the weights by about the number of landmarks in view (~4 on
+//!    paper-sim; D-FastSLAM-KA without clutter, trial 21, resampled at 30 % of the steps with
+//!    the product and 13 % with the chain). Measured on paper-sim (2026-12-24, trials 0-29,
+//!    `dmvslam run --algorithm A -L N --trials 30`, the Fig. 5(b) world for the KA variant),
+//!    chain against product, both with the best particle's pose: D-FastSLAM-KA L = 1 2.69 m / OSPA 5.95 m against 3.90 / 7.52
+//!    (−1.21 ± 0.27 m, lower in 25 of 30), L = 2 −1.08 ± 0.26 m, L = 0 +0.17 ± 0.35 m;
+//!    D-FastSLAM (clutter) L = 0 / 1 / 2 −0.50 ± 0.69, −0.35 ± 0.81, −0.99 ± 0.78 m, no
+//!    measurable change;
 //! 5. landmark EKF updates from the drawn pose ([`super::landmark_ekf`]), new landmarks from the
 //!    measurements that gated with no landmark (with unknown association a measurement that
 //!    gated but lost its landmark to a nearer one is dropped: it is likely that landmark
@@ -23,6 +35,8 @@
 //!    ([`super::tracks`]).
 //!
 //! Then the particles are resampled (low variance) when the ESS falls below the set fraction.
+//! The pose estimate ([`FastSlam::pose_estimate`]) is by default the weighted mean over the
+//! particles, as DMV-PHD-SLAM's (7); the map, broadcast and scored, is the best particle's.
 //! The RNG draws happen in particle order before the parallel part, so a run is a pure function
 //! of the seed.
 
@@ -31,8 +45,9 @@ use super::landmark_ekf::{initialise_landmark, innovation, log_gaussian, update_
 use super::map_fusion::{fuse_maps, MapMatching};
 use super::tracks::{end_period, ends_period, in_view, Track};
 use super::{BaselineError, Scan};
+use crate::config::EstimateKind;
 use crate::gaussian::{mahalanobis_sq, spd_inverse, symmetrize};
-use crate::models::{wrap_angle, Control, Measurement, Pose};
+use crate::models::{weighted_mean_pose, wrap_angle, Control, Measurement, Pose};
 use crate::resample::{resample_if_degenerate, reweight};
 use crate::slam::StepReport;
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x2, SymmetricEigen, Vector2, Vector3};
@@ -96,10 +111,17 @@ impl FastSlam {
         &self.particles
     }
 
-    /// The MAP particle's pose.
+    /// The pose estimate ([`BaselineConfig::estimate`]): the weighted mean over the particles
+    /// (7), the heading as the weighted circular mean, or the highest-weight particle's pose
+    /// (11). The mean against the best particle on paper-sim, both with the chain weight (module
+    /// doc; 2026-12-24, L = 0, trials 0-29): D-FastSLAM-KA without clutter −0.37 ± 0.03 m
+    /// (lower in 30 of 30), D-FastSLAM −0.26 ± 0.03 m (29 of 30).
     #[must_use]
     pub fn pose_estimate(&self) -> Pose {
-        self.particles[self.best].pose
+        if self.cfg.estimate == EstimateKind::Map {
+            return self.particles[self.best].pose;
+        }
+        weighted_mean_pose(self.particles.iter().zip(&self.log_weights).map(|(p, lw)| (&p.pose, lw.exp())))
     }
 
     /// The MAP particle's map (Appendix C, step 2).
@@ -301,18 +323,15 @@ fn particle_step(
             assoc.sort_unstable();
         }
     }
-    // Weight (at the predicted pose) and proposal (sequential pose EKF).
+    // Proposal (sequential pose EKF) and, from its innovations, the weight (module doc, 3-4).
     let mut log_w = 0.0;
     let mut mu = Vector3::new(predicted.x, predicted.y, predicted.theta);
     let mut sigma = rx;
     for &(j, k) in &assoc {
-        if let Some(lin) = linearise(cfg, &p.map[k], &predicted, &zs[j]) {
-            let l = symmetrize(&(lin.hx * rx * lin.hx.transpose() + lin.q));
-            log_w += log_gaussian(&lin.nu, &l).unwrap_or(f64::NEG_INFINITY);
-        }
         let cur = Pose::new(mu.x, mu.y, mu.z);
         let Some(lin) = linearise(cfg, &p.map[k], &cur, &zs[j]) else { continue };
         let s = symmetrize(&(lin.hx * sigma * lin.hx.transpose() + lin.q));
+        log_w += log_gaussian(&lin.nu, &s).unwrap_or(f64::NEG_INFINITY);
         let Some(si) = spd_inverse(&s) else { continue };
         let gain = sigma * lin.hx.transpose() * si;
         mu += gain * lin.nu;
@@ -429,6 +448,50 @@ mod tests {
         particle_step(&c, &mut q, &Control::default(), &zs, None, &[1.0, 1.0, 1.0]);
         assert!(((q.pose.theta + 0.025).abs() - 0.005f64.sqrt()).abs() < 1e-9, "{:?}", q.pose);
         assert!(q.pose.x.abs() < 1e-9 && q.pose.y.abs() < 1e-9);
+    }
+
+    /// Two measurements share the pose error, so the weight is their joint marginal likelihood,
+    /// not the product of their marginals. Known landmarks at (10, 0) and (0, 10), heading
+    /// variance 0.01, σ_φ² = 0.01, both bearings 0.05 rad off: the bearing is linear in θ, so
+    /// the chain of (3) is exact, and the bearing innovations b = (0.05, 0.05) are jointly
+    /// N(0, C), C = 0.01·11ᵀ + 0.01·I, bᵀC⁻¹b = 1/6, det C = 3e-4; the ranges agree exactly
+    /// (σ_d = 1). Weight: −1/12 − 2 ln 2π − ½ ln 3e-4. (The product of marginals would give
+    /// −0.125 − 2 ln 2π − ln 0.02.) The proposal mean is θ = −0.1/3 (precisions 100 + 100 + 100).
+    #[test]
+    fn weight_is_the_joint_likelihood_of_the_scan_by_hand() {
+        let c = cfg(Association::Unknown, 0.1);
+        let mut p = particle(Vector2::new(10.0, 0.0), Matrix2::zeros());
+        p.map.push(Track::born(LandmarkEstimate { label: 6, mean: Vector2::new(0.0, 10.0), cov: Matrix2::zeros() }));
+        let zs = [Measurement::new(10.0, 0.05), Measurement::new(10.0, std::f64::consts::FRAC_PI_2 + 0.05)];
+        let lw = particle_step(&c, &mut p, &Control::default(), &zs, None, &[0.0, 0.0, 0.0]);
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let expect = -1.0 / 12.0 - 2.0 * two_pi.ln() - 0.5 * 3e-4f64.ln();
+        assert!((lw - expect).abs() < 1e-9, "{lw} vs {expect}");
+        assert!((p.pose.theta + 0.1 / 3.0).abs() < 1e-12, "{:?}", p.pose);
+        assert_eq!(p.map.len(), 2);
+    }
+
+    /// The pose estimate by hand: particles at (0, 0, 0.1) and (2, 0, −0.1) with weights ¾ and
+    /// ¼ give the mean (0.5, 0, atan(½ tan 0.1)) (circular mean: Σ w sin θ = ½ sin 0.1,
+    /// Σ w cos θ = cos 0.1), or, as MAP, the first particle's pose.
+    #[test]
+    fn pose_estimate_is_the_weighted_mean_or_the_best_particle() {
+        for (kind, expect) in [
+            (EstimateKind::Eap, Pose::new(0.5, 0.0, (0.5 * 0.1f64.tan()).atan())),
+            (EstimateKind::Map, Pose::new(0.0, 0.0, 0.1)),
+        ] {
+            let mut c = cfg(Association::Known, 0.0);
+            c.particles = 2;
+            c.estimate = kind;
+            let mut v = FastSlam::new(0, c, Pose::new(0.0, 0.0, 0.0), 1);
+            v.particles[0].pose = Pose::new(0.0, 0.0, 0.1);
+            v.particles[1].pose = Pose::new(2.0, 0.0, -0.1);
+            v.log_weights = vec![0.75f64.ln(), 0.25f64.ln()];
+            v.best = 0;
+            let p = v.pose_estimate();
+            assert!((p.x - expect.x).abs() < 1e-12 && p.y.abs() < 1e-12, "{kind:?}: {p:?}");
+            assert!((p.theta - expect.theta).abs() < 1e-12, "{kind:?}: {p:?}");
+        }
     }
 
     /// Nearest neighbour with exclusivity: of two measurements near one landmark the nearer
