@@ -24,8 +24,9 @@
 //!    paper-sim; D-FastSLAM-KA without clutter, trial 21, resampled at 30 % of the steps with
 //!    the product and 13 % with the chain). Measured on paper-sim (2026-12-24, trials 0-29,
 //!    `dmvslam run --algorithm A -L N --trials 30`, the Fig. 5(b) world for the KA variant),
-//!    chain against product, both with the best particle's pose: D-FastSLAM-KA L = 1 2.69 m / OSPA 5.95 m against 3.90 / 7.52
-//!    (−1.21 ± 0.27 m, lower in 25 of 30), L = 2 −1.08 ± 0.26 m, L = 0 +0.17 ± 0.35 m;
+//!    chain against product, both with the best particle's pose: D-FastSLAM-KA L = 1 2.69 m /
+//!    OSPA 5.95 m against 3.90 / 7.52 (−1.21 ± 0.27 m, lower in 25 of 30), L = 2 −1.08 ±
+//!    0.26 m, L = 0 +0.17 ± 0.35 m;
 //!    D-FastSLAM (clutter) L = 0 / 1 / 2 −0.50 ± 0.69, −0.35 ± 0.81, −0.99 ± 0.78 m, no
 //!    measurable change;
 //! 5. landmark EKF updates from the drawn pose ([`super::landmark_ekf`]), new landmarks from the
@@ -41,7 +42,9 @@
 //! of the seed.
 
 use super::config::{Association, BaselineConfig};
-use super::landmark_ekf::{initialise_landmark, innovation, log_gaussian, update_landmark, LandmarkEstimate};
+use super::landmark_ekf::{
+    initialise_landmark, innovation, log_gaussian_with_inverse, update_landmark, LandmarkEstimate,
+};
 use super::map_fusion::{fuse_maps, MapMatching};
 use super::tracks::{end_period, ends_period, in_view, Track};
 use super::{BaselineError, Scan};
@@ -331,8 +334,11 @@ fn particle_step(
         let cur = Pose::new(mu.x, mu.y, mu.z);
         let Some(lin) = linearise(cfg, &p.map[k], &cur, &zs[j]) else { continue };
         let s = symmetrize(&(lin.hx * sigma * lin.hx.transpose() + lin.q));
-        log_w += log_gaussian(&lin.nu, &s).unwrap_or(f64::NEG_INFINITY);
-        let Some(si) = spd_inverse(&s) else { continue };
+        let Some(si) = spd_inverse(&s) else {
+            log_w += f64::NEG_INFINITY;
+            continue;
+        };
+        log_w += log_gaussian_with_inverse(&lin.nu, &s, &si);
         let gain = sigma * lin.hx.transpose() * si;
         mu += gain * lin.nu;
         mu.z = wrap_angle(mu.z);
@@ -383,6 +389,7 @@ fn particle_step(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::baselines::landmark_ekf::log_gaussian;
     use crate::config::FilterConfig;
 
     fn cfg(association: Association, sigma_turn: f64) -> BaselineConfig {

@@ -26,9 +26,14 @@ pub fn innovation(z: &Measurement, predicted: &Measurement) -> Vector2<f64> {
 /// `ln N(ν; 0, S)` for a 2-D innovation; `None` unless S is positive definite.
 #[must_use]
 pub fn log_gaussian(nu: &Vector2<f64>, s: &Matrix2<f64>) -> Option<f64> {
-    let si = spd_inverse(s)?;
+    Some(log_gaussian_with_inverse(nu, s, &spd_inverse(s)?))
+}
+
+/// [`log_gaussian`] when the caller already holds `S⁻¹ = si` (e.g. for a Kalman gain).
+#[must_use]
+pub fn log_gaussian_with_inverse(nu: &Vector2<f64>, s: &Matrix2<f64>, si: &Matrix2<f64>) -> f64 {
     let q = (nu.transpose() * si * nu)[(0, 0)];
-    Some(-0.5 * q - (2.0 * PI).ln() - 0.5 * s.determinant().ln())
+    -0.5 * q - (2.0 * PI).ln() - 0.5 * s.determinant().ln()
 }
 
 /// The result of one landmark correction.
