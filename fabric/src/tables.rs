@@ -205,6 +205,11 @@ pub fn run_table(opts: &TableOptions, progress: Option<&(dyn Fn(usize) + Sync)>)
         TableKind::Table2 => {
             notes.push("the paper gives no OSPA for D-FastSLAM-KA on MRCLAM".to_string());
         }
+        TableKind::Table1 if !opts.with_v1 => notes.push(
+            "DMV-PHD-SLAM-V1 (the paper's second group of columns) not run: `--with-v1` adds its rows \
+             (minutes per trial)"
+                .to_string(),
+        ),
         TableKind::Table1 => {}
     }
     notes.push(

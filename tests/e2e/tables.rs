@@ -120,6 +120,8 @@ fn table1_prints_and_writes_every_row() {
     for needle in ["DMV-PHD-SLAM", "D-FastSLAM", "C-EKF-SLAM", "3.97", "12.08", "11.39", "1587.9"] {
         assert!(text.contains(needle), "{needle}: {text}");
     }
+    assert!(text.contains("note: DMV-PHD-SLAM-V1") && text.contains("`--with-v1` adds its rows"), "{text}");
+    assert!(!text.lines().any(|l| l.starts_with("DMV-PHD-SLAM-V1")), "V1 is opt-in: {text}");
     let t = json(&path);
     assert_eq!(t["kind"], "table1");
     assert_eq!(t["seed"], 5);
@@ -149,7 +151,8 @@ fn table1_with_v1_adds_the_v1_rows() {
     let p = path.display().to_string();
     let out = run(&args(&["table1", "--quiet", "--with-v1", "--steps", "3", "--json", &p]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("DMV-PHD-SLAM-V1"));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(text.lines().any(|l| l.starts_with("DMV-PHD-SLAM-V1")) && !text.contains("not run"), "{text}");
     let t = json(&path);
     let rows = [
         ("dmv-phd-slam", 0),
