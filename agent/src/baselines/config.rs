@@ -11,6 +11,22 @@ use std::f64::consts::PI;
 /// gate on squared Mahalanobis distances of 2-D innovations and of landmark pairs.
 pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 
+/// The default gate of FastSLAM's nearest-neighbour association, on the squared Mahalanobis
+/// distance of a measurement's innovation (a choice: the paper gives none). Wider than
+/// [`CHI2_2DOF_99`]: a FastSLAM landmark's covariance is conditional on its particle's path and
+/// leaves out the drift of the vehicle's frame since the landmark was last seen, so we expect
+/// (not measured directly) a landmark seen again after a loop to fall outside the 99 % gate more
+/// often than 1 in 100, and to be started anew. Measured on
+/// paper-sim (D-FastSLAM, 2026-12-25, `dmvslam run --algorithm d-fastslam -L N --trials T`
+/// from a scratch build with the gate as a parameter; localization m, paired against 9.21):
+/// with clutter, trials 0-99, 20 gave 7.47 m at L = 0 against 8.64 (−1.16 ± 0.42 m, lower in
+/// 63 of 100) and 7.14 m at L = 1 against 8.95 (−1.80 ± 0.42 m, 69 of 100); over trials 0-29,
+/// 25 gave 7.78 and 50 11.91 at L = 0, against 8.02 for 9.21 and 6.15 for 20 (our guess at
+/// why wide is worse: it also lowers `p₀`, [`BaselineConfig::new_landmark_log_likelihood`],
+/// which favours the particles that explain clutter by landmarks).
+/// Without clutter (trials 0-29) 20 gave 4.47 / 3.55 m at L = 0 / 1 against 6.22 / 6.25.
+pub const NEAREST_NEIGHBOUR_GATE: f64 = 20.0;
+
 /// The default gate radius of inter-vehicle landmark association \[m\]: a choice (the paper gives
 /// none), a few times the range noise σ_d = 1 m and a quarter of the OSPA cutoff c = 20 m, so
 /// that landmarks closer than this are taken as one. A wider gate, to let consensus act on
@@ -53,8 +69,13 @@ pub struct BaselineConfig {
     pub resample_fraction: f64,
     /// Measurement-to-landmark association.
     pub association: Association,
-    /// Gate on the squared Mahalanobis distance of a measurement's innovation.
+    /// Gate on the squared Mahalanobis distance of a measurement's innovation, for C-EKF-SLAM's
+    /// 2-D assignment (its innovation covariance holds the joint pose-landmark covariance).
     pub association_gate: f64,
+    /// Gate on the squared Mahalanobis distance of a measurement's innovation, for FastSLAM's
+    /// nearest-neighbour association; it also sets `p₀`
+    /// ([`Self::new_landmark_log_likelihood`]). Why wider: [`NEAREST_NEIGHBOUR_GATE`].
+    pub nearest_neighbour_gate: f64,
     /// Gate radius \[m\] on the distance between two vehicles' landmark estimates, for the 2-D
     /// assignment of map fusion (why not a Mahalanobis gate: [`crate::baselines::map_fusion`]).
     pub fusion_radius: f64,
@@ -88,7 +109,8 @@ pub struct BaselineConfig {
 
 impl BaselineConfig {
     /// The baseline parameters for a scenario's filter configuration: its models, FoV, particle
-    /// count and resampling fraction, χ²(2) 99 % gates, and a 5 s removal period.
+    /// count and resampling fraction, the χ²(2) 99 % gate for C-EKF-SLAM and
+    /// [`NEAREST_NEIGHBOUR_GATE`] for FastSLAM, and a 5 s removal period.
     #[must_use]
     pub fn from_filter(cfg: &FilterConfig, association: Association) -> Self {
         let period = (5.0 / cfg.motion.dt).round().max(1.0) as usize;
@@ -100,6 +122,7 @@ impl BaselineConfig {
             resample_fraction: cfg.resample_fraction,
             association,
             association_gate: CHI2_2DOF_99,
+            nearest_neighbour_gate: NEAREST_NEIGHBOUR_GATE,
             fusion_radius: FUSION_RADIUS,
             import_exclusion_radius: IMPORT_EXCLUSION_RADIUS,
             frame_variance: cfg.broadcast_frame_variance,
@@ -126,7 +149,7 @@ impl BaselineConfig {
     /// density, so a match near the gate's edge can score below `p₀`.
     #[must_use]
     pub fn new_landmark_log_likelihood(&self) -> f64 {
-        -0.5 * self.association_gate - (2.0 * PI * self.sensor.sigma_range * self.sensor.sigma_bearing).ln()
+        -0.5 * self.nearest_neighbour_gate - (2.0 * PI * self.sensor.sigma_range * self.sensor.sigma_bearing).ln()
     }
 
     /// Checks every field's range, naming the first bad one.
@@ -139,6 +162,9 @@ impl BaselineConfig {
         validate_particle_filter(self.particles, &self.motion, &self.sensor, self.resample_fraction)?;
         if !pos(self.association_gate) {
             return bad("association_gate", self.association_gate, "must be positive");
+        }
+        if !pos(self.nearest_neighbour_gate) {
+            return bad("nearest_neighbour_gate", self.nearest_neighbour_gate, "must be positive");
         }
         if !pos(self.fusion_radius) {
             return bad("fusion_radius", self.fusion_radius, "must be positive");
@@ -187,6 +213,11 @@ mod tests {
             assert_eq!(e.field, "frame_variance");
         }
         assert!(BaselineConfig { import_exclusion_radius: 0.0, ..c.clone() }.validate().is_ok());
+        assert_eq!((c.association_gate, c.nearest_neighbour_gate), (CHI2_2DOF_99, NEAREST_NEIGHBOUR_GATE));
+        let e = BaselineConfig { association_gate: 0.0, ..c.clone() }.validate().unwrap_err();
+        assert_eq!(e.field, "association_gate");
+        let e = BaselineConfig { nearest_neighbour_gate: f64::NAN, ..c.clone() }.validate().unwrap_err();
+        assert_eq!(e.field, "nearest_neighbour_gate");
     }
 
     #[test]
@@ -226,7 +257,7 @@ mod tests {
         let mut c = BaselineConfig::from_filter(&FilterConfig::default(), Association::Known);
         c.sensor.sigma_range = 2.0;
         c.sensor.sigma_bearing = 0.5;
-        c.association_gate = 4.0;
+        c.nearest_neighbour_gate = 4.0;
         // exp(−2) / (2π · 2 · 0.5) = exp(−2) / (2π)
         assert!((c.new_landmark_log_likelihood() - (-2.0 - (2.0 * PI).ln())).abs() < 1e-14);
     }

@@ -8,9 +8,9 @@
 //!    `M = diag(σ_δ², σ_Ω²)`;
 //! 2. associate: with unknown association, every measurement `z_j` and landmark `k` give the
 //!    innovation `ν = z_j − h(μ_k, x̂)` and `L = H_x R_x H_xᵀ + H_m Σ_k H_mᵀ + R`; pairs with
-//!    `νᵀ L⁻¹ ν` inside the gate are taken nearest first, one measurement per landmark and one
-//!    landmark per measurement (nearest neighbour with exclusivity); with known association, the
-//!    landmark with the measurement's label;
+//!    `νᵀ L⁻¹ ν` inside the gate ([`super::config::NEAREST_NEIGHBOUR_GATE`]) are taken nearest
+//!    first, one measurement per landmark and one landmark per measurement (nearest neighbour
+//!    with exclusivity); with known association, the landmark with the measurement's label;
 //! 3. proposal (the FastSLAM 2.0 step): starting from `N(x̂, R_x)`, an EKF update of the pose
 //!    with each associated measurement in scan order, `S = H_x Σ_x H_xᵀ + Q`,
 //!    `Q = H_m Σ_k H_mᵀ + R`, `K = Σ_x H_xᵀ S⁻¹`; the pose is drawn from the result;
@@ -282,7 +282,7 @@ fn particle_step(
 ) -> f64 {
     let predicted = cfg.motion.propagate(&p.pose, control, [0.0, 0.0]);
     let rx = motion_covariance(cfg, &p.pose);
-    let gate = cfg.association_gate;
+    let gate = cfg.nearest_neighbour_gate;
     let reach = (cfg.fov.max_range + 5.0 * cfg.sensor.sigma_range + 10.0).powi(2);
     // (measurement, track) associations; `gated[j]`: z_j fell inside some landmark's gate.
     let mut assoc: Vec<(usize, usize)> = Vec::new();
