@@ -278,8 +278,9 @@ impl Table {
             let l = if r.centralised { "—".to_string() } else { r.consensus_steps.to_string() };
             let distributed = !r.centralised && r.consensus_steps > 0;
             let cols = [
-                (cell(Some(s.local_slam_ms_per_step / 1e3), 4), cell(p.and_then(|p| p.local_slam_s), 2)),
-                (cell(distributed.then_some(s.fusion_ms_per_step / 1e3), 4), cell(p.and_then(|p| p.fusion_s), 2)),
+                // seconds, as the paper's; to the microsecond, since ours are fractions of a millisecond
+                (cell(Some(s.local_slam_ms_per_step / 1e3), 6), cell(p.and_then(|p| p.local_slam_s), 2)),
+                (cell(distributed.then_some(s.fusion_ms_per_step / 1e3), 6), cell(p.and_then(|p| p.fusion_s), 2)),
                 (cell(Some(s.localization_error_m), 2), cell(p.and_then(|p| p.localization_error_m), 2)),
                 (cell(Some(s.ospa_m), 2), cell(p.and_then(|p| p.ospa_m), 2)),
                 (cell(distributed.then_some(s.comm_bytes_per_step_paper), 1), cell(p.and_then(|p| p.comm_bytes), 1)),
@@ -357,6 +358,9 @@ mod tests {
         }
         let text = t.text();
         assert!(text.contains("C-EKF-SLAM") && text.contains("12.08") && text.contains("3.97"), "{text}");
+        // times in seconds to the microsecond: a step of a fraction of a millisecond is not 0.0000
+        let local_s = format!("{:.6}", t.rows[0].ours.local_slam_ms_per_step / 1e3);
+        assert!(local_s.len() == 8 && text.contains(&local_s), "{local_s} in {text}");
         let first = t.rows[0].ours.localization_error_m;
         assert!(t.rows.iter().any(|r| r.ours.localization_error_m != first));
     }

@@ -8,7 +8,8 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// The 0.99 quantile of the χ² distribution with 2 degrees of freedom, `−2 ln 0.01`: the default
-/// gate on squared Mahalanobis distances of 2-D innovations and of landmark pairs.
+/// gate on squared Mahalanobis distances of 2-D innovations for C-EKF-SLAM's 2-D assignment
+/// (FastSLAM's is [`NEAREST_NEIGHBOUR_GATE`]).
 pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 
 /// The default gate of FastSLAM's nearest-neighbour association, on the squared Mahalanobis
@@ -20,7 +21,8 @@ pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 /// paper-sim (D-FastSLAM, 2026-12-25, `dmvslam run --algorithm d-fastslam -L N --trials T`
 /// from a scratch build with the gate as a parameter; localization m, paired against 9.21):
 /// with clutter, trials 0-99, 20 gave 7.47 m at L = 0 against 8.64 (−1.16 ± 0.42 m, lower in
-/// 63 of 100) and 7.14 m at L = 1 against 8.95 (−1.80 ± 0.42 m, 69 of 100); over trials 0-29,
+/// 63 of 100), 7.14 m at L = 1 against 8.95 (−1.80 ± 0.42 m, 69 of 100) and 7.58 m at L = 2
+/// against 8.91 (−1.32 ± 0.48 m, 69 of 100); over trials 0-29,
 /// 25 gave 7.78 and 50 11.91 at L = 0, against 8.02 for 9.21 and 6.15 for 20 (our guess at
 /// why wide is worse: it also lowers `p₀`, [`BaselineConfig::new_landmark_log_likelihood`],
 /// which favours the particles that explain clutter by landmarks).
