@@ -17,16 +17,17 @@ pub const CHI2_2DOF_99: f64 = 9.210_340_371_976_184;
 /// [`CHI2_2DOF_99`]: a FastSLAM landmark's covariance is conditional on its particle's path and
 /// leaves out the drift of the vehicle's frame since the landmark was last seen, so we expect
 /// (not measured directly) a landmark seen again after a loop to fall outside the 99 % gate more
-/// often than 1 in 100, and to be started anew. Measured on
-/// paper-sim (D-FastSLAM, 2026-12-25, `dmvslam run --algorithm d-fastslam -L N --trials T`
-/// from a scratch build with the gate as a parameter; localization m, paired against 9.21):
-/// with clutter, trials 0-99, 20 gave 7.47 m at L = 0 against 8.64 (−1.16 ± 0.42 m, lower in
-/// 63 of 100), 7.14 m at L = 1 against 8.95 (−1.80 ± 0.42 m, 69 of 100) and 7.58 m at L = 2
-/// against 8.91 (−1.32 ± 0.48 m, 69 of 100); over trials 0-29,
-/// 25 gave 7.78 and 50 11.91 at L = 0, against 8.02 for 9.21 and 6.15 for 20 (our guess at
-/// why wide is worse: it also lowers `p₀`, [`BaselineConfig::new_landmark_log_likelihood`],
-/// which favours the particles that explain clutter by landmarks).
-/// Without clutter (trials 0-29) 20 gave 4.47 / 3.55 m at L = 0 / 1 against 6.22 / 6.25.
+/// often than 1 in 100, and to be started anew.
+///
+/// Measured on paper-sim (D-FastSLAM, 2026-12-25, `dmvslam run --algorithm d-fastslam -L N
+/// --trials T` from a scratch build with the gate as a parameter; localization m, paired
+/// against 9.21): with clutter, trials 0-99, 20 gave 7.47 m at L = 0 against 8.64 (−1.16 ±
+/// 0.42 m, lower in 63 of 100), 7.14 m at L = 1 against 8.95 (−1.80 ± 0.42 m, 69 of 100) and
+/// 7.58 m at L = 2 against 8.91 (−1.32 ± 0.48 m, 69 of 100); over trials 0-29, 25 gave 7.78
+/// and 50 11.91 at L = 0, against 8.02 for 9.21 and 6.15 for 20 (our guess at why wide is
+/// worse: it also lowers `p₀`, [`BaselineConfig::new_landmark_log_likelihood`], which favours
+/// the particles that explain clutter by landmarks). Without clutter (trials 0-29) 20 gave
+/// 4.47 / 3.55 m at L = 0 / 1 against 6.22 / 6.25.
 pub const NEAREST_NEIGHBOUR_GATE: f64 = 20.0;
 
 /// The default gate radius of inter-vehicle landmark association \[m\]: a choice (the paper gives
@@ -144,8 +145,8 @@ impl BaselineConfig {
 
     /// The likelihood `ln p₀` that FastSLAM gives a measurement that starts a new landmark
     /// (Montemerlo et al. 2003; Thrun et al., Table 13.3, `p₀`): the density of a 2-D Gaussian
-    /// innovation with covariance R at the edge of the association gate,
-    /// `exp(−gate / 2) / (2π σ_d σ_φ)`. A particle that explains a measurement by a known
+    /// innovation with covariance R at the edge of the nearest-neighbour gate
+    /// ([`Self::nearest_neighbour_gate`]), `exp(−gate / 2) / (2π σ_d σ_φ)`. A particle that explains a measurement by a known
     /// landmark inside the gate scores above one that calls it new when its innovation
     /// covariance is R; a wider one (an uncertain landmark or pose, `det S > det R`) lowers the
     /// density, so a match near the gate's edge can score below `p₀`.
