@@ -28,7 +28,8 @@ mod record_datasets;
 mod record_launch;
 /// `dmvslam run` (the in-process team) and `dmvslam scenarios` through the real binary.
 mod run;
-/// `dmvslam run --algorithm`, `table1` (and `--known-association --no-clutter`), `table2`.
+/// `dmvslam run --algorithm`, `table1` (and `--known-association --no-clutter`), `table2` (and
+/// `--dataset`).
 mod tables;
 /// The PHD-SLAM vehicles of a scenario in processes equal the in-process `Team` bit for bit.
 mod vehicle;

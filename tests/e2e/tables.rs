@@ -1,6 +1,7 @@
 //! `dmvslam run --algorithm`, `dmvslam table1` (and its `--known-association --no-clutter`
-//! setting) and `dmvslam table2` through the real binary: short runs, every field present and
-//! finite, the algorithms' scores not all alike, and the errors of algorithms that cannot run.
+//! setting) and `dmvslam table2` (and its `--dataset`) through the real binary: short runs,
+//! every field present and finite, the algorithms' scores not all alike, and the errors of
+//! algorithms that cannot run.
 
 use crate::common::{run, strings as args, temp_path};
 use serde_json::Value;
@@ -72,6 +73,9 @@ fn run_algorithm_reports_each_baseline() {
         let comm = r["summary"]["comm_bytes_per_step_paper"].as_f64().unwrap();
         if algorithm.starts_with("c-ekf") {
             assert_eq!(comm, 0.0, "{name}: centralised, nothing broadcast");
+            // the centralised filter's time counts as local SLAM (the issue), none as fusion
+            assert_eq!(r["summary"]["fusion_ms_per_step"], 0.0, "{name}");
+            assert!(r["summary"]["local_slam_ms_per_step"].as_f64().unwrap() > 0.0, "{name}");
             assert!(r["notes"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().contains("centralised")));
         }
         // the paper's figures for the unknown-association baselines on paper-sim (Table I)
@@ -231,6 +235,35 @@ fn table2_on_mrclam() {
     let rows = [("dmv-phd-slam", 0), ("dmv-phd-slam", 1), ("d-fastslam-ka", 0), ("d-fastslam-ka", 1)];
     let errors = check_table(&t, "dmvslam.table2.v1", &rows, 1);
     assert!(distinct(&errors) > 1, "{errors:?}");
+}
+
+/// `table2 --dataset`: Dataset1 (no robot ground truth) replaces the scenario's folder; the
+/// table says where its data came from and that it is scored on the map alone, and the JSON has
+/// no localization error but a finite OSPA in every row.
+#[test]
+fn table2_dataset_replaces_the_folder() {
+    let dir = dmv_scenarios::data_root().join("mrclam/MRCLAM_Dataset1");
+    if !dir.is_dir() {
+        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
+        return;
+    }
+    let path = tmp("table2-dataset1.json");
+    let p = path.display().to_string();
+    let d = dir.display().to_string();
+    let out = run(&args(&["table2", "--quiet", "--steps", "300", "--dataset", &d, "--json", &p]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    for needle in ["MRCLAM_Dataset1", "scored on the map alone"] {
+        assert!(text.contains(needle), "{needle}: {text}");
+    }
+    let t = json(&path);
+    assert_eq!(t["schema"], "dmvslam.table2.v1");
+    let rows = t["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        assert!(r["ours"]["localization_error_m"].is_null(), "{r}");
+        finite(&r["ours"]["ospa_m"], "ospa");
+    }
 }
 
 #[test]
