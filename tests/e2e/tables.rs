@@ -3,7 +3,7 @@
 //! every field present and finite, the algorithms' scores not all alike, and the errors of
 //! algorithms that cannot run.
 
-use crate::common::{run, strings as args, temp_path};
+use crate::common::{data, run, strings as args, temp_path};
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -215,9 +215,7 @@ fn table1_known_association_no_clutter_runs_the_ka_baselines() {
 
 #[test]
 fn table2_on_mrclam() {
-    let dir = dmv_scenarios::data_root().join("mrclam/MRCLAM_Dataset6");
-    if !dir.is_dir() {
-        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
+    if data("mrclam/MRCLAM_Dataset6").is_none() {
         return;
     }
     let path = tmp("table2.json");
@@ -242,11 +240,7 @@ fn table2_on_mrclam() {
 /// no localization error but a finite OSPA in every row.
 #[test]
 fn table2_dataset_replaces_the_folder() {
-    let dir = dmv_scenarios::data_root().join("mrclam/MRCLAM_Dataset1");
-    if !dir.is_dir() {
-        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
-        return;
-    }
+    let Some(dir) = data("mrclam/MRCLAM_Dataset1") else { return };
     let path = tmp("table2-dataset1.json");
     let p = path.display().to_string();
     let d = dir.display().to_string();
@@ -268,9 +262,7 @@ fn table2_dataset_replaces_the_folder() {
 
 #[test]
 fn ka_on_victoria_park_is_a_clear_error() {
-    let dir = dmv_scenarios::data_root().join("victoria_park");
-    if !dir.is_dir() {
-        eprintln!("skipped: ../shared/data not found ({} is absent)", dir.display());
+    if data("victoria_park").is_none() {
         return;
     }
     for (algorithm, needle) in
