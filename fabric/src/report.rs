@@ -16,7 +16,8 @@ pub struct OspaParams {
 /// Means over vehicles, steps and trials.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct Summary {
-    /// Mean position error of the pose estimate (the EAP pose (7) by default, `FilterConfig::estimate`) \[m\].
+    /// Mean position error of the pose estimate (the EAP pose (7) by default,
+    /// `FilterConfig::estimate`) \[m\].
     #[serde(deserialize_with = "nullable::f64")]
     pub localization_error_m: f64,
     /// Root mean square of the position error \[m\].

@@ -278,7 +278,8 @@ impl Table {
             let l = if r.centralised { "—".to_string() } else { r.consensus_steps.to_string() };
             let distributed = !r.centralised && r.consensus_steps > 0;
             let cols = [
-                // seconds, as the paper's; to the microsecond, since ours are fractions of a millisecond
+                // seconds, as the paper's; to the microsecond, since ours are fractions of a
+                // millisecond
                 (cell(Some(s.local_slam_ms_per_step / 1e3), 6), cell(p.and_then(|p| p.local_slam_s), 2)),
                 (cell(distributed.then_some(s.fusion_ms_per_step / 1e3), 6), cell(p.and_then(|p| p.fusion_s), 2)),
                 (cell(Some(s.localization_error_m), 2), cell(p.and_then(|p| p.localization_error_m), 2)),

@@ -3,18 +3,12 @@
 //! every field present and finite, the algorithms' scores not all alike, and the errors of
 //! algorithms that cannot run.
 
-use crate::common::{data, run, strings as args, temp_path};
+use crate::common::{data, run, strings as args, take_json as json, temp_path};
 use serde_json::Value;
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
     temp_path("tables", name)
-}
-
-fn json(path: &PathBuf) -> Value {
-    let v = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let _ = std::fs::remove_file(path);
-    v
 }
 
 fn finite(v: &Value, what: &str) -> f64 {

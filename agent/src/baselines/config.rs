@@ -146,10 +146,11 @@ impl BaselineConfig {
     /// The likelihood `ln p₀` that FastSLAM gives a measurement that starts a new landmark
     /// (Montemerlo et al. 2003; Thrun et al., Table 13.3, `p₀`): the density of a 2-D Gaussian
     /// innovation with covariance R at the edge of the nearest-neighbour gate
-    /// ([`Self::nearest_neighbour_gate`]), `exp(−gate / 2) / (2π σ_d σ_φ)`. A particle that explains a measurement by a known
-    /// landmark inside the gate scores above one that calls it new when its innovation
-    /// covariance is R; a wider one (an uncertain landmark or pose, `det S > det R`) lowers the
-    /// density, so a match near the gate's edge can score below `p₀`.
+    /// ([`Self::nearest_neighbour_gate`]), `exp(−gate / 2) / (2π σ_d σ_φ)`. A particle that
+    /// explains a measurement by a known landmark inside the gate scores above one that calls
+    /// it new when its innovation covariance is R; a wider one (an uncertain landmark or pose,
+    /// `det S > det R`) lowers the density, so a match near the gate's edge can score below
+    /// `p₀`.
     #[must_use]
     pub fn new_landmark_log_likelihood(&self) -> f64 {
         -0.5 * self.nearest_neighbour_gate - (2.0 * PI * self.sensor.sigma_range * self.sensor.sigma_bearing).ln()

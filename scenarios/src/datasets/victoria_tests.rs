@@ -1,5 +1,7 @@
 use super::*;
+use crate::datasets::victoria_team::{victoria_team, VictoriaSpec};
 use crate::datasets::{real_data, temp_dir, TempDir};
+use dmv_agent::FieldOfView;
 use proptest::prelude::*;
 use std::f64::consts::FRAC_PI_2;
 
@@ -123,6 +125,53 @@ fn spread_cut_maximises_the_smallest_start_distance() {
     // The grid restricts the starts to multiples of it.
     let cut = vp.spread_cut(2, 10, 4).unwrap();
     assert_eq!(cut.iter().map(|v| v.start_index).collect::<Vec<_>>(), vec![0, 28]);
+}
+
+/// The GPS of the synthetic park below, hand-written: out at 5 m/s along x for 50 s, then
+/// back at 5 m/s.
+fn x_at(t: f64) -> f64 {
+    if t <= 50.0 {
+        5.0 * t
+    } else {
+        250.0 - 5.0 * (t - 50.0)
+    }
+}
+
+/// Links (the 350 m rule, here with a smaller range on a synthetic park): up only
+/// on every `exchange_every`-th step, between the vehicles whose GPS positions at the end of
+/// the step are at most `comm_range` apart, the bound included. 100 inputs at 1 Hz, GPS at
+/// every second; two windows of 20 start at inputs 0 and 40 (the cut's widest spread on the
+/// 40-input grid), so at step k vehicle 0 is at x(k + 1) and vehicle 1 at x(41 + k), 200 m
+/// apart up to k = 9 and 290 − 10 k m after: 150 m (the range) exactly at k = 14.
+#[test]
+fn links_join_vehicles_within_comm_range_on_exchange_steps_only() {
+    let inputs: String = (0..100).map(|i| format!("{i}.0 5 0\n")).collect();
+    let gps: String = (0..100).map(|i| format!("{i}.0 {} 0\n", x_at(f64::from(i)))).collect();
+    let vp = load_victoria_park(&fixture("links", &inputs, MEAS, &gps)).unwrap();
+    let fov = FieldOfView { min_range: 0.0, max_range: 75.0, min_bearing: 0.0, max_bearing: std::f64::consts::PI };
+    let spec = |comm_range: f64| VictoriaSpec {
+        vehicles: 2,
+        inputs_per_vehicle: 20,
+        exchange_every: 2,
+        comm_range,
+        initial_headings: Some(vec![0.0, 0.0]),
+        fov,
+        steps: None,
+    };
+    let team = victoria_team(&vp, &spec(150.0)).unwrap();
+    assert_eq!(team.run.initial_poses.iter().map(|p| p.x).collect::<Vec<_>>(), vec![0.0, 200.0]);
+    let linked: Vec<usize> = team.run.steps.iter().filter(|s| !s.edges.is_empty()).map(|s| s.t).collect();
+    assert_eq!(linked, vec![14, 16, 18]);
+    for s in &team.run.steps {
+        let apart = x_at(41.0 + s.t as f64) - x_at(1.0 + s.t as f64);
+        let expected = if s.t % 2 == 0 && apart <= 150.0 { vec![(0, 1)] } else { vec![] };
+        assert_eq!(s.edges, expected, "step {} ({apart} m apart)", s.t);
+    }
+    // every exchange step with a range wider than the park, none with a range of 0
+    let wide = victoria_team(&vp, &spec(1e6)).unwrap();
+    assert!(wide.run.steps.iter().all(|s| s.edges.is_empty() == (s.t % 2 == 1)));
+    let none = victoria_team(&vp, &spec(0.0)).unwrap();
+    assert!(none.run.steps.iter().all(|s| s.edges.is_empty()));
 }
 
 #[test]
